@@ -1,0 +1,40 @@
+"""Closed-loop metrics of a Log, by the rectangle rule at the control instants (u is held over dt).
+
+    J      = int phi |u|^2 + sum_i lambda_i |eta_i|^2 dt      over all tasks (62)
+    IAE_i  = int |y_i - y_d,i| dt
+    effort = int |u|^2 dt
+    max_abs_u_j = max_t |u_j(t)|
+    time to halve: for each set-point step at t_s, the first t >= t_s (before the next step) with
+    |e_i(t)| <= |e_i(t_s)| / 2, minus t_s; None when the error never halves or the step is < 1e-9.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+def time_to_halve(t: np.ndarray, err: np.ndarray, step_times) -> list:
+    out = []
+    bounds = list(step_times) + [np.inf]
+    for ts, te in zip(bounds[:-1], bounds[1:]):
+        idx = np.nonzero((t >= ts - 1e-12) & (t < te - 1e-12))[0]
+        if idx.size == 0 or err[idx[0]] < 1e-9:
+            out.append(None)
+            continue
+        hit = np.nonzero(err[idx] <= 0.5 * err[idx[0]])[0]
+        out.append(float(t[idx[hit[0]]] - ts) if hit.size else None)
+    return out
+
+
+def compute_metrics(log, phi: float, weights: dict, step_times: dict) -> dict:
+    dt = log.dt
+    u2 = np.sum(log.u**2, axis=1)
+    J = dt * float(np.sum(phi * u2 + sum(weights[name] * np.sum(eta**2, axis=1) for name, eta in log.eta.items())))
+    iae, halve = {}, {}
+    for name in log.y:
+        err = np.linalg.norm(log.y[name] - log.yd[name], axis=1)
+        iae[name] = dt * float(np.sum(err))
+        if name in step_times:
+            halve[name] = time_to_halve(log.t, err, step_times[name])
+    return {"J": J, "iae": iae, "effort": dt * float(np.sum(u2)),
+            "max_abs_u": np.max(np.abs(log.u), axis=0).tolist() if len(log.u) else [],
+            "time_to_halve": halve}

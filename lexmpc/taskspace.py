@@ -1,0 +1,88 @@
+"""Task-space quantities at one state: errors, transverse states eta, and the CLF rows (57)-(58).
+
+With the references y_d(t), dy_d(t), ddy_d(t) of each task:
+
+    eta_i = (y_i - y_d, J_i dq - dy_d)                                      (transverse state)
+    deta_i = F eta_i + G (J_i M^-1 (u - C dq - G) + Jdot_i dq - ddy_d)          (57)
+    L_f V_i = eta^T (F^T P_eps + P_eps F) eta + 2 eta^T P_eps G (b_i - ddy_d)    (58)
+    L_g V_i = 2 eta^T P_eps G J_i M^-1                                           (58)
+
+where b_i = -J_i M^-1 (C dq + G) + Jdot_i dq (37).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import SpecError
+from .setpoints import Schedule, as_schedule
+from .system import System
+from .tasks import Hierarchy
+
+
+class References:
+    """Set-point schedules keyed by task name, checked against a hierarchy (names and dimensions)."""
+
+    def __init__(self, hierarchy: Hierarchy, schedules: dict):
+        if not isinstance(schedules, dict):
+            raise SpecError("setpoints", "expected a dict {task name: schedule}")
+        hierarchy.check_names(schedules, "setpoints")
+        self.schedules: dict[str, Schedule] = {}
+        for task in hierarchy.tasks:
+            if task.name not in schedules:
+                raise SpecError(f"setpoints.{task.name}", "missing: every task needs a set-point")
+            s = as_schedule(schedules[task.name], f"setpoints.{task.name}")
+            if s.dim != task.dim:
+                raise SpecError(f"setpoints.{task.name}", f"has dimension {s.dim}, task has dimension {task.dim}")
+            self.schedules[task.name] = s
+
+    def at(self, t: float) -> dict:
+        return {name: s(t) for name, s in self.schedules.items()}
+
+
+@dataclass
+class TaskRows:
+    """One task at one state: output, Jacobian, errors, eta, V and the CLF row LfV + LgV u + sigma <= 0."""
+
+    y: np.ndarray
+    yd: np.ndarray
+    J: np.ndarray
+    jdq: np.ndarray
+    eta: np.ndarray
+    V: float
+    sigma: float
+    LfV: float
+    LgV: np.ndarray      # (n,), w.r.t. the generalized force u
+    ddyd: np.ndarray
+
+
+class TaskSpace:
+    """Everything the task-space laws need at (t, x): M, M^-1, bias and one TaskRows per task."""
+
+    def __init__(self, system: System, hierarchy: Hierarchy, t: float, x: np.ndarray, refs: dict):
+        n = system.n
+        self.q, self.dq = x[:n], x[n:]
+        self.M = system.mass_matrix(self.q)
+        self.Minv = np.linalg.inv(self.M)
+        self.bias = system.bias(self.q, self.dq)
+        self.rows: dict[str, TaskRows] = {}
+        for task in hierarchy.tasks:
+            out = task.output
+            y, J, jdq = out.value(self.q), out.jacobian(self.q), out.jdot_dq(self.q, self.dq)
+            yd, dyd, ddyd = refs[task.name]
+            eta = np.concatenate([y - yd, J @ self.dq - dyd])
+            clf = task.clf
+            JMinv = J @ self.Minv
+            b = -JMinv @ self.bias + jdq                                    # (37)
+            V = float(clf.V(eta))
+            pg = eta @ clf.PG2                                              # 2 eta^T P_eps G
+            self.rows[task.name] = TaskRows(
+                y=y, yd=yd, J=J, jdq=jdq, eta=eta, V=V, sigma=clf.c3 * V,
+                LfV=float(eta @ clf.FtP_PF @ eta + pg @ (b - ddyd)),
+                LgV=pg @ JMinv, ddyd=ddyd)
+
+    def task_acceleration(self, name: str, u: np.ndarray) -> np.ndarray:
+        """ddy_i = J_i M^-1 (u - bias) + Jdot_i dq (24)."""
+        r = self.rows[name]
+        return r.J @ (self.Minv @ (u - self.bias)) + r.jdq

@@ -1,0 +1,1 @@
+"""Plugin problems for lexmpc: each module defines ``PLUGIN = lexmpc.problem.ProblemPlugin(...)``."""

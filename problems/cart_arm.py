@@ -1,0 +1,219 @@
+"""The paper's case study (Section V): a two-link arm on a cart, q = (p, theta1, theta2).
+
+Angles are measured from the upward vertical (the arm points up). With a = m1 l1 + m2 L1,
+b = m2 l2, c = m2 L1 l2:
+
+    M(q) = [[m0+m1+m2,      a cos th1,               b cos th2          ],
+            [a cos th1,     m1 l1^2 + m2 L1^2 + I1,  c cos(th1 - th2)   ],
+            [b cos th2,     c cos(th1 - th2),        m2 l2^2 + I2       ]]
+
+    C(q, dq) = [[0, -a sin th1 dth1,            -b sin th2 dth2         ],
+                [0,  0,                          c sin(th1 - th2) dth2   ],    <- paper: dth1 (wrong)
+                [0, -c sin(th1 - th2) dth1,      0                       ]]
+
+    G(q) = [0, -a g sin th1, -b g sin th2]
+
+C follows from M by Christoffel symbols; the paper's entry (2,3) has dth1 where dth2 belongs (with it,
+energy is not conserved and Mdot - 2C is not skew-symmetric; see the tests). Tasks (54)-(56):
+y1 = p (cart), y2 = end-effector (x, y) (ee), y3 = theta1.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from lexmpc.errors import SpecError
+from lexmpc.problem import Problem, ProblemPlugin, Scenario
+from lexmpc.setpoints import Steps
+from lexmpc.system import System
+from lexmpc.tasks import Hierarchy, Output, Task
+from lexmpc.validate import positive
+
+# Set-point steps relative to y(x(0)) (paper-notes.md): t, dp, dx_ee, dy_ee, dtheta1
+PAPER_STEPS = [
+    [0.0, 0.5, 0.3, -0.3, 0.0],
+    [10.0, -0.5, -0.3, -0.5, 0.2],
+    [20.0, 1.0, 0.5, -0.2, -0.3],
+    [30.0, 0.0, 0.0, 0.0, 0.0],
+    [40.0, 0.3, 0.2, -0.4, 0.1],
+]
+
+
+class CartArm(System):
+    """Cart (force u0) with a two-link arm (torques u1, u2); every parameter in SI units."""
+
+    name = "cart-arm"
+    coordinate_names = ("p", "theta1", "theta2")
+    input_names = ("force", "tau1", "tau2")
+
+    def __init__(self, m0=2.0, m1=1.0, m2=1.0, L1=1.0, L2=1.0, l1=None, l2=None, I1=None, I2=None,
+                 g=9.81, hc=0.0, u_max=None):
+        self.m0, self.m1, self.m2 = (positive(k, v) for k, v in (("m0", m0), ("m1", m1), ("m2", m2)))
+        self.L1, self.L2 = positive("L1", L1), positive("L2", L2)
+        self.l1 = self.L1 / 2 if l1 is None else positive("l1", l1)
+        self.l2 = self.L2 / 2 if l2 is None else positive("l2", l2)
+        self.I1 = self.m1 * self.L1**2 / 12 if I1 is None else positive("I1", I1, allow_zero=True)
+        self.I2 = self.m2 * self.L2**2 / 12 if I2 is None else positive("I2", I2, allow_zero=True)
+        self.g, self.hc = float(g), float(hc)
+        self.a = self.m1 * self.l1 + self.m2 * self.L1
+        self.b = self.m2 * self.l2
+        self.c = self.m2 * self.L1 * self.l2
+        self.M11 = self.m0 + self.m1 + self.m2
+        self.M22 = self.m1 * self.l1**2 + self.m2 * self.L1**2 + self.I1
+        self.M33 = self.m2 * self.l2**2 + self.I2
+        umax = np.full(3, np.inf) if u_max is None else np.broadcast_to(np.asarray(u_max, float), (3,)).copy()
+        if np.any(~(umax > 0)):
+            raise SpecError("u_max", f"must be > 0 (inf for unbounded), got {umax.tolist()}")
+        self.u_max = umax
+
+    def input_bounds(self):
+        return -self.u_max, self.u_max.copy()
+
+    def mass_matrix(self, q):
+        q = np.asarray(q)
+        th1, th2 = q[..., 1], q[..., 2]
+        M = np.zeros(q.shape[:-1] + (3, 3), dtype=np.result_type(q, float))
+        M[..., 0, 0], M[..., 1, 1], M[..., 2, 2] = self.M11, self.M22, self.M33
+        M[..., 0, 1] = M[..., 1, 0] = self.a * np.cos(th1)
+        M[..., 0, 2] = M[..., 2, 0] = self.b * np.cos(th2)
+        M[..., 1, 2] = M[..., 2, 1] = self.c * np.cos(th1 - th2)
+        return M
+
+    def coriolis_matrix(self, q, dq):
+        q, dq = np.asarray(q), np.asarray(dq)
+        th1, th2, w1, w2 = q[..., 1], q[..., 2], dq[..., 1], dq[..., 2]
+        s12 = np.sin(th1 - th2)
+        C = np.zeros(q.shape[:-1] + (3, 3), dtype=np.result_type(q, dq, float))
+        C[..., 0, 1] = -self.a * np.sin(th1) * w1
+        C[..., 0, 2] = -self.b * np.sin(th2) * w2
+        C[..., 1, 2] = self.c * s12 * w2
+        C[..., 2, 1] = -self.c * s12 * w1
+        return C
+
+    def gravity(self, q):
+        q = np.asarray(q)
+        G = np.zeros(q.shape, dtype=np.result_type(q, float))
+        G[..., 1] = -self.a * self.g * np.sin(q[..., 1])
+        G[..., 2] = -self.b * self.g * np.sin(q[..., 2])
+        return G
+
+    def bias(self, q, dq):
+        """C dq + G, written out (no matrix product)."""
+        q, dq = np.asarray(q), np.asarray(dq)
+        th1, th2, w1, w2 = q[..., 1], q[..., 2], dq[..., 1], dq[..., 2]
+        s12 = np.sin(th1 - th2)
+        out = self.gravity(q).astype(np.result_type(q, dq, float))
+        out[..., 0] += -self.a * np.sin(th1) * w1**2 - self.b * np.sin(th2) * w2**2
+        out[..., 1] += self.c * s12 * w2**2
+        out[..., 2] += -self.c * s12 * w1**2
+        return out
+
+    def energy(self, q, dq):
+        """Kinetic 1/2 dq^T M dq plus potential m1 g y1 + m2 g y2 (heights of the link centres)."""
+        kin = 0.5 * np.einsum("...i,...ij,...j->...", dq, self.mass_matrix(q), dq)
+        th1, th2 = q[..., 1], q[..., 2]
+        pot = self.g * (self.m1 * (self.hc + self.l1 * np.cos(th1))
+                        + self.m2 * (self.hc + self.L1 * np.cos(th1) + self.l2 * np.cos(th2)))
+        return kin + pot
+
+    # ----- task outputs (54)-(56), batched, with closed-form J and Jdot dq ------------------------
+    def cart_position(self) -> Output:
+        def h(q):
+            return np.asarray(q)[..., 0:1]
+
+        def J(q):
+            q = np.asarray(q)
+            out = np.zeros(q.shape[:-1] + (1, 3))
+            out[..., 0, 0] = 1.0
+            return out
+        return Output(h, 1, jacobian=J, jdot_dq=lambda q, dq: np.zeros(np.shape(q)[:-1] + (1,)), name="cart")
+
+    def end_effector(self) -> Output:
+        L1, L2, hc = self.L1, self.L2, self.hc
+
+        def h(q):
+            q = np.asarray(q)
+            p, t1, t2 = q[..., 0], q[..., 1], q[..., 2]
+            return np.stack([p + L1 * np.sin(t1) + L2 * np.sin(t2), hc + L1 * np.cos(t1) + L2 * np.cos(t2)], -1)
+
+        def J(q):
+            q = np.asarray(q)
+            t1, t2 = q[..., 1], q[..., 2]
+            out = np.zeros(q.shape[:-1] + (2, 3), dtype=np.result_type(q, float))
+            out[..., 0, 0] = 1.0
+            out[..., 0, 1], out[..., 0, 2] = L1 * np.cos(t1), L2 * np.cos(t2)
+            out[..., 1, 1], out[..., 1, 2] = -L1 * np.sin(t1), -L2 * np.sin(t2)
+            return out
+
+        def jdq(q, dq):
+            q, dq = np.asarray(q), np.asarray(dq)
+            t1, t2, w1, w2 = q[..., 1], q[..., 2], dq[..., 1], dq[..., 2]
+            return np.stack([-L1 * np.sin(t1) * w1**2 - L2 * np.sin(t2) * w2**2,
+                             -L1 * np.cos(t1) * w1**2 - L2 * np.cos(t2) * w2**2], -1)
+        return Output(h, 2, jacobian=J, jdot_dq=jdq, name="ee")
+
+    def joint(self, k: int) -> Output:
+        if k not in (0, 1, 2):
+            raise SpecError("joint", f"index must be 0, 1 or 2, got {k!r}")
+
+        def J(q):
+            q = np.asarray(q)
+            out = np.zeros(q.shape[:-1] + (1, 3))
+            out[..., 0, k] = 1.0
+            return out
+        return Output(lambda q: np.asarray(q)[..., k:k + 1], 1, jacobian=J,
+                      jdot_dq=lambda q, dq: np.zeros(np.shape(q)[:-1] + (1,)), name=self.coordinate_names[k])
+
+
+DEFAULTS = {
+    # physical parameters (paper-notes.md); None = derived: l_i = L_i / 2, I_i = m_i L_i^2 / 12
+    "m0": 2.0, "m1": 1.0, "m2": 1.0, "L1": 1.0, "L2": 1.0,
+    "l1": None, "l2": None, "I1": None, "I2": None, "g": 9.81, "hc": 0.0,
+    "u_max": [np.inf, np.inf, np.inf],
+    # scenario (64) and set-point table: rows [t, dp, dx_ee, dy_ee, dtheta1] relative to y(x(0))
+    "q0": [0.0, np.pi / 6, np.pi / 3], "dq0": [0.0, 0.0, 0.0],
+    "setpoints": PAPER_STEPS, "duration": 50.0, "dt": 0.02, "substeps": 10,
+    # CLFs (59) and cost weights (62)
+    "eps.cart": 3.0, "eps.ee": 4.0, "eps.theta1": 4.0,
+    "weight.cart": 50.0, "weight.ee": 50.0, "weight.theta1": 50.0,
+    "nu.cart": 1e3, "nu.ee": 1e3, "nu.theta1": 1e3,
+    # controller gains: PD (65), input weight phi (62)
+    "kp": 1.0, "kd": 5.0, "phi": 0.1,
+}
+
+DOCS = {
+    "m0": "cart mass [kg]", "m1": "link 1 mass [kg]", "m2": "link 2 mass [kg]",
+    "L1": "link 1 length [m]", "L2": "link 2 length [m]", "l1": "link 1 centre of mass [m] (L1/2)",
+    "l2": "link 2 centre of mass [m] (L2/2)", "I1": "link 1 inertia [kg m^2] (m1 L1^2/12)",
+    "I2": "link 2 inertia [kg m^2] (m2 L2^2/12)", "g": "gravity [m/s^2]", "hc": "cart height [m]",
+    "u_max": "input bounds |u_j| <= u_max_j [N, N m]", "q0": "initial q [m, rad, rad]",
+    "dq0": "initial dq", "setpoints": "rows [t, dp, dx_ee, dy_ee, dtheta1], relative to y(x(0))",
+    "duration": "run length [s]", "dt": "control period [s]", "substeps": "RK4 plant steps per period",
+    "kp": "PD stiffness (65)", "kd": "PD damping (65)", "phi": "input weight of the cost (62)",
+}
+
+
+def build(params) -> Problem:
+    v = params.values
+    arm = CartArm(**{k: v[k] for k in ("m0", "m1", "m2", "L1", "L2", "l1", "l2", "I1", "I2", "g", "hc", "u_max")})
+    outputs = {"cart": arm.cart_position(), "ee": arm.end_effector(), "theta1": arm.joint(1)}
+    tasks = {name: Task(name, out, eps=v[f"eps.{name}"], weight=v[f"weight.{name}"], nu=v[f"nu.{name}"])
+             for name, out in outputs.items()}
+    hierarchy = Hierarchy([[tasks["cart"]], [tasks["ee"]], [tasks["theta1"]]])
+    table = np.asarray(v["setpoints"], dtype=float)
+    if table.ndim != 2 or table.shape[1] != 5:
+        raise SpecError("setpoints", "expected rows [t, dp, dx_ee, dy_ee, dtheta1]")
+    q0 = np.asarray(v["q0"], float)
+    y0 = {name: out.value(q0) for name, out in outputs.items()}
+    times = table[:, 0]
+    setpoints = {"cart": Steps(times, y0["cart"] + table[:, 1:2], "setpoints"),
+                 "ee": Steps(times, y0["ee"] + table[:, 2:4], "setpoints"),
+                 "theta1": Steps(times, y0["theta1"] + table[:, 4:5], "setpoints")}
+    scenario = Scenario(q0=q0, dq0=np.asarray(v["dq0"], float), setpoints=setpoints,
+                        duration=v["duration"], dt=v["dt"], substeps=int(v["substeps"]))
+    return Problem("cart-arm", arm, hierarchy, scenario, params)
+
+
+PLUGIN = ProblemPlugin(
+    name="cart-arm",
+    summary="the paper's case study: a two-link arm on a cart, cart > end-effector > theta1",
+    defaults=DEFAULTS, build=build, docs=DOCS)
