@@ -1,0 +1,136 @@
+"""The ``lexmpc`` command.
+
+    lexmpc problems [PROBLEM]                      list problems (or one problem's parameters)
+    lexmpc run PROBLEM --controller NAME [--duration S] [--out DIR] [--set KEY=VALUE ...]
+    lexmpc plot DIR [DIR ...] --out FIGDIR         paper-style figures of runs
+    lexmpc paper [--out DIR]                       the paper's case study, every controller, figures
+
+Bad names or values print what is allowed and exit with status 2.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from pathlib import Path
+
+from .controllers import CONTROLLERS, make_controller
+from .errors import LexMPCError, SpecError
+from .problem import load_problem, plugins
+from .runio import write_run
+from .simulate import simulate
+
+USAGE_ERROR = 2
+
+
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="lexmpc", description="Strict task-priority control with CLFs and lexicographic MPC.")
+    sub = ap.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+
+    p = sub.add_parser("problems", help="list the problem plugins, or one problem's parameters")
+    p.add_argument("problem", nargs="?", help="show this problem's parameters and defaults")
+
+    r = sub.add_parser("run", help="run one controller on one problem")
+    r.add_argument("problem")
+    r.add_argument("--controller", required=True, metavar="NAME", help=f"one of: {', '.join(CONTROLLERS)}")
+    r.add_argument("--duration", type=float, help="seconds to simulate (default: the scenario's)")
+    r.add_argument("--out", type=Path, help="output directory (default: runs/PROBLEM-CONTROLLER)")
+    r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a parameter, e.g. --set m0=3 --set 'q0=[0, pi/4, pi/2]' (repeatable)")
+    r.add_argument("--quiet", action="store_true", help="no progress display")
+
+    pl = sub.add_parser("plot", help="draw paper-style figures of one or more run directories")
+    pl.add_argument("runs", nargs="+", type=Path)
+    pl.add_argument("--out", type=Path, required=True, help="directory for the PNG files")
+
+    pa = sub.add_parser("paper", help="reproduce the paper's case study with every controller, with figures")
+    pa.add_argument("--out", type=Path, default=Path("runs/paper"))
+    pa.add_argument("--duration", type=float, help="seconds to simulate (default 50)")
+    pa.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    pa.add_argument("--quiet", action="store_true")
+    return ap
+
+
+def _fail(msg: str) -> int:
+    print(f"lexmpc: error: {msg}", file=sys.stderr)
+    return USAGE_ERROR
+
+
+def cmd_problems(args) -> int:
+    found = plugins()
+    if args.problem is None:
+        width = max(map(len, found), default=0)
+        for name, plugin in sorted(found.items()):
+            print(f"{name:<{width}}  {plugin.summary}")
+        return 0
+    if args.problem not in found:
+        return _fail(f"unknown problem {args.problem!r}; valid problems: {', '.join(sorted(found))}")
+    plugin = found[args.problem]
+    print(f"{plugin.name}: {plugin.summary}\nparameters (override with --set KEY=VALUE):")
+    for key, value in plugin.defaults.items():
+        doc = plugin.docs.get(key, "")
+        print(f"  {key:<14} {json.dumps(value) if value is not None else 'derived':<28} {doc}")
+    return 0
+
+
+def run_one(problem_name: str, controller: str, overrides, out: Path, duration=None, quiet=False) -> dict:
+    """Build, simulate and write one run; returns its summary."""
+    problem = load_problem(problem_name, overrides)
+    ctrl = make_controller(controller, problem)
+    log = simulate(problem, ctrl, duration=duration, progress=False if quiet else None)
+    return write_run(problem, log, out)
+
+
+def _report(summary: dict, out: Path) -> None:
+    m, tm = summary["metrics"], summary["timing"]
+    iae = ", ".join(f"{k} {v:.3f}" for k, v in m["iae"].items())
+    print(f"{summary['problem']} / {summary['controller']}: J = {m['J']:.2f}, IAE: {iae}, "
+          f"effort = {m['effort']:.1f}, max|u| = {max(m['max_abs_u']):.2f}, "
+          f"step median {1e3 * tm['median_s']:.3f} ms, failures {summary['failures']}, "
+          f"fallbacks {summary['fallbacks']} -> {out}")
+
+
+def cmd_run(args) -> int:
+    out = args.out or Path("runs") / f"{args.problem}-{args.controller}"
+    summary = run_one(args.problem, args.controller, args.set, out, args.duration, args.quiet)
+    _report(summary, out)
+    return 0
+
+
+def cmd_plot(args) -> int:
+    from .plots import save_all
+    for d in args.runs:
+        if not (d / "trajectory.csv").is_file():
+            return _fail(f"{d} is not a run directory (no trajectory.csv); make one with 'lexmpc run'")
+    for path in save_all(args.runs, args.out):
+        print(path)
+    return 0
+
+
+def cmd_paper(args) -> int:
+    from .paper import reproduce
+    reproduce(args.out, overrides=args.set, duration=args.duration, quiet=args.quiet)
+    return 0
+
+
+COMMANDS = {"problems": cmd_problems, "run": cmd_run, "plot": cmd_plot, "paper": cmd_paper}
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    logging.basicConfig(level=logging.WARNING, format="lexmpc: %(levelname)s: %(message)s")
+    try:
+        if getattr(args, "controller", None) is not None and args.controller not in CONTROLLERS:
+            return _fail(f"unknown controller {args.controller!r}; valid controllers: {', '.join(CONTROLLERS)}")
+        return COMMANDS[args.command](args)
+    except SpecError as exc:
+        return _fail(str(exc))
+    except LexMPCError as exc:
+        print(f"lexmpc: error: {exc}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
