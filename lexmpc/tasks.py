@@ -46,6 +46,14 @@ class Output:
             return self._jac(q)
         return jacobian(self.h, q, self.complex_step)
 
+    def jdot(self, q, dq) -> np.ndarray:
+        """The matrix Jdot(q, dq) = sum_k dJ/dq_k dq_k = d/dq (J(q) dq), shape (..., dim, n).
+
+        Complex step on J when J is given in closed form (and complex-safe), else central differences.
+        """
+        exact = self.complex_step and self._jac is not None
+        return directional(self.jacobian, q, dq, exact)
+
     def jdot_dq(self, q, dq) -> np.ndarray:
         """Jdot(q, dq) dq, shape (..., dim)."""
         if self._jdot is not None:

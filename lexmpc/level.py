@@ -1,0 +1,109 @@
+"""One level of the lexicographic MPC, (17) for p = 1 and (18) for p >= 2, as one DPP CVXPY problem.
+
+The SQP (lexmpc/sqp.py) linearizes around an iterate (xbar, ubar) and only changes Parameter values.
+Decision variables: x = (x_1..x_N) stacked, u = (u_0..u_{N-1}) stacked, slacks delta (next level's
+tasks, first step only). With h = T / N:
+
+    min   || E x - e ||^2 + phi h ||u||^2 + || R x_N - r ||^2 + sum_j nu_j delta_j^2
+    s.t.  x_{k+1} = A_k x_k + B_k u_k + c_k              (linearized ZOH-RK4 model, x_0 measured)
+          G_t x_N <= h_t                                   (linearized terminal bounds, every task)
+          G_h u_0 <= h_h                                   (hard first-step rows, lexmpc/rows.py)
+          G_s u_0 - delta <= h_s                           (slacked first-step rows)
+          u_min <= u_k <= u_max
+
+``E``, ``e`` hold sqrt(lambda_i h) times the Gauss-Newton linearization of eta_i along the horizon for
+the level's cost tasks I_p u J_p (62); ``R``, ``r`` the curvature of the terminal bounds weighted by
+their multipliers, sum_l mu_l (x_N - xbar_N)^T E_l^T P_l E_l (x_N - xbar_N) (without it the SQP
+cycles). The stage matrices are stacked into few block-sparse Parameters (``sparsity=``).
+"""
+from __future__ import annotations
+
+import cvxpy as cp
+import numpy as np
+import scipy.sparse as sp
+
+
+class BlockParameter:
+    """A Parameter holding ``count`` blocks (a x b) on a block diagonal shifted by ``offset`` blocks."""
+
+    def __init__(self, count: int, a: int, b: int, offset: int = 0, name: str = ""):
+        nrow, ncol = count * a, count * b
+        k, i, j = np.meshgrid(np.arange(count), np.arange(a), np.arange(b), indexing="ij")
+        rows, cols = (k * a + i).ravel(), ((k - offset) * b + j).ravel()
+        keep = (cols >= 0) & (cols < ncol)
+        self.idx = (rows[keep], cols[keep])
+        self.keep = keep
+        self.shape = (nrow, ncol)
+        self.param = cp.Parameter(self.shape, sparsity=self.idx, name=name)
+
+    def set(self, blocks: np.ndarray) -> None:
+        """``blocks`` of shape (count, a, b); block k lands at block row k."""
+        data = np.ascontiguousarray(blocks).reshape(-1)[self.keep]
+        self.param.value_sparse = sp.coo_array((data, self.idx), shape=self.shape)
+
+
+class LevelQP:
+    """The DPP QP of one level with its Parameters (see the module docstring)."""
+
+    def __init__(self, nx: int, nu: int, N: int, n_eta: int, n_terminal: int, n_curv: int,
+                 n_hard: int, n_soft: int, nu_weights, phi_h: float, u_min, u_max):
+        self.nx, self.nu, self.N = nx, nu, N
+        self.x = cp.Variable(N * nx, name="x")
+        self.u = cp.Variable(N * nu, name="u")
+        self.B = BlockParameter(N, nx, nu, name="B")
+        self.c = cp.Parameter(N * nx, name="c")
+        self.E = BlockParameter(N, n_eta, nx, name="E")
+        self.e = cp.Parameter(N * n_eta, name="e")
+        self.R = cp.Parameter((n_curv, nx), name="R")
+        self.r = cp.Parameter(n_curv, name="r")
+        self.Gt = cp.Parameter((n_terminal, nx), name="Gt")
+        self.ht = cp.Parameter(n_terminal, name="ht")
+        self.Gh = cp.Parameter((n_hard, nu), name="Gh")
+        self.hh = cp.Parameter(n_hard, name="hh")
+        xN, u0 = self.x[(N - 1) * nx:], self.u[:nu]
+        dyn = self.B.param @ self.u + self.c
+        if N > 1:
+            self.A = BlockParameter(N, nx, nx, offset=1, name="A")   # A_k x_k for k >= 1 (A_0 x_0 is in c)
+            dyn = self.A.param @ self.x + dyn
+        else:
+            self.A = None
+        cost = (cp.sum_squares(self.E.param @ self.x - self.e) + phi_h * cp.sum_squares(self.u)
+                + cp.sum_squares(self.R @ xN - self.r))
+        self.constraints = {"dynamics": self.x == dyn, "terminal": self.Gt @ xN <= self.ht,
+                            "hard": self.Gh @ u0 <= self.hh}
+        self.delta = None
+        if n_soft:
+            self.delta = cp.Variable(n_soft, name="delta")
+            self.Gs = cp.Parameter((n_soft, nu), name="Gs")
+            self.hs = cp.Parameter(n_soft, name="hs")
+            self.constraints["soft"] = self.Gs @ u0 - self.delta <= self.hs
+            cost = cost + cp.sum_squares(cp.multiply(np.sqrt(np.asarray(nu_weights, float)), self.delta))
+        lo, hi = np.tile(u_min, N), np.tile(u_max, N)
+        if np.isfinite(lo).any():
+            self.constraints["u_min"] = self.u[np.nonzero(np.isfinite(lo))[0]] >= lo[np.isfinite(lo)]
+        if np.isfinite(hi).any():
+            self.constraints["u_max"] = self.u[np.nonzero(np.isfinite(hi))[0]] <= hi[np.isfinite(hi)]
+        self.problem = cp.Problem(cp.Minimize(cost), list(self.constraints.values()))
+
+    def is_dpp(self) -> bool:
+        return self.problem.is_dpp()
+
+    def set(self, lin, rows) -> None:
+        """Copy a :class:`lexmpc.sqp.Linearization` and the first-step :class:`Rows` into the Parameters."""
+        if self.A is not None:
+            self.A.set(lin.A)
+        self.B.set(lin.B)
+        self.c.value = lin.c
+        self.E.set(lin.E)
+        self.e.value = lin.e
+        self.R.value, self.r.value = lin.R, lin.r
+        self.Gt.value, self.ht.value = lin.Gt, lin.ht
+        self.Gh.value, self.hh.value = rows.Gh, rows.hh
+        if self.delta is not None:
+            self.Gs.value, self.hs.value = rows.Gs, rows.hs
+
+    def solution(self):
+        """(X (N, nx) of x_1..x_N, U (N, nu), terminal multipliers mu >= 0)."""
+        mu = self.constraints["terminal"].dual_value
+        mu = np.zeros(self.Gt.shape[0]) if mu is None else np.maximum(np.asarray(mu, float), 0.0)
+        return self.x.value.reshape(self.N, self.nx), self.u.value.reshape(self.N, self.nu), mu

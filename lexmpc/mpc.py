@@ -1,0 +1,163 @@
+"""Algorithm 1: hierarchical model predictive task-priority control with CLFs (the paper's method).
+
+At time t with state x(t):
+  1. roll the nominal law kappa out over [t, t+T] with the model's own discretization: X*_0, U*_0,
+     and V*_{l,0} = V_l(x*_0(t+T)) for every task l;
+  2. solve level 1, (17): hard CLF rows of level-1 tasks, slacked CLF rows of level-2 tasks at the
+     first step, V_l(x(t+T)) <= V*_{l,0} for every task; warm start U*_0 (feasible by construction);
+  3. for p = 2..k-1 solve (18): priority rows (16) of every task in levels 1..p against u*_{p-1}(t),
+     slacked rows of level p+1, V_l(x(t+T)) <= V*_{l,p-1}; warm start U*_{p-1} (feasible);
+  4. apply u*_{k-1}(t).
+
+Warm starts: besides the feasible one above, the previous control step's solution of the same level,
+shifted by one interval, is tried when it is feasible and has the lower merit. Fallbacks (logged in
+the StepResult and counted): a failed level p >= 2 keeps u*_{p-1}; a failed level 1 uses the nominal
+input kappa(x(t)). A level whose final iterate violates a terminal bound also falls back to its warm
+start (which satisfies them). Every level's problem is built once.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from .controller import Controller, StepResult
+from .errors import SpecError
+from .horizon import Grid, nominal_rollout, rollout, terminal_values
+from .level import LevelQP
+from .nominal import MinNormLaw
+from .qp import REFERENCE_SETTINGS, QPSolver
+from .rows import first_step_rows, hard_tasks, n_levels_solved, soft_tasks
+from .sqp import LevelProblem, solve_level
+from .taskspace import TaskSpace
+from .validate import positive
+
+SUCCESS = {"converged", "max_iter", "stalled", "ok_partial"}
+MODES = {"default": dict(max_iter=10, tol=1e-5),
+         "converged": dict(max_iter=100, tol=1e-9)}
+
+
+class LexMPC(Controller):
+    """The lexicographic CLF-MPC of Algorithm 1.
+
+    Parameters: ``horizon`` T [s], ``intervals`` N (h = T / N), ``phi`` (62), ``solver`` by name,
+    ``sqp_iterations`` and ``sqp_tol`` (the SQP's cap and step tolerance), ``model_substeps`` (RK4
+    steps per interval of the model and the nominal rollout), ``mode`` ``"default"`` or
+    ``"converged"`` (the reference: tight tolerances, 100 SQP iterations, CLARABEL unless a solver
+    is named).
+    """
+
+    name = "mpc"
+
+    def __init__(self, system, hierarchy, horizon: float = 0.5, intervals: int = 25, phi: float = 0.1,
+                 solver: str | None = None, sqp_iterations: int | None = None, sqp_tol: float | None = None,
+                 model_substeps: int = 1, mode: str = "default", settings: dict | None = None,
+                 shift_warm_start: bool = True):
+        if mode not in MODES:
+            raise SpecError("mode", f"unknown {mode!r}; valid modes: {', '.join(MODES)}")
+        if int(intervals) != intervals or intervals < 1:
+            raise SpecError("intervals", f"must be a whole number >= 1, got {intervals!r}")
+        if int(model_substeps) != model_substeps or model_substeps < 1:
+            raise SpecError("model_substeps", f"must be a whole number >= 1, got {model_substeps!r}")
+        self.system, self.hierarchy = system, hierarchy
+        self.T, self.N = positive("horizon", horizon), int(intervals)
+        self.h = self.T / self.N
+        self.phi = positive("phi", phi)
+        self.mode = mode
+        solver = solver or ("CLARABEL" if mode == "converged" else "OSQP")
+        if settings is None and mode == "converged":
+            settings = REFERENCE_SETTINGS.get(solver.upper())
+        self.solver = QPSolver(solver, settings)
+        self.max_iter = MODES[mode]["max_iter"] if sqp_iterations is None else int(sqp_iterations)
+        self.tol = MODES[mode]["tol"] if sqp_tol is None else positive("sqp_tol", sqp_tol)
+        if self.max_iter < 1:
+            raise SpecError("sqp_iterations", f"must be >= 1, got {sqp_iterations!r}")
+        self.substeps = int(model_substeps)
+        self.shift_warm_start = shift_warm_start
+        self.nominal = MinNormLaw(system, hierarchy)
+        self.u_min, self.u_max = system.input_bounds()
+        self.tasks = hierarchy.tasks
+        self.levels = []
+        for p in range(1, n_levels_solved(hierarchy) + 1):
+            cost_tasks = [t for lv in hierarchy.levels[:p + 1] for t in lv]        # I_p u J_p
+            soft = soft_tasks(hierarchy, p)
+            qp = LevelQP(system.nx, system.nu, self.N, sum(2 * t.dim for t in cost_tasks), len(self.tasks),
+                         sum(2 * t.dim for t in self.tasks), len(hard_tasks(hierarchy, p)), len(soft),
+                         [t.nu for t in soft], self.phi * self.h, self.u_min, self.u_max)
+            self.levels.append((p, cost_tasks, qp))
+        self.reset()
+
+    def reset(self):
+        self._previous = {}      # level -> U of the last control step, for the shifted warm start
+
+    def _shifted(self, p, x0, grid, refs):
+        U = self._previous.get(p)
+        if U is None or not self.shift_warm_start:
+            return None
+        x_last = rollout(self.system, x0, U[1:], self.h, self.substeps)[-1]     # x_{N-1}
+        tail = self.nominal(grid.t[-2], x_last, refs.at(grid.t[-2]))
+        return np.vstack([U[1:], tail[None, :]])
+
+    def step(self, t, x, refs) -> StepResult:
+        t_start = time.perf_counter()
+        grid = Grid.build(t, self.h, self.N, refs, [tk.name for tk in self.tasks])
+        refs_at = refs.at(t)
+        ts = TaskSpace(self.system, self.hierarchy, t, x, refs_at)
+        X_nom, U_nom = nominal_rollout(self.system, self.nominal, x, grid, refs, self.substeps)
+        U_best, X_best = U_nom, X_nom
+        status, iterations, fallback, failures = [], [], None, 0
+        info = {"levels": []}
+        qp_time = 0.0
+        for p, cost_tasks, qp in self.levels:
+            u_prev = U_best[0]
+            problem = LevelProblem(self.system, cost_tasks, self.tasks, grid, x, self.phi, self.substeps,
+                                   V_bound=terminal_values(self.system, self.tasks, X_best[-1], grid))
+            rows = first_step_rows(ts, self.hierarchy, p, u_prev)
+            nu_w = np.array([tk.nu for tk in soft_tasks(self.hierarchy, p)])
+
+            def slack_cost(u0, rows=rows, nu_w=nu_w):
+                return float(np.sum(nu_w * np.maximum(rows.Gs @ u0 - rows.hs, 0.0) ** 2))
+
+            U0 = self._pick_warm_start(p, U_best, problem, rows, slack_cost, x, grid, refs)
+            sol = solve_level(qp, self.solver, problem, rows, U0, slack_cost, self.max_iter, self.tol)
+            qp_time += sol.qp_time
+            level_info = {"p": p, "status": sol.status, "iterations": sol.iterations,
+                          "step_norms": sol.step_norms, "merits": sol.merits}
+            if sol.status not in SUCCESS:
+                failures += 1
+                status.append(sol.status)
+                iterations.append(sol.iterations)
+                fallback = (f"level {p} failed ({sol.status}): "
+                            + ("nominal input" if p == 1 else f"level {p - 1} input kept"))
+                info["levels"].append(level_info)
+                break
+            if not problem.acceptable(sol.X):
+                sol.U, sol.X, sol.status = U0, problem.rollout(U0), "terminal_violated:warm_start"
+            u0 = sol.U[0]
+            level_info.update(hard_residual=float(np.max(rows.Gh @ u0 - rows.hh, initial=-np.inf)),
+                              soft_rows=(rows.Gs @ u0 - rows.hs).tolist(),
+                              terminal_margin=(problem.V_bound - problem.terminal_values(sol.X)).tolist())
+            info["levels"].append(level_info)
+            status.append(sol.status)
+            iterations.append(sol.iterations)
+            U_best, X_best = sol.U, sol.X
+            self._previous[p] = sol.U
+        info["qp_time"] = qp_time
+        return StepResult(u=U_best[0].copy(), status=status, fallback=fallback, failures=failures,
+                          solve_time=time.perf_counter() - t_start, iterations=iterations, info=info)
+
+    def _pick_warm_start(self, p, U_feasible, problem, rows, slack_cost, x, grid, refs):
+        """The feasible warm start, or the shifted previous solution if it is feasible and better."""
+        U_shift = self._shifted(p, x, grid, refs)
+        if U_shift is None:
+            return U_feasible
+        u0 = U_shift[0]
+        if np.any(rows.Gh @ u0 > rows.hh) or np.any(u0 < self.u_min) or np.any(u0 > self.u_max):
+            return U_feasible
+        X_shift = problem.rollout(U_shift)
+        if np.max(problem.violation(X_shift), initial=0.0) > 0.0:
+            return U_feasible
+        X_feas = problem.rollout(U_feasible)
+        cost_shift = problem.stage_cost(X_shift, U_shift) + slack_cost(u0)
+        cost_feas = problem.stage_cost(X_feas, U_feasible) + slack_cost(U_feasible[0])
+        return U_shift if cost_shift < cost_feas else U_feasible

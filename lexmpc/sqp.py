@@ -1,0 +1,167 @@
+"""The SQP outer loop of one MPC level: linearize around the iterate, set Parameters, solve, line search.
+
+Iterate z = (xbar, ubar) with xbar the model rollout of ubar (always dynamically consistent). Each
+iteration linearizes the ZOH-RK4 dynamics, eta_i along the horizon (Gauss-Newton cost) and the
+terminal bounds V_l(x_N) <= Vbar_l at xbar, adds the terminal curvature with the last multipliers,
+solves the level QP and globalizes by backtracking on the l1 merit function
+
+    merit(u) = cost(u) + rho * sum_l max(0, V_l(x_N(u)) - Vbar_l)
+
+with rho >= 2 max(mu_l, 1). Because the first-step rows and the input bounds are linear in u and
+every trial point is a convex combination of two points satisfying them, they hold at every iterate;
+only the terminal bounds are nonlinear. Stops when the QP step |u_qp - ubar|_inf <= ``tol``, when no
+step decreases the merit, or after ``max_iter`` iterations. The step norm is the stationarity
+measure reported (it is zero exactly at a KKT point of the level's NLP, the cost gradient being exact).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .discretize import rk4_zoh_jacobians
+from .horizon import rollout, task_eta, task_eta_jacobian, terminal_values
+
+#: the terminal bounds V_l(x_N) <= V*_l are relaxed to V*_l + TERMINAL_TOL_ABS + TERMINAL_TOL_REL V*_l:
+#: they become degenerate as V*_l -> 0 (paper-errata, "facts"); the relaxation keeps them well posed
+TERMINAL_TOL_ABS = 1e-7
+TERMINAL_TOL_REL = 1e-4
+
+
+@dataclass
+class Linearization:
+    A: np.ndarray
+    B: np.ndarray
+    c: np.ndarray
+    E: np.ndarray
+    e: np.ndarray
+    R: np.ndarray
+    r: np.ndarray
+    Gt: np.ndarray
+    ht: np.ndarray
+
+
+@dataclass
+class LevelSolution:
+    """The outcome of one level: its input sequence, trajectory, terminal values and how it went."""
+
+    U: np.ndarray
+    X: np.ndarray
+    V_terminal: np.ndarray
+    status: str
+    iterations: int
+    qp_time: float
+    step_norms: list = field(default_factory=list)
+    merits: list = field(default_factory=list)
+    mu: np.ndarray | None = None
+
+
+class LevelProblem:
+    """The nonlinear level problem (17)/(18) on a horizon: cost, terminal values, linearization."""
+
+    def __init__(self, system, cost_tasks, terminal_tasks, grid, x0, phi, substeps, V_bound):
+        self.system, self.grid, self.x0, self.substeps = system, grid, x0, substeps
+        self.cost_tasks, self.terminal_tasks = cost_tasks, terminal_tasks
+        self.phi_h = phi * grid.h
+        self.sqrt_w = np.concatenate([np.full(2 * t.dim, np.sqrt(t.weight * grid.h)) for t in cost_tasks])
+        self.tol = TERMINAL_TOL_ABS + TERMINAL_TOL_REL * V_bound
+        self.V_bound = V_bound + self.tol
+        self.chol = [np.linalg.cholesky(t.clf.P_eps) for t in terminal_tasks]
+
+    # ----- nonlinear evaluations -------------------------------------------------------------
+    def rollout(self, U):
+        return rollout(self.system, self.x0, U, self.grid.h, self.substeps)
+
+    def stage_cost(self, X, U) -> float:
+        """h sum_k phi |u_k|^2 + h sum_{k>=1} sum_i lambda_i |eta_i(x_k)|^2 over the cost tasks."""
+        g = self.grid
+        c = self.phi_h * float(np.sum(U**2))
+        for t in self.cost_tasks:
+            eta = task_eta(self.system, t, X[1:], g.yd[t.name][1:], g.dyd[t.name][1:])
+            c += t.weight * g.h * float(np.sum(eta**2))
+        return c
+
+    def terminal_values(self, X) -> np.ndarray:
+        return terminal_values(self.system, self.terminal_tasks, X[-1], self.grid)
+
+    def violation(self, X) -> np.ndarray:
+        return np.maximum(self.terminal_values(X) - self.V_bound, 0.0)
+
+    def acceptable(self, X) -> bool:
+        """The result of a level must meet its terminal bounds within twice the relaxation: the SQP
+        aims at V* + tol and converges to it from either side."""
+        return bool(np.all(self.violation(X) <= self.tol))
+
+    # ----- linearization around (X, U) -------------------------------------------------------
+    def linearize(self, X, U, mu) -> Linearization:
+        sysm, g = self.system, self.grid
+        Phi, A, B = rk4_zoh_jacobians(sysm, X[:-1], U, g.h, self.substeps)
+        c = Phi - np.einsum("kij,kj->ki", A, X[:-1]) - np.einsum("kij,kj->ki", B, U)
+        c[0] += A[0] @ X[0]                     # x_0 is data: A_0 x_0 moves into c_0
+        etas, Es = [], []
+        for t in self.cost_tasks:
+            eta, E = task_eta_jacobian(sysm, t, X[1:], g.yd[t.name][1:], g.dyd[t.name][1:])
+            etas.append(eta)
+            Es.append(E)
+        eta = np.concatenate(etas, axis=1) * self.sqrt_w            # (N, n_eta)
+        E = np.concatenate(Es, axis=1) * self.sqrt_w[None, :, None]  # (N, n_eta, nx)
+        e = np.einsum("kij,kj->ki", E, X[1:]) - eta                 # E x - e = eta + E (x - xbar)
+        xN = X[-1]
+        Gt, ht, Rs = [], [], []
+        for t, L, m, bound in zip(self.terminal_tasks, self.chol, mu, self.V_bound):
+            eta_N, E_N = task_eta_jacobian(sysm, t, xN, g.yd[t.name][-1], g.dyd[t.name][-1])
+            V = float(t.clf.V(eta_N))
+            grad = 2.0 * E_N.T @ (t.clf.P_eps @ eta_N)
+            Gt.append(grad)
+            ht.append(bound - V + grad @ xN)
+            Rs.append(np.sqrt(m) * (L.T @ E_N))                      # mu (x-xbar)^T E^T P E (x-xbar)
+        R = np.vstack(Rs)
+        return Linearization(A=A, B=B, c=c.reshape(-1), E=E, e=e.reshape(-1), R=R, r=R @ xN,
+                             Gt=np.array(Gt), ht=np.array(ht))
+
+
+def solve_level(qp, solver, problem: LevelProblem, rows, U0, slack_cost, max_iter: int = 10,
+                tol: float = 1e-5) -> LevelSolution:
+    """The SQP loop from the feasible warm start U0; ``slack_cost(u0)`` prices the soft rows."""
+    U = U0.copy()
+    X = problem.rollout(U)
+    mu = np.zeros(len(problem.terminal_tasks))
+
+    def merit(X, U, rho):
+        return problem.stage_cost(X, U) + slack_cost(U[0]) + rho * float(np.sum(problem.violation(X)))
+
+    qp_time, status, steps, merits = 0.0, "max_iter", [], []
+    it = 0
+    for it in range(1, max_iter + 1):
+        qp.set(problem.linearize(X, U, mu), rows)
+        out = solver.solve(qp.problem, [qp.u, qp.x])
+        qp_time += out.time
+        if not out.ok:
+            status = out.status if it == 1 else "ok_partial"
+            it -= 1
+            break
+        _, U_qp, mu_qp = qp.solution()
+        d = U_qp - U
+        step = float(np.max(np.abs(d)))
+        steps.append(step)
+        rho = 2.0 * max(1.0, float(np.max(mu_qp, initial=0.0)))
+        m0 = merit(X, U, rho)
+        merits.append(m0)
+        if step <= tol:
+            status = "converged"
+            mu = mu_qp
+            break
+        alpha, accepted = 1.0, False
+        for _ in range(8):
+            U_try = U + alpha * d
+            X_try = problem.rollout(U_try)
+            if merit(X_try, U_try, rho) < m0:
+                U, X, accepted = U_try, X_try, True
+                break
+            alpha *= 0.5
+        mu = mu_qp
+        if not accepted:
+            status = "stalled"
+            break
+    return LevelSolution(U=U, X=X, V_terminal=problem.terminal_values(X), status=status,
+                         iterations=it, qp_time=qp_time, step_norms=steps, merits=merits, mu=mu)
