@@ -15,7 +15,7 @@ import logging
 import sys
 from pathlib import Path
 
-from .controllers import CONTROLLERS, make_controller
+from .controllers import CLI_OPTIONS, CONTROLLERS, make_controller
 from .errors import LexMPCError, SpecError
 from .problem import load_problem, plugins
 from .runio import write_run
@@ -40,6 +40,7 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a parameter, e.g. --set m0=3 --set 'q0=[0, pi/4, pi/2]' (repeatable)")
     r.add_argument("--quiet", action="store_true", help="no progress display")
+    _controller_options(r)
 
     pl = sub.add_parser("plot", help="draw paper-style figures of one or more run directories")
     pl.add_argument("runs", nargs="+", type=Path)
@@ -51,6 +52,26 @@ def _parser() -> argparse.ArgumentParser:
     pa.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     pa.add_argument("--quiet", action="store_true")
     return ap
+
+
+def _controller_options(ap) -> None:
+    g = ap.add_argument_group("controller options (pointwise, mpc)")
+    g.add_argument("--solver", help="QP solver by name (OSQP, CLARABEL, ...; default OSQP)")
+    g.add_argument("--horizon", type=float, help="MPC prediction horizon T [s] (default 0.5)")
+    g.add_argument("--intervals", type=int, help="MPC intervals N over the horizon (default 25)")
+    g.add_argument("--sqp-iterations", type=int, dest="sqp_iterations", help="SQP iteration cap per level (default 10)")
+    g.add_argument("--mode", help="MPC mode: default or converged (the tight reference)")
+
+
+def controller_options(args, controller: str) -> dict:
+    """The controller options given on the command line; an option the controller lacks is an error."""
+    given = {k: getattr(args, k) for k in ("solver", "horizon", "intervals", "sqp_iterations", "mode")
+             if getattr(args, k, None) is not None}
+    for key in given:
+        if key not in CLI_OPTIONS[controller]:
+            allowed = ", ".join("--" + o.replace("_", "-") for o in CLI_OPTIONS[controller]) or "none"
+            raise SpecError(f"--{key.replace('_', '-')}", f"does not apply to controller {controller!r} (its options: {allowed})")
+    return given
 
 
 def _fail(msg: str) -> int:
@@ -75,12 +96,13 @@ def cmd_problems(args) -> int:
     return 0
 
 
-def run_one(problem_name: str, controller: str, overrides, out: Path, duration=None, quiet=False) -> dict:
+def run_one(problem_name: str, controller: str, overrides, out: Path, duration=None, quiet=False,
+            options: dict | None = None) -> dict:
     """Build, simulate and write one run; returns its summary."""
     problem = load_problem(problem_name, overrides)
-    ctrl = make_controller(controller, problem)
+    ctrl = make_controller(controller, problem, **(options or {}))
     log = simulate(problem, ctrl, duration=duration, progress=False if quiet else None)
-    return write_run(problem, log, out)
+    return write_run(problem, log, out, controller_options=options or {})
 
 
 def _report(summary: dict, out: Path) -> None:
@@ -94,7 +116,8 @@ def _report(summary: dict, out: Path) -> None:
 
 def cmd_run(args) -> int:
     out = args.out or Path("runs") / f"{args.problem}-{args.controller}"
-    summary = run_one(args.problem, args.controller, args.set, out, args.duration, args.quiet)
+    options = controller_options(args, args.controller)
+    summary = run_one(args.problem, args.controller, args.set, out, args.duration, args.quiet, options)
     _report(summary, out)
     return 0
 

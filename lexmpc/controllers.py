@@ -4,7 +4,9 @@ from __future__ import annotations
 from typing import Callable
 
 from .errors import UnknownNameError
+from .mpc import LexMPC
 from .nominal import MinNormLaw, PDLaw
+from .pointwise import PointwiseCLFQP
 from .problem import Problem
 
 
@@ -17,11 +19,25 @@ def _nominal(problem: Problem, **options):
     return MinNormLaw(problem.system, problem.hierarchy, **options)
 
 
+def _pointwise(problem: Problem, **options):
+    return PointwiseCLFQP(problem.system, problem.hierarchy, **options)
+
+
+def _mpc(problem: Problem, **options):
+    options.setdefault("phi", problem.params["phi"])
+    return LexMPC(problem.system, problem.hierarchy, **options)
+
+
 #: name -> (factory, one-line description)
 CONTROLLERS: dict[str, tuple[Callable, str]] = {
     "pd": (_pd, "feedback linearization (39) with PD task commands (65)"),
     "nominal": (_nominal, "the nominal min-norm RES-CLF task-priority law (51)"),
+    "pointwise": (_pointwise, "the pointwise hierarchical CLF-QP (14)-(15)"),
+    "mpc": (_mpc, "the lexicographic CLF-MPC of Algorithm 1 (17)-(18)"),
 }
+#: the options each controller accepts from the command line (name -> keyword arguments)
+CLI_OPTIONS = {"pd": (), "nominal": (), "pointwise": ("solver",),
+               "mpc": ("solver", "horizon", "intervals", "sqp_iterations", "mode")}
 
 
 def make_controller(name: str, problem: Problem, **options):

@@ -5,7 +5,8 @@
     effort = int |u|^2 dt
     max_abs_u_j = max_t |u_j(t)|
     time to halve: for each set-point step at t_s, the first t >= t_s (before the next step) with
-    |e_i(t)| <= |e_i(t_s)| / 2, minus t_s; None when the error never halves or the step is < 1e-9.
+    |e_i(t)| <= |e_i(t_s)| / 2, minus t_s; None when the error never halves or the step is < 1e-9;
+    steps after the end of the run are left out.
 """
 from __future__ import annotations
 
@@ -17,7 +18,9 @@ def time_to_halve(t: np.ndarray, err: np.ndarray, step_times) -> list:
     bounds = list(step_times) + [np.inf]
     for ts, te in zip(bounds[:-1], bounds[1:]):
         idx = np.nonzero((t >= ts - 1e-12) & (t < te - 1e-12))[0]
-        if idx.size == 0 or err[idx[0]] < 1e-9:
+        if idx.size == 0:
+            break                     # the run ended before this step
+        if err[idx[0]] < 1e-9:
             out.append(None)
             continue
         hit = np.nonzero(err[idx] <= 0.5 * err[idx[0]])[0]

@@ -33,7 +33,7 @@ from .taskspace import TaskSpace
 from .validate import positive
 
 SUCCESS = {"converged", "max_iter", "stalled", "ok_partial"}
-MODES = {"default": dict(max_iter=10, tol=1e-5),
+MODES = {"default": dict(max_iter=10, tol=1e-4),
          "converged": dict(max_iter=100, tol=1e-9)}
 
 
@@ -134,7 +134,7 @@ class LexMPC(Controller):
             if not problem.acceptable(sol.X):
                 sol.U, sol.X, sol.status = U0, problem.rollout(U0), "terminal_violated:warm_start"
             u0 = sol.U[0]
-            level_info.update(hard_residual=float(np.max(rows.Gh @ u0 - rows.hh, initial=-np.inf)),
+            level_info.update(u0=u0.tolist(), hard_residual=float(np.max(rows.Gh @ u0 - rows.hh, initial=-np.inf)),
                               soft_rows=(rows.Gs @ u0 - rows.hs).tolist(),
                               terminal_margin=(problem.V_bound - problem.terminal_values(sol.X)).tolist())
             info["levels"].append(level_info)

@@ -66,8 +66,15 @@ def reproduce(out: Path, overrides=(), duration=None, quiet=False) -> dict:
         if all(c in summaries for c in pair):
             figures[folder] = [str(p) for p in save_all([out / c for c in pair], out / "figures" / folder)]
     text = table(summaries)
-    (out / "table.md").write_text(text)
     results = {"summaries": summaries, "figures": figures}
+    if all(c in summaries for c in ("mpc", "nominal", "pd")):
+        from .claims import evaluate, report
+        from .plots import load_run
+        claims = evaluate(*(load_run(out / c) for c in ("mpc", "nominal", "pd")))
+        results["claims"] = claims
+        text += "\nThe paper's claims, measured on this run (lexmpc/claims.py says how):\n\n"
+        text += "\n".join(f"- {line}" for line in report(claims).splitlines()) + "\n"
+    (out / "table.md").write_text(text)
     (out / "results.json").write_text(json.dumps(results, indent=2) + "\n")
     print(text)
     return results

@@ -32,8 +32,14 @@ REFERENCE_SETTINGS = {
 }
 
 
+#: conic solvers that also solve QPs (quadratic objectives) through CVXPY
+QP_CAPABLE_CONIC = {"CLARABEL", "SCS", "ECOS", "MOSEK", "QOCO", "CVXOPT"}
+
+
 def installed_solvers() -> list[str]:
-    return sorted(cp.installed_solvers())
+    """The installed CVXPY solvers that accept a QP (LP-only solvers such as SCIPY are left out)."""
+    from cvxpy.reductions.solvers.defines import QP_SOLVERS
+    return sorted(s for s in cp.installed_solvers() if s in QP_SOLVERS or s in QP_CAPABLE_CONIC)
 
 
 def check_solver(name: str) -> str:

@@ -28,13 +28,14 @@ def timing(step_time: np.ndarray) -> dict:
             "first_s": float(step_time[0])}
 
 
-def summarize(problem: Problem, log: Log) -> dict:
+def summarize(problem: Problem, log: Log, controller_options: dict | None = None) -> dict:
     """The summary of a run: what was run, with which parameters, and what it achieved."""
     p = problem.params
     weights = {t.name: t.weight for t in problem.hierarchy.tasks}
     steps = {name: s.step_times for name, s in problem.scenario.setpoints.items()}
     return {"problem": problem.name, "controller": log.controller,
             "parameters": _json_safe(p.as_dict()), "overridden": list(p.overridden),
+            "controller_options": dict(controller_options or {}),
             "metrics": log.metrics(p["phi"], weights, steps), "timing": timing(log.step_time),
             "failures": int(log.failures), "fallbacks": int(log.fallbacks),
             "diverged": bool(log.diverged), "steps": int(len(log.t))}
@@ -50,7 +51,7 @@ def _json_safe(obj):
     return obj
 
 
-def write_run(problem: Problem, log: Log, out: Path) -> dict:
+def write_run(problem: Problem, log: Log, out: Path, controller_options: dict | None = None) -> dict:
     """Write ``out/trajectory.csv`` and ``out/summary.json``; return the summary."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -70,6 +71,6 @@ def write_run(problem: Problem, log: Log, out: Path) -> dict:
         w.writerow(header + ["status", "fallback"])
         for row, st, fb in zip(data, log.status, log.fallback):
             w.writerow([f"{v:.10g}" for v in row] + ["|".join(st), fb or ""])
-    summary = summarize(problem, log)
+    summary = summarize(problem, log, controller_options)
     (out / "summary.json").write_text(json.dumps(_json_safe(summary), indent=2) + "\n")
     return summary

@@ -1,0 +1,111 @@
+"""The paper's three claims about its case study, measured on runs (never assumed).
+
+(a) the MPC converges faster than the nominal law for tasks 1 and 2, with only a small overshoot on
+    task 2;
+(b) its inputs show small spikes at set-point changes, but from t = 25 s they are similar to or
+    smaller than the nominal law's;
+(c) it converges slightly faster than PD, with a larger spike at t = 0 and smaller spikes at the
+    later set-point changes.
+
+How each is measured (thresholds are ours, stated here and in the output):
+- "converges faster": the mean time to halve a step's error, over the steps where both runs halve
+  it, is smaller for the MPC, for each task named;
+- "small overshoot": the largest overshoot of task 2 past its set-point, along the step's initial
+  error direction, is at most OVERSHOOT_SMALL of the step size, for every step;
+- "similar to or smaller" inputs from t = 25 s: the RMS of |u| over t >= 25 s is at most
+  SIMILAR_RATIO times the nominal law's;
+- "spike" at a set-point change at t_s: the peak of |u| over [t_s, t_s + SPIKE_WINDOW).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+OVERSHOOT_SMALL = 0.2
+SIMILAR_RATIO = 1.1
+SPIKE_WINDOW = 0.5
+LATE_FROM = 25.0
+
+
+def _windows(run, task):
+    """Step windows [t_s, t_e) from the set-point changes of ``task``."""
+    yd = run.yd[task]
+    change = np.nonzero(np.any(np.abs(np.diff(yd, axis=0)) > 0, axis=1))[0] + 1
+    starts = [0] + change.tolist()
+    ends = change.tolist() + [len(run.t)]
+    return list(zip(starts, ends))
+
+
+def halving_times(run, task) -> list:
+    out = []
+    for a, b in _windows(run, task):
+        err = np.linalg.norm(run.y[task][a:b] - run.yd[task][a:b], axis=1)
+        if err[0] < 1e-9:
+            out.append(None)
+            continue
+        hit = np.nonzero(err <= 0.5 * err[0])[0]
+        out.append(float(run.t[a + hit[0]] - run.t[a]) if hit.size else None)
+    return out
+
+
+def overshoots(run, task) -> list:
+    """Per step: the largest excursion past the set-point along the initial error, relative to it."""
+    out = []
+    for a, b in _windows(run, task):
+        e = run.y[task][a:b] - run.yd[task][a:b]
+        e0 = e[0]
+        n2 = float(e0 @ e0)
+        out.append(None if n2 < 1e-18 else float(max(0.0, -np.min(e @ e0) / n2)))
+    return out
+
+
+def spikes(run, times) -> list:
+    norm_u = np.linalg.norm(run.u, axis=1)
+    return [float(np.max(norm_u[(run.t >= ts) & (run.t < ts + SPIKE_WINDOW)], initial=0.0)) for ts in times]
+
+
+def _faster(a, b, task) -> tuple[bool, float, float]:
+    ha, hb = halving_times(a, task), halving_times(b, task)
+    both = [(x, y) for x, y in zip(ha, hb) if x is not None and y is not None]
+    if not both:
+        # one of them never halves: the one that does (more often) is faster
+        na, nb = sum(x is not None for x in ha), sum(y is not None for y in hb)
+        return na > nb, float("nan"), float("nan")
+    ma, mb = float(np.mean([x for x, _ in both])), float(np.mean([y for _, y in both]))
+    return ma < mb, ma, mb
+
+
+def evaluate(mpc, nominal, pd, tasks=("cart", "ee"), late_from: float = LATE_FROM) -> dict:
+    """Measure the three claims on three runs (objects with t, u, y, yd as from ``load_run``)."""
+    out = {}
+    fast = {t: _faster(mpc, nominal, t) for t in tasks}
+    over = [v for v in overshoots(mpc, tasks[1]) if v is not None]
+    out["a"] = {
+        "claim": "MPC converges faster than the nominal law for tasks 1 and 2, small overshoot on task 2",
+        "holds": bool(all(f[0] for f in fast.values()) and max(over, default=0.0) <= OVERSHOOT_SMALL),
+        "mean_time_to_halve_mpc_vs_nominal": {t: [f[1], f[2]] for t, f in fast.items()},
+        "max_overshoot_task2": max(over, default=0.0), "threshold": OVERSHOOT_SMALL}
+    late = mpc.t >= late_from
+    rms = lambda r: float(np.sqrt(np.mean(np.sum(r.u[r.t >= late_from] ** 2, axis=1))))
+    step_times = [float(mpc.t[a]) for a, _ in _windows(mpc, tasks[0])]
+    ratio = rms(mpc) / max(rms(nominal), 1e-12) if late.any() else float("nan")
+    out["b"] = {
+        "claim": f"MPC inputs from t = {late_from:g} s similar to or smaller than the nominal law's",
+        "holds": bool(ratio <= SIMILAR_RATIO) if late.any() else None, "rms_ratio_mpc_over_nominal": ratio, "threshold": SIMILAR_RATIO,
+        "spikes_mpc": spikes(mpc, step_times), "spikes_nominal": spikes(nominal, step_times)}
+    fast_pd = {t: _faster(mpc, pd, t) for t in tasks}
+    sm, sp = spikes(mpc, step_times), spikes(pd, step_times)
+    out["c"] = {
+        "claim": "MPC converges slightly faster than PD, larger spike at t = 0, smaller spikes later",
+        "holds": bool(all(f[0] for f in fast_pd.values()) and sm[0] > sp[0]
+                      and all(a < b for a, b in zip(sm[1:], sp[1:]))),
+        "mean_time_to_halve_mpc_vs_pd": {t: [f[1], f[2]] for t, f in fast_pd.items()},
+        "spikes_mpc": sm, "spikes_pd": sp, "step_times": step_times}
+    return out
+
+
+def report(claims: dict) -> str:
+    lines = []
+    for key, c in claims.items():
+        verdict = {True: "HOLDS", False: "does not hold", None: "not measurable (run too short)"}[c["holds"]]
+        lines.append(f"({key}) {c['claim']}: {verdict}")
+    return "\n".join(lines)
