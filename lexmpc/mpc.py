@@ -32,7 +32,9 @@ from .sqp import LevelProblem, solve_level
 from .taskspace import TaskSpace
 from .validate import positive
 
-SUCCESS = {"converged", "max_iter", "stalled", "ok_partial"}
+#: SQP outcomes that give a usable level solution ("warm_start": the SQP's last iterate broke a terminal
+#: bound beyond tolerance, so the level returns its feasible warm start)
+SUCCESS = {"converged", "max_iter", "stalled", "ok_partial", "warm_start"}
 MODES = {"default": dict(max_iter=10, tol=1e-4),
          "converged": dict(max_iter=100, tol=1e-9)}
 
@@ -89,10 +91,12 @@ class LexMPC(Controller):
 
     def reset(self):
         self._previous = {}      # level -> U of the last control step, for the shifted warm start
+        self._t_previous = None
 
     def _shifted(self, p, x0, grid, refs):
+        """The previous step's U of level p shifted by one interval (when one interval has passed)."""
         U = self._previous.get(p)
-        if U is None or not self.shift_warm_start:
+        if U is None or not self.shift_warm_start or abs(grid.t[0] - self._t_previous - self.h) > 1e-9:
             return None
         x_last = rollout(self.system, x0, U[1:], self.h, self.substeps)[-1]     # x_{N-1}
         tail = self.nominal(grid.t[-2], x_last, refs.at(grid.t[-2]))
@@ -130,9 +134,11 @@ class LexMPC(Controller):
                 fallback = (f"level {p} failed ({sol.status}): "
                             + ("nominal input" if p == 1 else f"level {p - 1} input kept"))
                 info["levels"].append(level_info)
+                for q in range(p, len(self.levels) + 1):
+                    self._previous.pop(q, None)          # stale: not from the last control step
                 break
             if not problem.acceptable(sol.X):
-                sol.U, sol.X, sol.status = U0, problem.rollout(U0), "terminal_violated:warm_start"
+                sol.U, sol.X, sol.status = U0, problem.rollout(U0), "warm_start"
             u0 = sol.U[0]
             level_info.update(u0=u0.tolist(), hard_residual=float(np.max(rows.Gh @ u0 - rows.hh, initial=-np.inf)),
                               soft_rows=(rows.Gs @ u0 - rows.hs).tolist(),
@@ -143,6 +149,7 @@ class LexMPC(Controller):
             U_best, X_best = sol.U, sol.X
             self._previous[p] = sol.U
         info["qp_time"] = qp_time
+        self._t_previous = t
         return StepResult(u=U_best[0].copy(), status=status, fallback=fallback, failures=failures,
                           solve_time=time.perf_counter() - t_start, iterations=iterations, info=info)
 

@@ -22,12 +22,12 @@ log = logging.getLogger("lexmpc")
 #: per-solver settings used when the caller gives none: tolerances tight enough that the
 #: first-step rows hold to about 1e-7 (OSQP polishes its solution to an exact active set)
 DEFAULT_SETTINGS = {
-    "OSQP": {"eps_abs": 1e-7, "eps_rel": 1e-7, "max_iter": 20000, "polish": True},
+    "OSQP": {"eps_abs": 1e-7, "eps_rel": 1e-7, "max_iter": 20000, "polishing": True},
     "CLARABEL": {"tol_gap_abs": 1e-9, "tol_gap_rel": 1e-9, "tol_feas": 1e-9},
 }
 #: tight settings of the converged reference mode
 REFERENCE_SETTINGS = {
-    "OSQP": {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iter": 100000, "polish": True},
+    "OSQP": {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iter": 100000, "polishing": True},
     "CLARABEL": {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10},
 }
 
