@@ -18,9 +18,9 @@ def time_to_halve(t: np.ndarray, err: np.ndarray, step_times) -> list:
     bounds = list(step_times) + [np.inf]
     for ts, te in zip(bounds[:-1], bounds[1:]):
         idx = np.nonzero((t >= ts - 1e-12) & (t < te - 1e-12))[0]
-        if idx.size == 0:
+        if ts > t[-1] + 1e-12:
             break                     # the run ended before this step
-        if err[idx[0]] < 1e-9:
+        if idx.size == 0 or err[idx[0]] < 1e-9:
             out.append(None)
             continue
         hit = np.nonzero(err[idx] <= 0.5 * err[idx[0]])[0]

@@ -104,6 +104,7 @@ class LexMPC(Controller):
 
     def step(self, t, x, refs) -> StepResult:
         t_start = time.perf_counter()
+        x = self.system.check_state(x)
         grid = Grid.build(t, self.h, self.N, refs, [tk.name for tk in self.tasks])
         refs_at = refs.at(t)
         ts = TaskSpace(self.system, self.hierarchy, t, x, refs_at)

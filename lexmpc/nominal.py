@@ -55,6 +55,7 @@ class TaskPriorityLaw(Controller):
 
     def step(self, t, x, refs) -> StepResult:
         t0 = time.perf_counter()
+        x = self.system.check_state(x)
         try:
             u, _, stack = self.evaluate(t, x, refs.at(t))
             ok = bool(np.all(np.isfinite(u)))

@@ -82,7 +82,7 @@ class Parameters:
 
     def set(self, key: str, value) -> None:
         if key not in self.defaults:
-            raise UnknownNameError("--set", key, self.defaults)
+            raise UnknownNameError("parameter", key, self.defaults)
         if isinstance(value, str):
             value = parse_value(value, key)
         self.values[key] = _check_like(key, self.defaults[key], value)

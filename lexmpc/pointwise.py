@@ -71,6 +71,7 @@ class PointwiseCLFQP(Controller):
 
     def step(self, t, x, refs) -> StepResult:
         t0 = time.perf_counter()
+        x = self.system.check_state(x)
         refs_at = refs.at(t)
         ts = TaskSpace(self.system, self.hierarchy, t, x, refs_at)
         u_prev, status, fallback, failures = None, [], None, 0

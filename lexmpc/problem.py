@@ -47,6 +47,7 @@ class Scenario:
         positive("dt", self.dt)
         if int(self.substeps) != self.substeps or self.substeps < 1:
             raise SpecError("substeps", f"must be a whole number >= 1, got {self.substeps!r}")
+        self.substeps = int(self.substeps)
         return np.concatenate([q0, dq0]), References(hierarchy, self.setpoints)
 
 

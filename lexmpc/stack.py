@@ -14,63 +14,77 @@ substitution, one level at a time:
     tau_p = W_p^sr ( a_p - b_p - J_p M^-1 sum_{j<p} N_j J_j^T tau_j ),   W_p = J_p M^-1 N_p J_p^T
 
 with W_p^sr a singularity-robust inverse that equals W_p^-1 away from singular values and is damped
-only near them. The projectors N_p use the exact pseudo-inverse of W_p (eigenvalues below a tiny rank
-cut are zero), so J_i M^-1 N_j = 0 (34) holds for i < j whatever the damping: strict priority is kept
-exactly, torques stay bounded through singularities, and nothing becomes inf or NaN.
+only near them. The projectors N_p are built from orthonormal bases of what the levels above leave
+free (an SVD per level, with a rank cut on singular values), so J_i M^-1 N_j = 0 (34) holds for i < j
+to rounding whatever the damping: strict priority is kept exactly, torques stay bounded through
+singularities, and nothing becomes inf or NaN.
 """
 from __future__ import annotations
 
 import numpy as np
 
-#: eigenvalues of W_p below RANK_CUT * s_ref count as zero (s_ref = largest eigenvalue of J_p M^-1 J_p^T)
-RANK_CUT = 1e-9
-#: damping acts on eigenvalues below DAMPING_THRESHOLD * s_ref (selective damping, 0 above it)
+#: singular values of J_p M^-1/2 Z_p below RANK_CUT * sqrt(s_ref) count as zero (the rank cut of the
+#: projectors; it acts on singular values, not on their squares, so directions are kept down to ~1e-11)
+RANK_CUT = 1e-11
+#: damping acts on eigenvalues of W_p below DAMPING_THRESHOLD * s_ref (selective damping, 0 above it)
 DAMPING_THRESHOLD = 1e-2
 
 
-def sr_inverse(W: np.ndarray, s_ref: float, threshold: float = DAMPING_THRESHOLD):
-    """Singularity-robust inverse of a symmetric PSD W, and the exact pseudo-inverse used for N.
+def damped_gains(eig: np.ndarray, s_ref: float, threshold: float = DAMPING_THRESHOLD) -> np.ndarray:
+    """The singularity-robust inverse on eigenvalues s >= 0 of W_p.
 
-    On an eigenvalue s: 1/s for s >= s_t = threshold * s_ref; s / (s^2 + rho^2) below, with
-    rho^2 = s_t^2 (1 - (s / s_t)^2), continuous at s_t and 0 at s = 0 (the gain is at most about 1/s_t).
-    Returns ``(W_sr, W_pinv, s_min_ratio)``.
+    1/s for s >= s_t = threshold * s_ref; s / (s^2 + rho^2) below, with rho^2 = s_t^2 (1 - (s / s_t)^2):
+    continuous at s_t, 0 at s = 0, and at most about 1/s_t.
     """
-    s, U = np.linalg.eigh(W)
+    s = np.clip(eig, 0.0, None)
     s_t = threshold * s_ref
-    cut = RANK_CUT * s_ref
-    pinv_s = np.where(s > cut, 1.0 / np.where(s > cut, s, 1.0), 0.0)
-    rho2 = np.where(s < s_t, s_t**2 * (1.0 - (np.clip(s, 0.0, None) / s_t) ** 2), 0.0)
-    sr_s = np.where(s > cut, np.clip(s, 0.0, None) / (s**2 + rho2 + (s <= cut)), 0.0)
-    return (U * sr_s) @ U.T, (U * pinv_s) @ U.T, float(max(s.min(), 0.0) / s_ref)
+    rho2 = np.where(s < s_t, s_t**2 * (1.0 - (s / s_t) ** 2), 0.0)
+    den = s**2 + rho2
+    return np.where(den > 0.0, s / np.where(den > 0.0, den, 1.0), 0.0)
 
 
 class NullSpaceStack:
-    """N_p, W_p = Lambda_p^-1 and their inverses for one state; ``solve`` gives u for task accelerations."""
+    """N_p, W_p = Lambda_p^-1 and their inverses for one state; ``solve`` gives u for task accelerations.
+
+    Computed in whitened torques w = L^T u with M^-1 = L L^T: level p acts in the span of an orthonormal
+    Z_p (Z_1 = I) left free by the levels above, so N_p = L^-T Z_p Z_p^T L^T. The SVD of
+    C_p = J_p L Z_p gives W_p = C_p C_p^T and Z_{p+1} = Z_p V_null(C_p). This equals (31)-(33) wherever
+    Lambda_p exists, and keeps J_i M^-1 N_j = J_i L Z_j Z_j^T L^T = 0 (i < j) to rounding everywhere,
+    at singular points and near them.
+    """
 
     def __init__(self, Minv: np.ndarray, level_jacobians: list[np.ndarray], threshold: float = DAMPING_THRESHOLD):
         n = Minv.shape[0]
         self.Minv, self.J = Minv, level_jacobians
+        L = np.linalg.cholesky(Minv)
+        L_invT = np.linalg.inv(L).T
         self.N: list[np.ndarray] = []
+        self.G: list[np.ndarray] = []          # u_p = G_p tau_p = N_p J_p^T tau_p
         self.W_sr: list[np.ndarray] = []
         self.conditioning: list[float] = []    # smallest eigenvalue of W_p relative to s_ref
-        N = np.eye(n)
+        Z = np.eye(n)
         for J in level_jacobians:
-            self.N.append(N)
-            JMinv = J @ Minv
-            s_ref = max(float(np.linalg.eigvalsh(JMinv @ J.T).max()), np.finfo(float).tiny)
-            JMinvN = JMinv @ N
-            W = JMinvN @ J.T
-            W = 0.5 * (W + W.T)
-            W_sr, W_pinv, ratio = sr_inverse(W, s_ref, threshold)
-            self.W_sr.append(W_sr)
-            self.conditioning.append(ratio)
-            # (31) with (32)-(33): N_{p+1} = N_p - N_p J_p^T Lambda_p J_p M^-1 N_p
-            N = N - (N @ J.T) @ (W_pinv @ JMinvN)
-        self.N_last = N
+            m = J.shape[0]
+            B = J @ L
+            s_ref = max(float(np.linalg.norm(B, 2)) ** 2, np.finfo(float).tiny)
+            self.N.append(L_invT @ Z @ Z.T @ L.T)
+            C = B @ Z
+            if C.shape[1] == 0:                   # nothing left for this level
+                U, sv, Vt = np.eye(m), np.zeros(0), np.zeros((0, 0))
+            else:
+                U, sv, Vt = np.linalg.svd(C, full_matrices=True)
+            eig = np.zeros(m)
+            eig[:sv.size] = sv**2                  # W_p = C C^T = U diag(eig) U^T
+            self.W_sr.append((U * damped_gains(eig, s_ref, threshold)) @ U.T)
+            self.conditioning.append(float(eig.min() / s_ref))
+            self.G.append(L_invT @ Z @ C.T)
+            rank = int(np.sum(sv > RANK_CUT * np.sqrt(s_ref)))
+            Z = Z @ Vt[rank:].T if C.shape[1] else Z
+        self.N_last = L_invT @ Z @ Z.T @ L.T
 
     def T(self) -> np.ndarray:
         """T(q) = [J_1^T, N_2 J_2^T, ..., N_k J_k^T] (35)."""
-        return np.hstack([N @ J.T for N, J in zip(self.N, self.J)])
+        return np.hstack(self.G)
 
     def solve(self, accel: list[np.ndarray], b: list[np.ndarray]):
         """u with ddy_p = accel_p for every level it can serve, by forward substitution over levels.
@@ -80,9 +94,9 @@ class NullSpaceStack:
         """
         u = np.zeros(self.Minv.shape[0])
         taus = []
-        for N, J, W_sr, a, bp in zip(self.N, self.J, self.W_sr, accel, b):
+        for G, J, W_sr, a, bp in zip(self.G, self.J, self.W_sr, accel, b):
             r = a - bp - J @ (self.Minv @ u)        # what level p still needs after the levels above
             tau = W_sr @ r
-            u = u + N @ (J.T @ tau)
+            u = u + G @ tau
             taus.append(tau)
         return u, taus

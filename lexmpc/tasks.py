@@ -17,6 +17,7 @@ from .errors import SpecError, UnknownNameError
 from .validate import positive
 
 JDOT_STEP = 1e-5
+JDOT_FD_STEP = 1e-3
 
 
 class Output:
@@ -55,14 +56,20 @@ class Output:
         return directional(self.jacobian, q, dq, exact)
 
     def jdot_dq(self, q, dq) -> np.ndarray:
-        """Jdot(q, dq) dq, shape (..., dim)."""
+        """Jdot(q, dq) dq = d^2/ds^2 h(q + s dq) at s = 0, shape (..., dim)."""
         if self._jdot is not None:
             return self._jdot(q, dq)
         q, dq = np.asarray(q, float), np.asarray(dq, float)
-        s = JDOT_STEP / max(1.0, float(np.max(np.abs(dq))))
-        d_plus = directional(self.h, q + s * dq, dq, self.complex_step)
-        d_minus = directional(self.h, q - s * dq, dq, self.complex_step)
-        return (d_plus - d_minus) / (2.0 * s)
+        size = max(1.0, float(np.max(np.abs(dq))))
+        if self.complex_step:
+            # central difference of exact complex-step first derivatives (error ~1e-10 relative)
+            s = JDOT_STEP / size
+            d_plus = directional(self.h, q + s * dq, dq, True)
+            d_minus = directional(self.h, q - s * dq, dq, True)
+            return (d_plus - d_minus) / (2.0 * s)
+        # plain second difference of h (error ~1e-7 relative)
+        s = JDOT_FD_STEP / size
+        return (np.asarray(self.h(q + s * dq)) - 2.0 * np.asarray(self.h(q)) + self.h(q - s * dq)) / s**2
 
 
 @dataclass

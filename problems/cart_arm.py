@@ -209,7 +209,7 @@ def build(params) -> Problem:
                  "ee": Steps(times, y0["ee"] + table[:, 2:4], "setpoints"),
                  "theta1": Steps(times, y0["theta1"] + table[:, 4:5], "setpoints")}
     scenario = Scenario(q0=q0, dq0=np.asarray(v["dq0"], float), setpoints=setpoints,
-                        duration=v["duration"], dt=v["dt"], substeps=int(v["substeps"]))
+                        duration=v["duration"], dt=v["dt"], substeps=v["substeps"])
     return Problem("cart-arm", arm, hierarchy, scenario, params)
 
 

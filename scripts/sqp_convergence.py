@@ -1,0 +1,106 @@
+"""Does the SQP converge to the reference? Stationarity and distance to the reference per iteration.
+
+On states of a nominal closed loop of the case study, level 1 and level 2 of Algorithm 1 are solved
+(a) in the converged reference mode (CLARABEL, tight tolerances, up to 200 SQP iterations) and
+(b) with OSQP at the default settings from the nominal warm start, recording after every iteration
+the QP step |u_qp - u|_inf (zero exactly at a KKT point of the level's NLP) and the distance
+|u - u_ref|_inf to the reference. Writes docs/figures/sqp_convergence.png and a JSON of the figures.
+
+    python scripts/sqp_convergence.py [--out docs/figures] [--states 5]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from lexmpc.controllers import make_controller
+from lexmpc.horizon import Grid, nominal_rollout, terminal_values
+from lexmpc.mpc import LexMPC
+from lexmpc.problem import load_problem
+from lexmpc.qp import REFERENCE_SETTINGS, QPSolver
+from lexmpc.rows import first_step_rows, soft_tasks
+from lexmpc.simulate import simulate
+from lexmpc.sqp import LevelProblem, solve_level
+from lexmpc.taskspace import TaskSpace
+
+
+def levels_with_history(mpc, t, x, refs, solver, max_iter, tol):
+    """Algorithm 1's levels at (t, x) with ``solver``; every iterate's U is kept per level."""
+    system, hierarchy = mpc.system, mpc.hierarchy
+    grid = Grid.build(t, mpc.h, mpc.N, refs, hierarchy.names)
+    ts = TaskSpace(system, hierarchy, t, x, refs.at(t))
+    X, U = nominal_rollout(system, mpc.nominal, x, grid, refs, mpc.substeps)
+    out = []
+    for p, cost_tasks, qp in mpc.levels:
+        rows = first_step_rows(ts, hierarchy, p, U[0])
+        lp = LevelProblem(system, cost_tasks, hierarchy.tasks, grid, x, mpc.phi, mpc.substeps,
+                          terminal_values(system, hierarchy.tasks, X[-1], grid))
+        nu_w = np.array([tk.nu for tk in soft_tasks(hierarchy, p)])
+
+        def slack(u0, rows=rows, nu_w=nu_w):
+            return float(np.sum(nu_w * np.maximum(rows.Gs @ u0 - rows.hs, 0) ** 2))
+
+        iterates = [U]
+        for k in range(1, max_iter + 1):        # one SQP iteration at a time, to keep every iterate
+            sol = solve_level(qp, solver, lp, rows, iterates[-1], slack, 1, tol)
+            if sol.iterations == 0:
+                break
+            iterates.append(sol.U)
+            if sol.status in ("converged", "stalled"):
+                break
+        out.append({"iterates": iterates, "final": iterates[-1], "X": lp.rollout(iterates[-1])})
+        U, X = out[-1]["final"], out[-1]["X"]
+    return out
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, default=Path("docs/figures"))
+    ap.add_argument("--states", type=int, default=5)
+    args = ap.parse_args(argv)
+    problem = load_problem("cart-arm", {"duration": 12.0})
+    log = simulate(problem, make_controller("nominal", problem), progress=False)
+    _, refs = problem.scenario.validated(problem.system, problem.hierarchy)
+    picks = np.linspace(0, len(log.t) - 1, args.states + 2).astype(int)[1:-1]
+    mpc = LexMPC(problem.system, problem.hierarchy)
+    results = []
+    for k in picks:
+        t, x = float(log.t[k]), log.x[k]
+        ref = levels_with_history(mpc, t, x, refs, QPSolver("CLARABEL", REFERENCE_SETTINGS["CLARABEL"]), 200, 1e-10)
+        run = levels_with_history(mpc, t, x, refs, QPSolver("OSQP"), 30, 1e-10)
+        rec = {"t": t, "levels": []}
+        for p, (r, s) in enumerate(zip(ref, run), start=1):
+            steps = [float(np.max(np.abs(b - a))) for a, b in zip(s["iterates"][:-1], s["iterates"][1:])]
+            dist = [float(np.max(np.abs(u - r["final"]))) for u in s["iterates"]]
+            rec["levels"].append({"p": p, "step": steps, "distance_to_reference": dist,
+                                  "reference_iterations": len(r["iterates"]) - 1})
+            print(f"t = {t:5.2f} s, level {p}: {len(steps)} OSQP-SQP iterations, final |u - u_ref| = "
+                  f"{dist[-1]:.2e} (reference: {len(r['iterates']) - 1} iterations)")
+        results.append(rec)
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "sqp_convergence.json").write_text(json.dumps(results, indent=1))
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharey=True)
+    for rec in results:
+        for lv, ax in zip(rec["levels"], axes):
+            ax.semilogy(np.arange(len(lv["distance_to_reference"])),
+                        np.maximum(lv["distance_to_reference"], 1e-16), marker="o", ms=3, label=f"t = {rec['t']:.1f} s")
+    for p, ax in enumerate(axes, start=1):
+        ax.set_title(f"level {p}: OSQP-SQP against the CLARABEL reference")
+        ax.set_xlabel("SQP iteration")
+        ax.axhline(1e-5, color="k", lw=0.8, ls="--")
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].set_ylabel(r"$\|u - u_{\mathrm{ref}}\|_\infty$")
+    axes[1].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(args.out / "sqp_convergence.png", dpi=120)
+    print(f"wrote {args.out / 'sqp_convergence.png'}")
+
+
+if __name__ == "__main__":
+    main()
