@@ -63,43 +63,65 @@ def spikes(run, times) -> list:
     return [float(np.max(norm_u[(run.t >= ts) & (run.t < ts + SPIKE_WINDOW)], initial=0.0)) for ts in times]
 
 
-def _faster(a, b, task) -> tuple[bool, float, float]:
+def _faster(a, b, task) -> tuple[bool, str]:
+    """Is run ``a`` faster than ``b`` on ``task``, and the figures that say so."""
     ha, hb = halving_times(a, task), halving_times(b, task)
     both = [(x, y) for x, y in zip(ha, hb) if x is not None and y is not None]
+    na, nb = sum(x is not None for x in ha), sum(y is not None for y in hb)
     if not both:
-        # one of them never halves: the one that does (more often) is faster
-        na, nb = sum(x is not None for x in ha), sum(y is not None for y in hb)
-        return na > nb, float("nan"), float("nan")
+        # one of them never halves: the one that halves more steps is faster
+        return na > nb, f"{task}: halved {na}/{len(ha)} steps against {nb}/{len(hb)}"
     ma, mb = float(np.mean([x for x, _ in both])), float(np.mean([y for _, y in both]))
-    return ma < mb, ma, mb
+    return ma < mb and na >= nb, (f"{task}: mean time to halve {ma:.2f} s against {mb:.2f} s "
+                                  f"(halved {na}/{len(ha)} against {nb}/{len(hb)} steps)")
+
+
+def _verdict(parts) -> bool:
+    """All measured parts hold (parts with ok = None are information only)."""
+    return all(ok for ok, _ in parts if ok is not None)
+
+
+def _spikes_text(values) -> str:
+    return ", ".join(f"{v:.1f}" for v in values)
 
 
 def evaluate(mpc, nominal, pd, tasks=("cart", "ee"), late_from: float = LATE_FROM) -> dict:
-    """Measure the three claims on three runs (objects with t, u, y, yd as from ``load_run``)."""
+    """Measure the three claims on three runs (objects with t, u, y, yd as from ``load_run``).
+
+    Each claim has ``holds`` (True, False, or None when the runs are too short to tell) and
+    ``parts``: [ok, what was measured] for each part of the claim.
+    """
     out = {}
-    fast = {t: _faster(mpc, nominal, t) for t in tasks}
     over = [v for v in overshoots(mpc, tasks[1]) if v is not None]
-    out["a"] = {
-        "claim": "MPC converges faster than the nominal law for tasks 1 and 2, small overshoot on task 2",
-        "holds": bool(all(f[0] for f in fast.values()) and max(over, default=0.0) <= OVERSHOOT_SMALL),
-        "mean_time_to_halve_mpc_vs_nominal": {t: [f[1], f[2]] for t, f in fast.items()},
-        "max_overshoot_task2": max(over, default=0.0), "threshold": OVERSHOOT_SMALL}
-    late = mpc.t >= late_from
-    rms = lambda r: float(np.sqrt(np.mean(np.sum(r.u[r.t >= late_from] ** 2, axis=1))))
+    parts = [_faster(mpc, nominal, t) for t in tasks]
+    parts.append((max(over, default=0.0) <= OVERSHOOT_SMALL,
+                  f"largest overshoot of {tasks[1]}: {100 * max(over, default=0.0):.0f}% of the step "
+                  f"(small: <= {100 * OVERSHOOT_SMALL:.0f}%)"))
+    out["a"] = {"claim": "MPC converges faster than the nominal law for tasks 1 and 2, small overshoot on task 2",
+                "holds": _verdict(parts), "parts": parts}
+
     step_times = [float(mpc.t[a]) for a, _ in _windows(mpc, tasks[0])]
-    ratio = rms(mpc) / max(rms(nominal), 1e-12) if late.any() else float("nan")
-    out["b"] = {
-        "claim": f"MPC inputs from t = {late_from:g} s similar to or smaller than the nominal law's",
-        "holds": bool(ratio <= SIMILAR_RATIO) if late.any() else None, "rms_ratio_mpc_over_nominal": ratio, "threshold": SIMILAR_RATIO,
-        "spikes_mpc": spikes(mpc, step_times), "spikes_nominal": spikes(nominal, step_times)}
-    fast_pd = {t: _faster(mpc, pd, t) for t in tasks}
-    sm, sp = spikes(mpc, step_times), spikes(pd, step_times)
-    out["c"] = {
-        "claim": "MPC converges slightly faster than PD, larger spike at t = 0, smaller spikes later",
-        "holds": bool(all(f[0] for f in fast_pd.values()) and sm[0] > sp[0]
-                      and all(a < b for a, b in zip(sm[1:], sp[1:]))),
-        "mean_time_to_halve_mpc_vs_pd": {t: [f[1], f[2]] for t, f in fast_pd.items()},
-        "spikes_mpc": sm, "spikes_pd": sp, "step_times": step_times}
+    sm, sn, sp = spikes(mpc, step_times), spikes(nominal, step_times), spikes(pd, step_times)
+    late = mpc.t >= late_from
+    if late.any():
+        rms = lambda r: float(np.sqrt(np.mean(np.sum(r.u[r.t >= late_from] ** 2, axis=1))))
+        ratio = rms(mpc) / max(rms(nominal), 1e-12)
+        parts = [(ratio <= SIMILAR_RATIO, f"RMS |u| from t = {late_from:g} s: MPC / nominal = {ratio:.2f} "
+                                          f"(similar or smaller: <= {SIMILAR_RATIO})"),
+                 (None, f"peak |u| after each set-point change: MPC {_spikes_text(sm)}; nominal {_spikes_text(sn)}")]
+        holds = _verdict(parts)
+    else:
+        parts, holds = [(False, f"the run ends before t = {late_from:g} s")], None
+    out["b"] = {"claim": f"MPC inputs show spikes at set-point changes, but from t = {late_from:g} s are "
+                         "similar to or smaller than the nominal law's", "holds": holds, "parts": parts}
+
+    parts = [_faster(mpc, pd, t) for t in tasks]
+    parts.append((sm[0] > sp[0], f"peak |u| at t = 0: MPC {sm[0]:.1f} against PD {sp[0]:.1f}"))
+    if len(sm) > 1:
+        parts.append((all(a < b for a, b in zip(sm[1:], sp[1:])),
+                      f"peaks at the later changes: MPC {_spikes_text(sm[1:])} against PD {_spikes_text(sp[1:])}"))
+    out["c"] = {"claim": "MPC converges slightly faster than PD, with a larger spike at t = 0 and smaller "
+                         "spikes at later set-point changes", "holds": _verdict(parts), "parts": parts}
     return out
 
 
@@ -107,5 +129,7 @@ def report(claims: dict) -> str:
     lines = []
     for key, c in claims.items():
         verdict = {True: "HOLDS", False: "does not hold", None: "not measurable (run too short)"}[c["holds"]]
-        lines.append(f"({key}) {c['claim']}: {verdict}")
+        lines.append(f"({key}) {c['claim']}: **{verdict}**")
+        mark = {True: "[x] ", False: "[ ] ", None: ""}
+        lines += [f"    - {mark[ok]}{text}" for ok, text in c["parts"]]
     return "\n".join(lines)

@@ -51,6 +51,8 @@ def _parser() -> argparse.ArgumentParser:
     pa.add_argument("--duration", type=float, help="seconds to simulate (default 50)")
     pa.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     pa.add_argument("--quiet", action="store_true")
+    pa.add_argument("--publish", type=Path, metavar="DIR",
+                    help="also copy the table, results and figures into DIR (the docs use docs/paper)")
     return ap
 
 
@@ -133,8 +135,11 @@ def cmd_plot(args) -> int:
 
 
 def cmd_paper(args) -> int:
-    from .paper import reproduce
+    from .paper import publish, reproduce
     reproduce(args.out, overrides=args.set, duration=args.duration, quiet=args.quiet)
+    if args.publish:
+        for path in publish(args.out, args.publish):
+            print(path)
     return 0
 
 

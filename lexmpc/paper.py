@@ -50,6 +50,19 @@ def table(summaries: dict) -> str:
     return "\n".join(rows) + "\n" + note
 
 
+def publish(out: Path, target: Path) -> list[Path]:
+    """Copy the table, the results and the figures of ``out`` into ``target`` (for docs/)."""
+    import shutil
+    target = Path(target)
+    written = []
+    for src in [out / "table.md", out / "results.json", *sorted((out / "figures").rglob("*.png"))]:
+        dst = target / src.relative_to(out)
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(src, dst)
+        written.append(dst)
+    return written
+
+
 def reproduce(out: Path, overrides=(), duration=None, quiet=False) -> dict:
     from .cli import _report, run_one
     from .plots import save_all
@@ -73,7 +86,7 @@ def reproduce(out: Path, overrides=(), duration=None, quiet=False) -> dict:
         claims = evaluate(*(load_run(out / c) for c in ("mpc", "nominal", "pd")))
         results["claims"] = claims
         text += "\nThe paper's claims, measured on this run (lexmpc/claims.py says how):\n\n"
-        text += "\n".join(f"- {line}" for line in report(claims).splitlines()) + "\n"
+        text += "\n".join(line if line.startswith("    ") else f"- {line}" for line in report(claims).splitlines()) + "\n"
     (out / "table.md").write_text(text)
     (out / "results.json").write_text(json.dumps(results, indent=2) + "\n")
     print(text)

@@ -33,18 +33,6 @@ import numpy as np
 
 from .errors import LexMPCError, UnknownNameError
 
-#: human-readable component labels (with units) and titles of known problems, keyed by problem name
-PROBLEM_LABELS: dict[str, dict[str, list[str]]] = {
-    "cart-arm": {"cart": ["p [m]"], "ee": ["x_ee [m]", "y_ee [m]"], "theta1": ["theta1 [rad]"]},
-}
-PROBLEM_INPUT_LABELS: dict[str, list[str]] = {
-    "cart-arm": ["u0: force [N]", "u1: tau1 [N m]", "u2: tau2 [N m]"],
-}
-PROBLEM_TITLES: dict[str, dict[str, str]] = {
-    "cart-arm": {"cart": "Cart position (task 1)", "ee": "End-effector position (task 2)",
-                 "theta1": "Angle of the first joint (task 3)"},
-}
-
 _INDEXED = re.compile(r"^(q|dq|u)(\d+)$")
 _TASK_COL = re.compile(r"^(y|yd)\.(.+)\.(\d+)$")
 
@@ -209,12 +197,13 @@ def _legend_names(runs: list[Run]) -> list[str]:
     return [f"{n} ({r.path.name})" if names.count(n) > 1 else n for n, r in zip(names, runs)]
 
 
-def _problem_of(runs: list[Run]) -> str | None:
-    return next((r.problem for r in runs if r.problem), None)
+def _labels_of(runs: list[Run]) -> dict:
+    """The labels a problem plugin recorded in summary.json: {"tasks": {task: [..]}, "titles": {..}, "inputs": [..]}."""
+    return runs[0].summary.get("labels", {}) if runs else {}
 
 
 def _task_labels(runs, task: str, m: int, labels) -> list[str]:
-    table = {**PROBLEM_LABELS.get(_problem_of(runs), {}), **(labels or {})}
+    table = {**_labels_of(runs).get("tasks", {}), **(labels or {})}
     given = list(table.get(task, []))
     return [given[k] if k < len(given) else f"{task}[{k}]" for k in range(m)]
 
@@ -238,7 +227,7 @@ def task_figure(runs, task: str, labels: dict[str, list[str]] | None = None, tit
     longest run (a run whose set-points differ gets its own dashed line in its colour).
     ``labels`` maps task name to component labels with units (for example
     ``{"ee": ["x_ee [m]", "y_ee [m]"]}``); tasks it leaves out keep the known labels of the runs'
-    problem (:data:`PROBLEM_LABELS`), else ``TASK[K]``. Returns the Figure.
+    problem (recorded by its plugin in summary.json), else ``TASK[K]``. Returns the Figure.
     """
     runs = _as_runs(runs)
     have = [r for r in runs if task in r.y]
@@ -266,7 +255,7 @@ def task_figure(runs, task: str, labels: dict[str, list[str]] | None = None, tit
     for ax, lab in zip(axes, comp):
         ax.set_ylabel(lab)
     if title is None:
-        title = PROBLEM_TITLES.get(_problem_of(runs), {}).get(task, f"Task {task}")
+        title = _labels_of(runs).get("titles", {}).get(task, f"Task {task}")
     return _finish(fig, axes, title)
 
 
@@ -289,7 +278,7 @@ def inputs_figure(runs, input_labels: list[str] | None = None, title: str = "Con
     n = max(r.u.shape[1] for r in runs)
     if n == 0:
         raise LexMPCError("the runs have no input columns u0..")
-    given = list(input_labels) if input_labels is not None else PROBLEM_INPUT_LABELS.get(_problem_of(runs), [])
+    given = list(input_labels) if input_labels is not None else _labels_of(runs).get("inputs", [])
     labs = [given[j] if j < len(given) else f"u{j}" for j in range(n)]
     plt = _pyplot()
     fig, axes = plt.subplots(n, 1, sharex=True, figsize=(8.0, 1.0 + 2.3 * n), squeeze=False)

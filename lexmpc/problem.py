@@ -60,7 +60,8 @@ class Problem:
     hierarchy: Hierarchy
     scenario: Scenario
     params: Parameters
-    extra: dict = field(default_factory=dict)
+    #: figure labels: {"tasks": {task: [label per component]}, "titles": {task: title}, "inputs": [..]}
+    labels: dict = field(default_factory=dict)
 
 
 @dataclass

@@ -35,10 +35,21 @@ def summarize(problem: Problem, log: Log, controller_options: dict | None = None
     steps = {name: s.step_times for name, s in problem.scenario.setpoints.items()}
     return {"problem": problem.name, "controller": log.controller,
             "parameters": _json_safe(p.as_dict()), "overridden": list(p.overridden),
-            "controller_options": dict(controller_options or {}),
+            "controller_options": dict(controller_options or {}), "labels": problem.labels,
             "metrics": log.metrics(p["phi"], weights, steps), "timing": timing(log.step_time),
             "failures": int(log.failures), "fallbacks": int(log.fallbacks),
-            "diverged": bool(log.diverged), "steps": int(len(log.t))}
+            "diverged": bool(log.diverged), "steps": int(len(log.t)),
+            "iterations": iteration_stats(log.iterations)}
+
+
+def iteration_stats(iterations: list) -> dict:
+    """Median and max of the iterations of each solved stage (SQP iterations per MPC level)."""
+    out = {}
+    depth = max((len(it) for it in iterations), default=0)
+    for p in range(depth):
+        vals = [it[p] for it in iterations if len(it) > p]
+        out[f"level{p + 1}"] = {"median": float(np.median(vals)), "max": int(np.max(vals)), "steps": len(vals)}
+    return out
 
 
 def _json_safe(obj):

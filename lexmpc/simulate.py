@@ -44,6 +44,7 @@ class Log:
     failures: int
     diverged: bool = False
     info: list = field(default_factory=list)
+    iterations: list = field(default_factory=list)
     nq: int = 0
 
     @property
@@ -71,7 +72,7 @@ def simulate(problem: Problem, controller: Controller, duration: float | None = 
     ETA = {t.name: np.full((steps, 2 * t.dim), np.nan) for t in tasks}
     V = {t.name: np.full(steps, np.nan) for t in tasks}
     wall = np.zeros(steps)
-    status, fallback, info = [], [], []
+    status, fallback, info, iterations = [], [], [], []
     failures, diverged = 0, False
     controller.reset()
     bar = Progress(steps, f"{problem.name} / {controller.name}", enabled=progress)
@@ -95,6 +96,7 @@ def simulate(problem: Problem, controller: Controller, duration: float | None = 
         status.append(res.status)
         fallback.append(res.fallback)
         info.append(res.info)
+        iterations.append(res.iterations)
         failures += res.failures
         refs_at = refs.at(t)
         for task in tasks:
@@ -117,4 +119,4 @@ def simulate(problem: Problem, controller: Controller, duration: float | None = 
                y={k: v[cut] for k, v in Y.items()}, yd={k: v[cut] for k, v in YD.items()},
                eta={k: v[cut] for k, v in ETA.items()}, V={k: v[cut] for k, v in V.items()},
                step_time=wall[cut], status=status, fallback=fallback, failures=failures,
-               diverged=diverged, info=info, nq=n)
+               diverged=diverged, info=info, iterations=iterations, nq=n)

@@ -54,6 +54,7 @@ class LevelSolution:
     step_norms: list = field(default_factory=list)
     merits: list = field(default_factory=list)
     mu: np.ndarray | None = None
+    iterates: list = field(default_factory=list)     # U after every iteration (keep_iterates=True)
 
 
 class LevelProblem:
@@ -121,9 +122,13 @@ class LevelProblem:
 
 
 def solve_level(qp, solver, problem: LevelProblem, rows, U0, slack_cost, max_iter: int = 10,
-                tol: float = 1e-5) -> LevelSolution:
-    """The SQP loop from the feasible warm start U0; ``slack_cost(u0)`` prices the soft rows."""
+                tol: float = 1e-5, keep_iterates: bool = False, curvature: bool = True) -> LevelSolution:
+    """The SQP loop from the feasible warm start U0; ``slack_cost(u0)`` prices the soft rows.
+
+    ``curvature=False`` drops the terminal-bound curvature (plain Gauss-Newton; for demonstration).
+    """
     U = U0.copy()
+    iterates = [U] if keep_iterates else []
     X = problem.rollout(U)
     mu = np.zeros(len(problem.terminal_tasks))
 
@@ -149,7 +154,7 @@ def solve_level(qp, solver, problem: LevelProblem, rows, U0, slack_cost, max_ite
         merits.append(m0)
         if step <= tol:
             status = "converged"
-            mu = mu_qp
+            mu = mu_qp if curvature else mu
             break
         alpha, accepted = 1.0, False
         for _ in range(8):
@@ -157,11 +162,14 @@ def solve_level(qp, solver, problem: LevelProblem, rows, U0, slack_cost, max_ite
             X_try = problem.rollout(U_try)
             if merit(X_try, U_try, rho) < m0:
                 U, X, accepted = U_try, X_try, True
+                if keep_iterates:
+                    iterates.append(U)
                 break
             alpha *= 0.5
-        mu = mu_qp
+        mu = mu_qp if curvature else mu
         if not accepted:
             status = "stalled"
             break
     return LevelSolution(U=U, X=X, V_terminal=problem.terminal_values(X), status=status,
-                         iterations=it, qp_time=qp_time, step_norms=steps, merits=merits, mu=mu)
+                         iterations=it, qp_time=qp_time, step_norms=steps, merits=merits, mu=mu,
+                         iterates=iterates)

@@ -210,7 +210,11 @@ def build(params) -> Problem:
                  "theta1": Steps(times, y0["theta1"] + table[:, 4:5], "setpoints")}
     scenario = Scenario(q0=q0, dq0=np.asarray(v["dq0"], float), setpoints=setpoints,
                         duration=v["duration"], dt=v["dt"], substeps=v["substeps"])
-    return Problem("cart-arm", arm, hierarchy, scenario, params)
+    labels = {"tasks": {"cart": ["p [m]"], "ee": ["x_ee [m]", "y_ee [m]"], "theta1": ["theta1 [rad]"]},
+              "titles": {"cart": "Cart position (task 1)", "ee": "End-effector position (task 2)",
+                         "theta1": "Angle of the first joint (task 3)"},
+              "inputs": ["u0: force [N]", "u1: tau1 [N m]", "u2: tau2 [N m]"]}
+    return Problem("cart-arm", arm, hierarchy, scenario, params, labels)
 
 
 PLUGIN = ProblemPlugin(

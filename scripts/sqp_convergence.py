@@ -27,7 +27,7 @@ from lexmpc.sqp import LevelProblem, solve_level
 from lexmpc.taskspace import TaskSpace
 
 
-def levels_with_history(mpc, t, x, refs, solver, max_iter, tol):
+def levels_with_history(mpc, t, x, refs, solver, max_iter, tol, curvature=True):
     """Algorithm 1's levels at (t, x) with ``solver``; every iterate's U is kept per level."""
     system, hierarchy = mpc.system, mpc.hierarchy
     grid = Grid.build(t, mpc.h, mpc.N, refs, hierarchy.names)
@@ -43,15 +43,8 @@ def levels_with_history(mpc, t, x, refs, solver, max_iter, tol):
         def slack(u0, rows=rows, nu_w=nu_w):
             return float(np.sum(nu_w * np.maximum(rows.Gs @ u0 - rows.hs, 0) ** 2))
 
-        iterates = [U]
-        for k in range(1, max_iter + 1):        # one SQP iteration at a time, to keep every iterate
-            sol = solve_level(qp, solver, lp, rows, iterates[-1], slack, 1, tol)
-            if sol.iterations == 0:
-                break
-            iterates.append(sol.U)
-            if sol.status in ("converged", "stalled"):
-                break
-        out.append({"iterates": iterates, "final": iterates[-1], "X": lp.rollout(iterates[-1])})
+        sol = solve_level(qp, solver, lp, rows, U, slack, max_iter, tol, keep_iterates=True, curvature=curvature)
+        out.append({"iterates": sol.iterates, "final": sol.U, "X": sol.X, "status": sol.status})
         U, X = out[-1]["final"], out[-1]["X"]
     return out
 
@@ -71,14 +64,19 @@ def main(argv=None):
         t, x = float(log.t[k]), log.x[k]
         ref = levels_with_history(mpc, t, x, refs, QPSolver("CLARABEL", REFERENCE_SETTINGS["CLARABEL"]), 200, 1e-10)
         run = levels_with_history(mpc, t, x, refs, QPSolver("OSQP"), 30, 1e-10)
+        plain = levels_with_history(mpc, t, x, refs, QPSolver("OSQP"), 30, 1e-10, curvature=False)
         rec = {"t": t, "levels": []}
-        for p, (r, s) in enumerate(zip(ref, run), start=1):
+        for p, (r, s, g) in enumerate(zip(ref, run, plain), start=1):
             steps = [float(np.max(np.abs(b - a))) for a, b in zip(s["iterates"][:-1], s["iterates"][1:])]
+            assert r["status"] in ("converged", "stalled"), f"the reference did not converge: {r['status']}"
             dist = [float(np.max(np.abs(u - r["final"]))) for u in s["iterates"]]
+            dist_gn = [float(np.max(np.abs(u - r["final"]))) for u in g["iterates"]]
             rec["levels"].append({"p": p, "step": steps, "distance_to_reference": dist,
+                                  "gauss_newton_only_distance": dist_gn,
                                   "reference_iterations": len(r["iterates"]) - 1})
             print(f"t = {t:5.2f} s, level {p}: {len(steps)} OSQP-SQP iterations, final |u - u_ref| = "
-                  f"{dist[-1]:.2e} (reference: {len(r['iterates']) - 1} iterations)")
+                  f"{dist[-1]:.2e} (reference: {len(r['iterates']) - 1} iterations); without the curvature "
+                  f"term: {len(dist_gn) - 1} iterations, |u - u_ref| = {dist_gn[-1]:.2e} ({g['status']})")
         results.append(rec)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "sqp_convergence.json").write_text(json.dumps(results, indent=1))
@@ -86,10 +84,14 @@ def main(argv=None):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharey=True)
-    for rec in results:
+    for i, rec in enumerate(results):
         for lv, ax in zip(rec["levels"], axes):
-            ax.semilogy(np.arange(len(lv["distance_to_reference"])),
-                        np.maximum(lv["distance_to_reference"], 1e-16), marker="o", ms=3, label=f"t = {rec['t']:.1f} s")
+            line, = ax.semilogy(np.arange(len(lv["distance_to_reference"])),
+                                np.maximum(lv["distance_to_reference"], 1e-16), marker="o", ms=3,
+                                label=f"t = {rec['t']:.1f} s")
+            ax.semilogy(np.arange(len(lv["gauss_newton_only_distance"])),
+                        np.maximum(lv["gauss_newton_only_distance"], 1e-16), ls=":", color=line.get_color(),
+                        label="without curvature term" if i == 0 else None)
     for p, ax in enumerate(axes, start=1):
         ax.set_title(f"level {p}: OSQP-SQP against the CLARABEL reference")
         ax.set_xlabel("SQP iteration")
