@@ -13,7 +13,8 @@ Warm starts: besides the feasible one above, the previous control step's solutio
 shifted by one interval, is tried when it is feasible and has the lower merit. Fallbacks (logged in
 the StepResult and counted): a failed level p >= 2 keeps u*_{p-1}; a failed level 1 uses the nominal
 input kappa(x(t)). A level whose final iterate violates a terminal bound also falls back to its warm
-start (which satisfies them). Every level's problem is built once.
+start, or to the point nearest the SQP's result on the segment between them that meets them
+(sqp.restore_feasibility). Every level's problem is built once.
 """
 from __future__ import annotations
 
@@ -28,12 +29,13 @@ from .level import LevelQP
 from .nominal import MinNormLaw
 from .qp import REFERENCE_SETTINGS, QPSolver
 from .rows import first_step_rows, hard_tasks, n_levels_solved, soft_tasks
-from .sqp import LevelProblem, solve_level
+from .sqp import LevelProblem, restore_feasibility, solve_level
 from .taskspace import TaskSpace
 from .validate import positive
 
 #: SQP outcomes that give a usable level solution ("warm_start": the SQP's last iterate broke a terminal
-#: bound beyond tolerance, so the level returns its feasible warm start)
+#: bound beyond tolerance and no point between it and the warm start met them, so the level returns
+#: its feasible warm start)
 SUCCESS = {"converged", "max_iter", "stalled", "ok_partial", "warm_start"}
 MODES = {"default": dict(max_iter=10, tol=1e-4),
          "converged": dict(max_iter=100, tol=1e-9)}
@@ -139,7 +141,11 @@ class LexMPC(Controller):
                     self._previous.pop(q, None)          # stale: not from the last control step
                 break
             if not problem.acceptable(sol.X):
-                sol.U, sol.X, sol.status = U0, problem.rollout(U0), "warm_start"
+                # back along the segment to the feasible warm start until the terminal bounds hold
+                sol.U, sol.X, alpha = restore_feasibility(problem, U0, sol.U)
+                level_info["restored_alpha"] = alpha
+                if alpha == 0.0:
+                    sol.status = "warm_start"
             u0 = sol.U[0]
             level_info.update(u0=u0.tolist(), hard_residual=float(np.max(rows.Gh @ u0 - rows.hh, initial=-np.inf)),
                               soft_rows=(rows.Gs @ u0 - rows.hs).tolist(),

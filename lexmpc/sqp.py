@@ -121,6 +121,20 @@ class LevelProblem:
                              Gt=np.array(Gt), ht=np.array(ht))
 
 
+def restore_feasibility(problem: LevelProblem, U0, U, alphas=(0.9, 0.75, 0.5, 0.25, 0.1, 0.03)):
+    """The point U0 + alpha (U - U0) with the largest listed alpha that meets the terminal bounds.
+
+    U0 meets every constraint, U meets the linear ones; so does every point between them, and only the
+    (nonlinear) terminal bounds need checking. Returns ``(U, X, alpha)``; alpha = 0 gives U0 back.
+    """
+    for alpha in alphas:
+        U_try = U0 + alpha * (U - U0)
+        X_try = problem.rollout(U_try)
+        if problem.acceptable(X_try):
+            return U_try, X_try, alpha
+    return U0, problem.rollout(U0), 0.0
+
+
 def solve_level(qp, solver, problem: LevelProblem, rows, U0, slack_cost, max_iter: int = 10,
                 tol: float = 1e-5, keep_iterates: bool = False, curvature: bool = True) -> LevelSolution:
     """The SQP loop from the feasible warm start U0; ``slack_cost(u0)`` prices the soft rows.

@@ -185,3 +185,17 @@ def test_mpc_beats_the_nominal_law_on_a_shortened_case_study():
         assert log.failures == 0
         J[name] = log.metrics(phi, w)["J"]
     assert J["mpc"] < J["nominal"]
+
+
+def test_input_bounds_hold_and_an_infeasible_level_falls_back():
+    """With |u_j| <= 12 the MPC keeps its inputs inside U; with bounds far below gravity level 1 is
+    infeasible at every step: it is reported, the nominal (clipped) input is used, nothing crashes."""
+    for u_max, expect_fallback in ((12.0, False), (0.01, True)):
+        short = load_problem("cart-arm", {"duration": 0.1, "u_max": u_max})
+        mpc = LexMPC(short.system, short.hierarchy, **FAST)
+        log = simulate(short, mpc, progress=False)
+        assert len(log.t) == 5 and np.all(np.abs(log.u) <= u_max + 1e-7)
+        if expect_fallback:
+            assert log.fallbacks == 5 and all("level 1 failed" in f for f in log.fallback)
+        else:
+            assert log.fallbacks == 0
