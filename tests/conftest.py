@@ -1,11 +1,9 @@
-"""Shared fixtures. Makes ``lexmpc`` importable from a plain checkout (not installed)."""
+"""Shared fixtures. The checkout these tests live in comes first on sys.path, so they test its code
+even where another copy of lexmpc is installed."""
 import os
 import sys
 
-try:
-    import lexmpc  # noqa: F401
-except ImportError:
-    sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 import numpy as np
 import pytest
