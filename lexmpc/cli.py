@@ -101,9 +101,12 @@ def cmd_problems(args) -> int:
 def run_one(problem_name: str, controller: str, overrides, out: Path, duration=None, quiet=False,
             options: dict | None = None) -> dict:
     """Build, simulate and write one run; returns its summary."""
+    overrides = list(overrides or [])
+    if duration is not None:
+        overrides.append(f"duration={duration!r}")      # recorded in summary.json with the rest
     problem = load_problem(problem_name, overrides)
     ctrl = make_controller(controller, problem, **(options or {}))
-    log = simulate(problem, ctrl, duration=duration, progress=False if quiet else None)
+    log = simulate(problem, ctrl, progress=False if quiet else None)
     return write_run(problem, log, out, controller_options=options or {})
 
 

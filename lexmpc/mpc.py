@@ -145,7 +145,7 @@ class LexMPC(Controller):
                 sol.U, sol.X, alpha = restore_feasibility(problem, U0, sol.U)
                 level_info["restored_alpha"] = alpha
                 if alpha == 0.0:
-                    sol.status = "warm_start"
+                    sol.status = level_info["status"] = "warm_start"
             u0 = sol.U[0]
             level_info.update(u0=u0.tolist(), hard_residual=float(np.max(rows.Gh @ u0 - rows.hh, initial=-np.inf)),
                               soft_rows=(rows.Gs @ u0 - rows.hs).tolist(),

@@ -20,14 +20,18 @@ from .errors import SpecError
 log = logging.getLogger("lexmpc")
 
 #: per-solver settings used when the caller gives none: tolerances tight enough that the
-#: first-step rows hold to about 1e-7 (OSQP polishes its solution to an exact active set)
+#: first-step rows hold to about 1e-7 (OSQP polishes its solution to an exact active set). Every QP of
+#: lexmpc has a known feasible point (its warm start), so OSQP's infeasibility certificates are made
+#: strict: with its defaults it wrongly reported degenerate but feasible levels as infeasible.
 DEFAULT_SETTINGS = {
-    "OSQP": {"eps_abs": 1e-7, "eps_rel": 1e-7, "max_iter": 20000, "polishing": True},
+    "OSQP": {"eps_abs": 1e-7, "eps_rel": 1e-7, "max_iter": 20000, "polishing": True,
+             "eps_prim_inf": 1e-10, "eps_dual_inf": 1e-10},
     "CLARABEL": {"tol_gap_abs": 1e-9, "tol_gap_rel": 1e-9, "tol_feas": 1e-9},
 }
 #: tight settings of the converged reference mode
 REFERENCE_SETTINGS = {
-    "OSQP": {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iter": 100000, "polishing": True},
+    "OSQP": {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iter": 100000, "polishing": True,
+             "eps_prim_inf": 1e-12, "eps_dual_inf": 1e-12},
     "CLARABEL": {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10},
 }
 
@@ -75,6 +79,8 @@ class QPSolver:
             with warnings.catch_warnings():
                 # CVXPY itself reads sparse Parameters through .value when it checks them; harmless
                 warnings.filterwarnings("ignore", message="Reading from a sparse CVXPY", category=RuntimeWarning)
+                # an inaccurate solve is reported through the status below, and counted
+                warnings.filterwarnings("ignore", message="Solution may be inaccurate", category=UserWarning)
                 problem.solve(solver=self.name, warm_start=self.warm_start, **self.settings)
             status = problem.status
         except (cp.error.SolverError, ValueError, ArithmeticError) as exc:

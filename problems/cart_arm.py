@@ -28,7 +28,7 @@ from lexmpc.system import System
 from lexmpc.tasks import Hierarchy, Output, Task
 from lexmpc.validate import positive
 
-# Set-point steps relative to y(x(0)) (paper-notes.md): t, dp, dx_ee, dy_ee, dtheta1
+# Set-point steps relative to y(x(0)) (docs/paper-errata.md): t, dp, dx_ee, dy_ee, dtheta1
 PAPER_STEPS = [
     [0.0, 0.5, 0.3, -0.3, 0.0],
     [10.0, -0.5, -0.3, -0.5, 0.2],
@@ -165,7 +165,7 @@ class CartArm(System):
 
 
 DEFAULTS = {
-    # physical parameters (paper-notes.md); None = derived: l_i = L_i / 2, I_i = m_i L_i^2 / 12
+    # physical parameters (docs/paper-errata.md); None = derived: l_i = L_i / 2, I_i = m_i L_i^2 / 12
     "m0": 2.0, "m1": 1.0, "m2": 1.0, "L1": 1.0, "L2": 1.0,
     "l1": None, "l2": None, "I1": None, "I2": None, "g": 9.81, "hc": 0.0,
     "u_max": [np.inf, np.inf, np.inf],
@@ -189,6 +189,9 @@ DOCS = {
     "dq0": "initial dq", "setpoints": "rows [t, dp, dx_ee, dy_ee, dtheta1], relative to y(x(0))",
     "duration": "run length [s]", "dt": "control period [s]", "substeps": "RK4 plant steps per period",
     "kp": "PD stiffness (65)", "kd": "PD damping (65)", "phi": "input weight of the cost (62)",
+    **{f"eps.{t}": f"RES-CLF rate of task {t} (43)-(46)" for t in ("cart", "ee", "theta1")},
+    **{f"weight.{t}": f"cost weight lambda of task {t} (62)" for t in ("cart", "ee", "theta1")},
+    **{f"nu.{t}": f"slack weight nu of task {t} (14)-(18)" for t in ("cart", "ee", "theta1")},
 }
 
 
