@@ -36,10 +36,12 @@ class BlockParameter:
         self.shape = (nrow, ncol)
         self.param = cp.Parameter(self.shape, sparsity=self.idx, name=name)
 
+    def data(self, blocks: np.ndarray) -> np.ndarray:
+        """The nonzeros of ``blocks`` (count, a, b) in the Parameter's order; block k at block row k."""
+        return np.ascontiguousarray(blocks).reshape(-1)[self.keep]
+
     def set(self, blocks: np.ndarray) -> None:
-        """``blocks`` of shape (count, a, b); block k lands at block row k."""
-        data = np.ascontiguousarray(blocks).reshape(-1)[self.keep]
-        self.param.value_sparse = sp.coo_array((data, self.idx), shape=self.shape)
+        self.param.value_sparse = sp.coo_array((self.data(blocks), self.idx), shape=self.shape)
 
 
 class LevelQP:
@@ -84,26 +86,54 @@ class LevelQP:
         if np.isfinite(hi).any():
             self.constraints["u_max"] = self.u[np.nonzero(np.isfinite(hi))[0]] <= hi[np.isfinite(hi)]
         self.problem = cp.Problem(cp.Minimize(cost), list(self.constraints.values()))
+        self._direct, self._used_direct, self._last = None, False, None
 
     def is_dpp(self) -> bool:
         return self.problem.is_dpp()
 
-    def set(self, lin, rows) -> None:
-        """Copy a :class:`lexmpc.sqp.Linearization` and the first-step :class:`Rows` into the Parameters."""
+    def _values(self, lin, rows):
+        """(Parameter, value, is block-sparse) for every Parameter, from a linearization and rows."""
+        out = [(self.B, lin.B, True), (self.c, lin.c, False), (self.E, lin.E, True), (self.e, lin.e, False),
+               (self.R, lin.R, False), (self.r, lin.r, False), (self.Gt, lin.Gt, False), (self.ht, lin.ht, False),
+               (self.Gh, rows.Gh, False), (self.hh, rows.hh, False)]
         if self.A is not None:
-            self.A.set(lin.A)
-        self.B.set(lin.B)
-        self.c.value = lin.c
-        self.E.set(lin.E)
-        self.e.value = lin.e
-        self.R.value, self.r.value = lin.R, lin.r
-        self.Gt.value, self.ht.value = lin.Gt, lin.ht
-        self.Gh.value, self.hh.value = rows.Gh, rows.hh
+            out.append((self.A, lin.A, True))
         if self.delta is not None:
-            self.Gs.value, self.hs.value = rows.Gs, rows.hs
+            out += [(self.Gs, rows.Gs, False), (self.hs, rows.hs, False)]
+        return out
+
+    def set(self, lin, rows) -> None:
+        """Take a :class:`lexmpc.sqp.Linearization` and the first-step :class:`Rows` for the next solve."""
+        self._last = self._values(lin, rows)
+
+    def _write_parameters(self) -> None:
+        for target, value, block in self._last:
+            if block:
+                target.set(value)
+            else:
+                target.value = value
+
+    def solve(self, solver):
+        """Solve with a :class:`lexmpc.qp.QPSolver`: through ``problem.solve`` (every value checked), or
+        with ``solver.direct`` (OSQP) through CVXPY's compiled map applied directly (lexmpc/direct.py)."""
+        self._used_direct = bool(solver.direct)
+        if not solver.direct:
+            self._write_parameters()
+            return solver.solve(self.problem, [self.u, self.x])
+        if self._direct is None:
+            from .direct import DirectOSQP
+            self._write_parameters()                  # CVXPY compiles its map from valued Parameters
+            self._direct = DirectOSQP(self.problem, solver.settings)
+        for target, value, block in self._last:
+            self._direct.set(target.param if block else target, target.data(value) if block else value)
+        return solver.solve(self.problem, [self.u, self.x], direct=self._direct)
 
     def solution(self):
         """(X (N, nx) of x_1..x_N, U (N, nu), terminal multipliers mu >= 0)."""
-        mu = self.constraints["terminal"].dual_value
+        if self._used_direct:
+            x, u = self._direct.value(self.x), self._direct.value(self.u)
+            mu = self._direct.dual(self.constraints["terminal"])
+        else:
+            x, u, mu = self.x.value, self.u.value, self.constraints["terminal"].dual_value
         mu = np.zeros(self.Gt.shape[0]) if mu is None else np.maximum(np.asarray(mu, float), 0.0)
-        return self.x.value.reshape(self.N, self.nx), self.u.value.reshape(self.N, self.nu), mu
+        return x.reshape(self.N, self.nx), u.reshape(self.N, self.nu), mu

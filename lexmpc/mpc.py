@@ -56,7 +56,7 @@ class LexMPC(Controller):
     def __init__(self, system, hierarchy, horizon: float = 0.5, intervals: int = 25, phi: float = 0.1,
                  solver: str | None = None, sqp_iterations: int | None = None, sqp_tol: float | None = None,
                  model_substeps: int = 1, mode: str = "default", settings: dict | None = None,
-                 shift_warm_start: bool = True):
+                 shift_warm_start: bool = True, direct: bool = False):
         if mode not in MODES:
             raise SpecError("mode", f"unknown {mode!r}; valid modes: {', '.join(MODES)}")
         if int(intervals) != intervals or intervals < 1:
@@ -71,7 +71,7 @@ class LexMPC(Controller):
         solver = solver or ("CLARABEL" if mode == "converged" else "OSQP")
         if settings is None and mode == "converged":
             settings = REFERENCE_SETTINGS.get(solver.upper())
-        self.solver = QPSolver(solver, settings)
+        self.solver = QPSolver(solver, settings, direct=direct)
         self.max_iter = MODES[mode]["max_iter"] if sqp_iterations is None else int(sqp_iterations)
         self.tol = MODES[mode]["tol"] if sqp_tol is None else positive("sqp_tol", sqp_tol)
         if self.max_iter < 1:

@@ -65,15 +65,26 @@ class SolveOutcome:
 class QPSolver:
     """A named CVXPY solver with its settings; ``solve(problem)`` never raises on solver failure."""
 
-    def __init__(self, name: str = "OSQP", settings: dict | None = None, warm_start: bool = True):
+    def __init__(self, name: str = "OSQP", settings: dict | None = None, warm_start: bool = True,
+                 direct: bool = False):
         self.name = check_solver(name)
+        if direct and self.name != "OSQP":
+            raise SpecError("direct", f"the direct path exists for OSQP only, not {self.name}")
+        #: solve through CVXPY's compiled parameter map applied directly (lexmpc/direct.py)
+        self.direct = direct
         self.settings = dict(DEFAULT_SETTINGS.get(self.name, {}) if settings is None else settings)
         self.warm_start = warm_start
         self.calls = 0
         self.failures = 0
 
-    def solve(self, problem: cp.Problem, variables=()) -> SolveOutcome:
+    def solve(self, problem: cp.Problem, variables=(), direct=None) -> SolveOutcome:
+        """Solve ``problem`` (or its :class:`lexmpc.direct.DirectOSQP`), never raising on failure."""
         self.calls += 1
+        if direct is not None:
+            out = direct.solve()
+            if not out.ok:
+                self.failures += 1
+            return out
         t0 = time.perf_counter()
         try:
             with warnings.catch_warnings():

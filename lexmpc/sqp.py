@@ -153,7 +153,7 @@ def solve_level(qp, solver, problem: LevelProblem, rows, U0, slack_cost, max_ite
     it = 0
     for it in range(1, max_iter + 1):
         qp.set(problem.linearize(X, U, mu), rows)
-        out = solver.solve(qp.problem, [qp.u, qp.x])
+        out = qp.solve(solver)
         qp_time += out.time
         if not out.ok:
             status = out.status if it == 1 else "ok_partial"

@@ -124,12 +124,12 @@ class FailingSolver(QPSolver):
         super().__init__("OSQP", **kw)
         self.fail_on = set(fail_on)
 
-    def solve(self, problem, variables=()):
+    def solve(self, problem, variables=(), direct=None):
         if self.calls + 1 in self.fail_on:
             self.calls += 1
             self.failures += 1
             return SolveOutcome(False, "solver_error", 0.0, "injected")
-        return super().solve(problem, variables)
+        return super().solve(problem, variables, direct)
 
 
 def test_injected_solver_failures_trigger_the_documented_fallbacks(problem, states):
