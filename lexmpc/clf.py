@@ -44,7 +44,7 @@ class ResClf:
 
     def psi(self, eta: np.ndarray):
         """psi0 = L_Fbar V + sigma (48)-(49) and psi1^T = L_Gbar V = 2 eta^T P_eps G (50) for mu."""
-        psi0 = eta @ self.FtP_PF @ eta + self.sigma(eta)
+        psi0 = eta @ self.FtP_PF @ eta + self.c3 * (eta @ self.P_eps @ eta)
         psi1 = eta @ self.PG2
         return psi0, psi1
 

@@ -38,11 +38,15 @@ class Grid:
 
 
 def rollout(system, x0: np.ndarray, U: np.ndarray, h: float, substeps: int) -> np.ndarray:
-    """X (N+1, nx) of the model x_{k+1} = Phi(x_k, u_k) under the input sequence U (N, nu)."""
-    X = np.empty((U.shape[0] + 1, x0.size))
-    X[0] = x0
-    for k in range(U.shape[0]):
-        X[k + 1] = rk4_zoh(system, X[k], U[k], h, substeps)
+    """X (..., N+1, nx) of the model x_{k+1} = Phi(x_k, u_k) under input sequences U (..., N, nu).
+
+    Several sequences (leading dimensions of U) are rolled out together, one batched step at a time.
+    """
+    N = U.shape[-2]
+    X = np.empty(U.shape[:-2] + (N + 1, x0.size))
+    X[..., 0, :] = x0
+    for k in range(N):
+        X[..., k + 1, :] = rk4_zoh(system, X[..., k, :], U[..., k, :], h, substeps)
     return X
 
 
@@ -80,6 +84,6 @@ def task_eta_jacobian(system, task, X: np.ndarray, yd: np.ndarray, dyd: np.ndarr
 
 
 def terminal_values(system, tasks, x_N: np.ndarray, grid: Grid) -> np.ndarray:
-    """V_l(x_N) at the end of the horizon (t + T) for every task l."""
-    return np.array([float(t.clf.V(task_eta(system, t, x_N, grid.yd[t.name][-1], grid.dyd[t.name][-1])))
-                     for t in tasks])
+    """V_l(x_N) at the end of the horizon (t + T) for every task l; x_N (..., nx) -> (..., n_tasks)."""
+    return np.stack([t.clf.V(task_eta(system, t, x_N, grid.yd[t.name][-1], grid.dyd[t.name][-1]))
+                     for t in tasks], axis=-1)

@@ -41,9 +41,14 @@ from .validate import positive
 #: IPOPT return statuses that give a usable level solution
 IPOPT_SUCCESS = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
 HESSIANS = {"exact": "exact", "limited-memory": "limited-memory"}
-#: tight tolerances, acceptable termination off (``acceptable_iter = 0``), silent
-DEFAULT_IPOPT_OPTIONS = {"tol": 1e-10, "acceptable_iter": 0, "print_level": 0, "max_iter": 3000,
-                         "sb": "yes", "bound_relax_factor": 0.0}
+#: tight tolerances; acceptable termination off (``acceptable_iter = 0``, and ``acceptable_tol = tol``
+#: for the exits IPOPT still labels "acceptable"); constraints not relaxed (IPOPT's default
+#: ``bound_relax_factor`` 1e-8 would let the terminal bounds be exceeded by 1e-8); silent
+DEFAULT_IPOPT_OPTIONS = {"tol": 1e-10, "acceptable_iter": 0, "acceptable_tol": 1e-10,
+                         "bound_relax_factor": 0.0, "max_iter": 3000, "print_level": 0, "sb": "yes"}
+#: with the limited-memory Hessian: IPOPT's default history (6) stalls on these levels (no
+#: convergence in 3000 iterations at tol 1e-10 on the cart-arm); 50 pairs converge in ~40-50
+LIMITED_MEMORY_OPTIONS = {"limited_memory_max_history": 50}
 
 
 def relaxed_bounds(V_star: np.ndarray) -> np.ndarray:
@@ -188,9 +193,10 @@ class IpoptLexMPC(Controller):
 
     Parameters as :class:`lexmpc.mpc.LexMPC`: ``horizon`` T [s], ``intervals`` N, ``phi``,
     ``model_substeps``; ``hessian`` ``"exact"`` (CasADi's exact Hessian of the Lagrangian) or
-    ``"limited-memory"`` (IPOPT's L-BFGS); ``ipopt_options`` override :data:`DEFAULT_IPOPT_OPTIONS`
-    (without the ``ipopt.`` prefix). The system and every task output must implement the protocol of
-    lexmpc/casadi_model.py (for the cart-arm: ``problems.cart_arm_casadi.install(problem)``).
+    ``"limited-memory"`` (IPOPT's L-BFGS, with :data:`LIMITED_MEMORY_OPTIONS`); ``ipopt_options``
+    override :data:`DEFAULT_IPOPT_OPTIONS` (without the ``ipopt.`` prefix). The system and every task
+    output must implement the protocol of lexmpc/casadi_model.py (for the cart-arm:
+    ``problems.cart_arm_casadi.install(problem)``).
     """
 
     name = "mpc-ipopt"
@@ -215,6 +221,8 @@ class IpoptLexMPC(Controller):
         self.u_min, self.u_max = system.input_bounds()
         self.tasks = hierarchy.tasks
         ipopt = dict(DEFAULT_IPOPT_OPTIONS, hessian_approximation=HESSIANS[hessian])
+        if hessian == "limited-memory":
+            ipopt.update(LIMITED_MEMORY_OPTIONS)
         ipopt.update(ipopt_options or {})
         opts = {"ipopt": ipopt, "print_time": False}
         self.levels = [_LevelNLP(self, p, opts) for p in range(1, n_levels_solved(hierarchy) + 1)]

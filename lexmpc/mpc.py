@@ -23,6 +23,7 @@ import time
 import numpy as np
 
 from .controller import Controller, StepResult
+from .discretize import rk4_zoh
 from .errors import SpecError
 from .horizon import Grid, nominal_rollout, rollout, terminal_values
 from .level import LevelQP
@@ -36,9 +37,14 @@ from .validate import positive
 #: SQP outcomes that give a usable level solution ("warm_start": the SQP's last iterate broke a terminal
 #: bound beyond tolerance and no point between it and the warm start met them, so the level returns
 #: its feasible warm start)
-SUCCESS = {"converged", "max_iter", "stalled", "ok_partial", "warm_start"}
-MODES = {"default": dict(max_iter=10, tol=1e-4),
-         "converged": dict(max_iter=100, tol=1e-9)}
+SUCCESS = {"converged", "max_iter", "stalled", "ok_partial", "warm_start", "deadline"}
+#: the modes and what they set (docs/realtime.md): SQP cap and step tolerance, backtracking steps,
+#: the default solver and whether OSQP is driven through the direct path (lexmpc/direct.py)
+MODES = {
+    "default": dict(max_iter=10, tol=1e-4, max_backtracks=8, solver="OSQP", direct=False),
+    "realtime": dict(max_iter=2, tol=1e-3, max_backtracks=2, solver="OSQP", direct=True),
+    "converged": dict(max_iter=100, tol=1e-9, max_backtracks=8, solver="CLARABEL", direct=False),
+}
 
 
 class LexMPC(Controller):
@@ -56,7 +62,7 @@ class LexMPC(Controller):
     def __init__(self, system, hierarchy, horizon: float = 0.5, intervals: int = 25, phi: float = 0.1,
                  solver: str | None = None, sqp_iterations: int | None = None, sqp_tol: float | None = None,
                  model_substeps: int = 1, mode: str = "default", settings: dict | None = None,
-                 shift_warm_start: bool = True, direct: bool = False):
+                 shift_warm_start: bool = True, direct: bool | None = None, deadline: float | None = None):
         if mode not in MODES:
             raise SpecError("mode", f"unknown {mode!r}; valid modes: {', '.join(MODES)}")
         if int(intervals) != intervals or intervals < 1:
@@ -68,12 +74,17 @@ class LexMPC(Controller):
         self.h = self.T / self.N
         self.phi = positive("phi", phi)
         self.mode = mode
-        solver = solver or ("CLARABEL" if mode == "converged" else "OSQP")
+        cfg = MODES[mode]
+        solver = solver or cfg["solver"]
         if settings is None and mode == "converged":
             settings = REFERENCE_SETTINGS.get(solver.upper())
+        direct = cfg["direct"] and str(solver).upper() == "OSQP" if direct is None else direct
         self.solver = QPSolver(solver, settings, direct=direct)
-        self.max_iter = MODES[mode]["max_iter"] if sqp_iterations is None else int(sqp_iterations)
-        self.tol = MODES[mode]["tol"] if sqp_tol is None else positive("sqp_tol", sqp_tol)
+        self.max_iter = cfg["max_iter"] if sqp_iterations is None else int(sqp_iterations)
+        self.tol = cfg["tol"] if sqp_tol is None else positive("sqp_tol", sqp_tol)
+        self.max_backtracks = cfg["max_backtracks"]
+        #: per-step time budget [s]: when it runs out the best feasible input so far is used
+        self.deadline = None if deadline is None else positive("deadline", deadline)
         if self.max_iter < 1:
             raise SpecError("sqp_iterations", f"must be >= 1, got {sqp_iterations!r}")
         self.substeps = int(model_substeps)
@@ -93,16 +104,19 @@ class LexMPC(Controller):
 
     def reset(self):
         self._previous = {}      # level -> U of the last control step, for the shifted warm start
+        self._mu = {}            # level -> terminal multipliers of the last control step
         self._t_previous = None
 
     def _shifted(self, p, x0, grid, refs):
-        """The previous step's U of level p shifted by one interval (when one interval has passed)."""
+        """(U, X): the previous step's U of level p shifted by one interval, the nominal input appended,
+        and its rollout (when exactly one interval has passed since that step)."""
         U = self._previous.get(p)
         if U is None or not self.shift_warm_start or abs(grid.t[0] - self._t_previous - self.h) > 1e-9:
             return None
-        x_last = rollout(self.system, x0, U[1:], self.h, self.substeps)[-1]     # x_{N-1}
-        tail = self.nominal(grid.t[-2], x_last, refs.at(grid.t[-2]))
-        return np.vstack([U[1:], tail[None, :]])
+        X = rollout(self.system, x0, U[1:], self.h, self.substeps)          # x_0 .. x_{N-1}
+        tail = self.nominal(grid.t[-2], X[-1], refs.at(grid.t[-2]))
+        x_N = rk4_zoh(self.system, X[-1], tail, self.h, self.substeps)
+        return np.vstack([U[1:], tail[None, :]]), np.vstack([X, x_N[None, :]])
 
     def step(self, t, x, refs) -> StepResult:
         t_start = time.perf_counter()
@@ -115,7 +129,13 @@ class LexMPC(Controller):
         status, iterations, fallback, failures = [], [], None, 0
         info = {"levels": []}
         qp_time = 0.0
+        until = None if self.deadline is None else t_start + self.deadline
         for p, cost_tasks, qp in self.levels:
+            if until is not None and time.perf_counter() > until:
+                # out of time: the previous level's input is feasible for everything above
+                status += ["deadline"] * (len(self.levels) - p + 1)
+                info["deadline_hit"] = True
+                break
             u_prev = U_best[0]
             problem = LevelProblem(self.system, cost_tasks, self.tasks, grid, x, self.phi, self.substeps,
                                    V_bound=terminal_values(self.system, self.tasks, X_best[-1], grid))
@@ -125,8 +145,12 @@ class LexMPC(Controller):
             def slack_cost(u0, rows=rows, nu_w=nu_w):
                 return float(np.sum(nu_w * np.maximum(rows.Gs @ u0 - rows.hs, 0.0) ** 2))
 
-            U0 = self._pick_warm_start(p, U_best, problem, rows, slack_cost, x, grid, refs)
-            sol = solve_level(qp, self.solver, problem, rows, U0, slack_cost, self.max_iter, self.tol)
+            U0, X0 = self._pick_warm_start(p, U_best, X_best, problem, rows, slack_cost, x, grid, refs)
+            sol = solve_level(qp, self.solver, problem, rows, U0, slack_cost, self.max_iter, self.tol,
+                              X0=X0, mu0=self._mu.get(p), max_backtracks=self.max_backtracks,
+                              deadline=until)
+            if sol.status == "deadline":
+                info["deadline_hit"] = True
             qp_time += sol.qp_time
             level_info = {"p": p, "status": sol.status, "iterations": sol.iterations,
                           "step_norms": sol.step_norms, "merits": sol.merits}
@@ -142,7 +166,7 @@ class LexMPC(Controller):
                 break
             if not problem.acceptable(sol.X):
                 # back along the segment to the feasible warm start until the terminal bounds hold
-                sol.U, sol.X, alpha = restore_feasibility(problem, U0, sol.U)
+                sol.U, sol.X, alpha = restore_feasibility(problem, U0, sol.U, X0=X0)
                 level_info["restored_alpha"] = alpha
                 if alpha == 0.0:
                     sol.status = level_info["status"] = "warm_start"
@@ -155,23 +179,23 @@ class LexMPC(Controller):
             iterations.append(sol.iterations)
             U_best, X_best = sol.U, sol.X
             self._previous[p] = sol.U
+            self._mu[p] = sol.mu
         info["qp_time"] = qp_time
         self._t_previous = t
         return StepResult(u=U_best[0].copy(), status=status, fallback=fallback, failures=failures,
                           solve_time=time.perf_counter() - t_start, iterations=iterations, info=info)
 
-    def _pick_warm_start(self, p, U_feasible, problem, rows, slack_cost, x, grid, refs):
-        """The feasible warm start, or the shifted previous solution if it is feasible and better."""
-        U_shift = self._shifted(p, x, grid, refs)
-        if U_shift is None:
-            return U_feasible
+    def _pick_warm_start(self, p, U_feasible, X_feasible, problem, rows, slack_cost, x, grid, refs):
+        """(U, X): the feasible warm start, or the shifted previous solution if feasible and cheaper."""
+        shifted = self._shifted(p, x, grid, refs)
+        if shifted is None:
+            return U_feasible, X_feasible
+        U_shift, X_shift = shifted
         u0 = U_shift[0]
         if np.any(rows.Gh @ u0 > rows.hh) or np.any(u0 < self.u_min) or np.any(u0 > self.u_max):
-            return U_feasible
-        X_shift = problem.rollout(U_shift)
+            return U_feasible, X_feasible
         if np.max(problem.violation(X_shift), initial=0.0) > 0.0:
-            return U_feasible
-        X_feas = problem.rollout(U_feasible)
+            return U_feasible, X_feasible
         cost_shift = problem.stage_cost(X_shift, U_shift) + slack_cost(u0)
-        cost_feas = problem.stage_cost(X_feas, U_feasible) + slack_cost(U_feasible[0])
-        return U_shift if cost_shift < cost_feas else U_feasible
+        cost_feas = problem.stage_cost(X_feasible, U_feasible) + slack_cost(U_feasible[0])
+        return (U_shift, X_shift) if cost_shift < cost_feas else (U_feasible, X_feasible)

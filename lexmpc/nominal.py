@@ -33,31 +33,32 @@ class TaskPriorityLaw(Controller):
     def mu(self, task, rows) -> np.ndarray:
         raise NotImplementedError
 
-    def evaluate(self, t: float, x: np.ndarray, refs_at: dict):
+    def evaluate(self, t: float, x: np.ndarray, refs_at: dict, clf_rows: bool = True):
         """u = kappa(x) at one state with references ``refs_at`` (a dict task -> (yd, dyd, ddyd)).
 
         Returns ``(u, taskspace, stack)``; u is clipped to the input bounds if the system has any.
+        ``clf_rows=False`` leaves V, L_f V, L_g V out of the task space (the law does not need them).
         """
-        ts = TaskSpace(self.system, self.hierarchy, t, x, refs_at)
+        ts = TaskSpace(self.system, self.hierarchy, t, x, refs_at, clf_rows=clf_rows)
         Js, accel, bs = [], [], []
         for level in self.hierarchy.levels:
             rows = [ts.rows[task.name] for task in level]
             Js.append(np.vstack([r.J for r in rows]))
             accel.append(np.concatenate([self.mu(task, r) + r.ddyd for task, r in zip(level, rows)]))
-            bs.append(np.concatenate([-(r.J @ (ts.Minv @ ts.bias)) + r.jdq for r in rows]))   # (37)
+            bs.append(np.concatenate([r.b for r in rows]))                                  # (37)
         stack = NullSpaceStack(ts.Minv, Js, self.damping_threshold)
         u, _ = stack.solve(accel, bs)
         return np.clip(u, self.u_min, self.u_max), ts, stack
 
     def __call__(self, t: float, x: np.ndarray, refs_at: dict) -> np.ndarray:
         """kappa(x): the input alone (used by the MPC's nominal rollout)."""
-        return self.evaluate(t, x, refs_at)[0]
+        return self.evaluate(t, x, refs_at, clf_rows=False)[0]
 
     def step(self, t, x, refs) -> StepResult:
         t0 = time.perf_counter()
         x = self.system.check_state(x)
         try:
-            u, _, stack = self.evaluate(t, x, refs.at(t))
+            u, _, stack = self.evaluate(t, x, refs.at(t), clf_rows=False)
             ok = bool(np.all(np.isfinite(u)))
         except np.linalg.LinAlgError:
             ok, stack = False, None

@@ -15,6 +15,7 @@ measure reported (it is zero exactly at a KKT point of the level's NLP, the cost
 """
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -73,25 +74,29 @@ class LevelProblem:
     def rollout(self, U):
         return rollout(self.system, self.x0, U, self.grid.h, self.substeps)
 
-    def stage_cost(self, X, U) -> float:
-        """h sum_k phi |u_k|^2 + h sum_{k>=1} sum_i lambda_i |eta_i(x_k)|^2 over the cost tasks."""
+    def stage_cost(self, X, U):
+        """h sum_k phi |u_k|^2 + h sum_{k>=1} sum_i lambda_i |eta_i(x_k)|^2 over the cost tasks.
+
+        X (..., N+1, nx) and U (..., N, nu): one cost per leading index (a float for one trajectory).
+        """
         g = self.grid
-        c = self.phi_h * float(np.sum(U**2))
+        c = self.phi_h * np.sum(U**2, axis=(-2, -1))
         for t in self.cost_tasks:
-            eta = task_eta(self.system, t, X[1:], g.yd[t.name][1:], g.dyd[t.name][1:])
-            c += t.weight * g.h * float(np.sum(eta**2))
-        return c
+            eta = task_eta(self.system, t, X[..., 1:, :], g.yd[t.name][1:], g.dyd[t.name][1:])
+            c = c + t.weight * g.h * np.sum(eta**2, axis=(-2, -1))
+        return c if np.ndim(c) else float(c)
 
     def terminal_values(self, X) -> np.ndarray:
-        return terminal_values(self.system, self.terminal_tasks, X[-1], self.grid)
+        return terminal_values(self.system, self.terminal_tasks, X[..., -1, :], self.grid)
 
     def violation(self, X) -> np.ndarray:
         return np.maximum(self.terminal_values(X) - self.V_bound, 0.0)
 
-    def acceptable(self, X) -> bool:
+    def acceptable(self, X):
         """The result of a level must meet its terminal bounds within twice the relaxation: the SQP
-        aims at V* + tol and converges to it from either side."""
-        return bool(np.all(self.violation(X) <= self.tol))
+        aims at V* + tol and converges to it from either side. One answer per trajectory of X."""
+        ok = np.all(self.violation(X) <= self.tol, axis=-1)
+        return bool(ok) if np.ndim(ok) == 0 else ok
 
     # ----- linearization around (X, U) -------------------------------------------------------
     def linearize(self, X, U, mu) -> Linearization:
@@ -121,37 +126,48 @@ class LevelProblem:
                              Gt=np.array(Gt), ht=np.array(ht))
 
 
-def restore_feasibility(problem: LevelProblem, U0, U, alphas=(0.9, 0.75, 0.5, 0.25, 0.1, 0.03)):
+def restore_feasibility(problem: LevelProblem, U0, U, alphas=(0.9, 0.75, 0.5, 0.25, 0.1, 0.03), X0=None):
     """The point U0 + alpha (U - U0) with the largest listed alpha that meets the terminal bounds.
 
     U0 meets every constraint, U meets the linear ones; so does every point between them, and only the
     (nonlinear) terminal bounds need checking. Returns ``(U, X, alpha)``; alpha = 0 gives U0 back.
     """
-    for alpha in alphas:
-        U_try = U0 + alpha * (U - U0)
-        X_try = problem.rollout(U_try)
-        if problem.acceptable(X_try):
-            return U_try, X_try, alpha
-    return U0, problem.rollout(U0), 0.0
+    a = np.asarray(alphas)[:, None, None]
+    U_try = U0 + a * (U - U0)                       # every candidate at once, one batched rollout
+    X_try = problem.rollout(U_try)
+    ok = np.nonzero(problem.acceptable(X_try))[0]
+    if ok.size:
+        return U_try[ok[0]], X_try[ok[0]], float(alphas[ok[0]])
+    return U0, (problem.rollout(U0) if X0 is None else X0), 0.0
 
 
 def solve_level(qp, solver, problem: LevelProblem, rows, U0, slack_cost, max_iter: int = 10,
-                tol: float = 1e-5, keep_iterates: bool = False, curvature: bool = True) -> LevelSolution:
+                tol: float = 1e-5, keep_iterates: bool = False, curvature: bool = True, X0=None,
+                mu0=None, max_backtracks: int = 8, deadline: float | None = None) -> LevelSolution:
     """The SQP loop from the feasible warm start U0; ``slack_cost(u0)`` prices the soft rows.
 
+    ``X0``: the rollout of U0 when the caller has it; ``mu0``: terminal multipliers to start the
+    curvature term with (the previous control step's); ``deadline``: a ``time.perf_counter()`` instant
+    after which no new iteration starts (status ``"deadline"``; the iterate reached so far is kept).
     ``curvature=False`` drops the terminal-bound curvature (plain Gauss-Newton; for demonstration).
     """
     U = U0.copy()
     iterates = [U] if keep_iterates else []
-    X = problem.rollout(U)
-    mu = np.zeros(len(problem.terminal_tasks))
+    X = problem.rollout(U) if X0 is None else X0
+    mu = np.zeros(len(problem.terminal_tasks)) if mu0 is None or not curvature else mu0
 
     def merit(X, U, rho):
-        return problem.stage_cost(X, U) + slack_cost(U[0]) + rho * float(np.sum(problem.violation(X)))
+        """The l1 merit of one trajectory, or of a batch (leading dimension) of them."""
+        slack = slack_cost(U[0]) if U.ndim == 2 else np.array([slack_cost(u[0]) for u in U])
+        return problem.stage_cost(X, U) + slack + rho * np.sum(problem.violation(X), axis=-1)
 
     qp_time, status, steps, merits = 0.0, "max_iter", [], []
-    it = 0
+    it, last = 0, 0.0
     for it in range(1, max_iter + 1):
+        t_it = time.perf_counter()
+        if deadline is not None and it > 1 and t_it + last > deadline:
+            status, it = "deadline", it - 1
+            break
         qp.set(problem.linearize(X, U, mu), rows)
         out = qp.solve(solver)
         qp_time += out.time
@@ -170,17 +186,18 @@ def solve_level(qp, solver, problem: LevelProblem, rows, U0, slack_cost, max_ite
             status = "converged"
             mu = mu_qp if curvature else mu
             break
-        alpha, accepted = 1.0, False
-        for _ in range(8):
-            U_try = U + alpha * d
-            X_try = problem.rollout(U_try)
-            if merit(X_try, U_try, rho) < m0:
-                U, X, accepted = U_try, X_try, True
-                if keep_iterates:
-                    iterates.append(U)
-                break
-            alpha *= 0.5
+        # backtracking on the merit: all step lengths 1, 1/2, 1/4, ... in one batched rollout
+        alphas = 0.5 ** np.arange(max_backtracks)
+        U_try = U + alphas[:, None, None] * d
+        X_try = problem.rollout(U_try)
+        better = np.nonzero(merit(X_try, U_try, rho) < m0)[0]
+        accepted = bool(better.size)
+        if accepted:
+            U, X = U_try[better[0]], X_try[better[0]]
+            if keep_iterates:
+                iterates.append(U)
         mu = mu_qp if curvature else mu
+        last = time.perf_counter() - t_it
         if not accepted:
             status = "stalled"
             break

@@ -30,17 +30,51 @@ RANK_CUT = 1e-11
 DAMPING_THRESHOLD = 1e-2
 
 
-def damped_gains(eig: np.ndarray, s_ref: float, threshold: float = DAMPING_THRESHOLD) -> np.ndarray:
+def damped_gains(eig, s_ref: float, threshold: float = DAMPING_THRESHOLD) -> np.ndarray:
     """The singularity-robust inverse on eigenvalues s >= 0 of W_p.
 
     1/s for s >= s_t = threshold * s_ref; s / (s^2 + rho^2) below, with rho^2 = s_t^2 (1 - (s / s_t)^2):
-    continuous at s_t, 0 at s = 0, and at most about 1/s_t.
+    continuous at s_t, 0 at s = 0, and at most about 1/s_t. (A loop: W_p has one or a few eigenvalues.)
     """
-    s = np.clip(eig, 0.0, None)
     s_t = threshold * s_ref
-    rho2 = np.where(s < s_t, s_t**2 * (1.0 - (s / s_t) ** 2), 0.0)
-    den = s**2 + rho2
-    return np.where(den > 0.0, s / np.where(den > 0.0, den, 1.0), 0.0)
+    out = np.empty(len(eig))
+    for i, s in enumerate(eig):
+        s = max(float(s), 0.0)
+        if s >= s_t:
+            out[i] = 1.0 / s
+        else:
+            den = s * s + s_t * s_t * (1.0 - (s / s_t) ** 2)
+            out[i] = s / den if den > 0.0 else 0.0
+    return out
+
+
+def _lambda_max(S: np.ndarray) -> float:
+    """Largest eigenvalue of a small symmetric PSD matrix (closed form up to 2 x 2)."""
+    if S.shape[0] == 1:
+        return float(S[0, 0])
+    if S.shape[0] == 2:
+        a, b, c = S[0, 0], S[0, 1], S[1, 1]
+        return float(0.5 * (a + c) + np.sqrt(0.25 * (a - c) ** 2 + b * b))
+    return float(np.linalg.eigvalsh(S)[-1])
+
+
+def _svd(C: np.ndarray, m: int):
+    """Full SVD of C (m x r); for one row, in closed form with a Householder reflection."""
+    r = C.shape[1]
+    if r == 0:                                   # nothing left for this level
+        return np.eye(m), np.zeros(0), np.zeros((0, 0))
+    if m != 1:
+        return np.linalg.svd(C, full_matrices=True)
+    c = C[0]
+    s = float(np.sqrt(c @ c))
+    if s == 0.0:
+        return np.eye(1), np.zeros(1), np.eye(r)
+    v = c / s
+    w = v.copy()
+    w[0] += 1.0 if v[0] >= 0 else -1.0           # H = I - 2 w w^T / w^T w maps e_1 to -+v
+    H = np.eye(r) - np.outer(w, w) * (2.0 / (w @ w))
+    sign = -1.0 if v[0] >= 0 else 1.0            # first row of H is sign * v
+    return np.array([[sign]]), np.array([s]), H
 
 
 class NullSpaceStack:
@@ -57,30 +91,40 @@ class NullSpaceStack:
         n = Minv.shape[0]
         self.Minv, self.J = Minv, level_jacobians
         L = np.linalg.cholesky(Minv)
-        L_invT = np.linalg.inv(L).T
-        self.N: list[np.ndarray] = []
+        self._L, self._L_invT = L, np.linalg.inv(L).T
         self.G: list[np.ndarray] = []          # u_p = G_p tau_p = N_p J_p^T tau_p
         self.W_sr: list[np.ndarray] = []
         self.conditioning: list[float] = []    # smallest eigenvalue of W_p relative to s_ref
+        self._Z: list[np.ndarray] = []
         Z = np.eye(n)
         for J in level_jacobians:
             m = J.shape[0]
             B = J @ L
-            s_ref = max(float(np.linalg.norm(B, 2)) ** 2, np.finfo(float).tiny)
-            self.N.append(L_invT @ Z @ Z.T @ L.T)
+            s_ref = max(_lambda_max(B @ B.T), np.finfo(float).tiny)
+            self._Z.append(Z)
             C = B @ Z
-            if C.shape[1] == 0:                   # nothing left for this level
-                U, sv, Vt = np.eye(m), np.zeros(0), np.zeros((0, 0))
-            else:
-                U, sv, Vt = np.linalg.svd(C, full_matrices=True)
+            U, sv, Vt = _svd(C, m)
             eig = np.zeros(m)
             eig[:sv.size] = sv**2                  # W_p = C C^T = U diag(eig) U^T
             self.W_sr.append((U * damped_gains(eig, s_ref, threshold)) @ U.T)
             self.conditioning.append(float(eig.min() / s_ref))
-            self.G.append(L_invT @ Z @ C.T)
+            self.G.append(self._L_invT @ (Z @ C.T))
             rank = int(np.sum(sv > RANK_CUT * np.sqrt(s_ref)))
             Z = Z @ Vt[rank:].T if C.shape[1] else Z
-        self.N_last = L_invT @ Z @ Z.T @ L.T
+        self._Z_last = Z
+
+    def _projector(self, Z) -> np.ndarray:
+        return self._L_invT @ Z @ Z.T @ self._L.T
+
+    @property
+    def N(self) -> list[np.ndarray]:
+        """N_1..N_k (31), each N_p = L^-T Z_p Z_p^T L^T (formed on request; ``solve`` does not need them)."""
+        return [self._projector(Z) for Z in self._Z]
+
+    @property
+    def N_last(self) -> np.ndarray:
+        """N_{k+1}: what all levels leave free."""
+        return self._projector(self._Z_last)
 
     def T(self) -> np.ndarray:
         """T(q) = [J_1^T, N_2 J_2^T, ..., N_k J_k^T] (35)."""

@@ -50,17 +50,22 @@ class TaskRows:
     J: np.ndarray
     jdq: np.ndarray
     eta: np.ndarray
-    V: float
-    sigma: float
-    LfV: float
-    LgV: np.ndarray      # (n,), w.r.t. the generalized force u
+    b: np.ndarray        # drift (37): -J M^-1 (C dq + G) + Jdot dq
     ddyd: np.ndarray
+    V: float = float("nan")
+    sigma: float = float("nan")
+    LfV: float = float("nan")
+    LgV: np.ndarray | None = None      # (n,), w.r.t. the generalized force u
 
 
 class TaskSpace:
-    """Everything the task-space laws need at (t, x): M, M^-1, bias and one TaskRows per task."""
+    """Everything the task-space laws need at (t, x): M, M^-1, bias and one TaskRows per task.
 
-    def __init__(self, system: System, hierarchy: Hierarchy, t: float, x: np.ndarray, refs: dict):
+    ``clf_rows=False`` skips V, sigma, L_f V and L_g V (the nominal laws need only eta and b).
+    """
+
+    def __init__(self, system: System, hierarchy: Hierarchy, t: float, x: np.ndarray, refs: dict,
+                 clf_rows: bool = True):
         n = system.n
         self.q, self.dq = x[:n], x[n:]
         self.M = system.mass_matrix(self.q)
@@ -72,15 +77,17 @@ class TaskSpace:
             y, J, jdq = out.value(self.q), out.jacobian(self.q), out.jdot_dq(self.q, self.dq)
             yd, dyd, ddyd = refs[task.name]
             eta = np.concatenate([y - yd, J @ self.dq - dyd])
-            clf = task.clf
             JMinv = J @ self.Minv
             b = -JMinv @ self.bias + jdq                                    # (37)
-            V = float(clf.V(eta))
-            pg = eta @ clf.PG2                                              # 2 eta^T P_eps G
-            self.rows[task.name] = TaskRows(
-                y=y, yd=yd, J=J, jdq=jdq, eta=eta, V=V, sigma=clf.c3 * V,
-                LfV=float(eta @ clf.FtP_PF @ eta + pg @ (b - ddyd)),
-                LgV=pg @ JMinv, ddyd=ddyd)
+            row = TaskRows(y=y, yd=yd, J=J, jdq=jdq, eta=eta, b=b, ddyd=ddyd)
+            if clf_rows:
+                clf = task.clf
+                row.V = float(eta @ clf.P_eps @ eta)
+                row.sigma = clf.c3 * row.V
+                pg = eta @ clf.PG2                                          # 2 eta^T P_eps G
+                row.LfV = float(eta @ clf.FtP_PF @ eta + pg @ (b - ddyd))
+                row.LgV = pg @ JMinv
+            self.rows[task.name] = row
 
     def task_acceleration(self, name: str, u: np.ndarray) -> np.ndarray:
         """ddy_i = J_i M^-1 (u - bias) + Jdot_i dq (24)."""

@@ -19,6 +19,8 @@ y1 = p (cart), y2 = end-effector (x, y) (ee), y3 = theta1.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from lexmpc.errors import SpecError
@@ -106,6 +108,33 @@ class CartArm(System):
         out[..., 1] += self.c * s12 * w2**2
         out[..., 2] += -self.c * s12 * w1**2
         return out
+
+    def forward_dynamics(self, q, dq, u):
+        """ddq = M^-1 (u - C dq - G); one real state in closed form (the MPC's rollouts call this
+        thousands of times a step, where numpy's per-call overhead dominates), else the generic path."""
+        if np.ndim(q) != 1 or np.iscomplexobj(q) or np.iscomplexobj(dq) or np.iscomplexobj(u):
+            return super().forward_dynamics(q, dq, u)
+        _, t1, t2 = q.tolist()
+        _, w1, w2 = dq.tolist()
+        u0, u1, u2 = u.tolist()
+        s1, c1, s2, c2 = math.sin(t1), math.cos(t1), math.sin(t2), math.cos(t2)
+        s12, c12 = math.sin(t1 - t2), math.cos(t1 - t2)
+        a, b, c, g = self.a, self.b, self.c, self.g
+        r0 = u0 + a * s1 * w1 * w1 + b * s2 * w2 * w2                 # u - C dq - G, written out
+        r1 = u1 + a * g * s1 - c * s12 * w2 * w2
+        r2 = u2 + b * g * s2 + c * s12 * w1 * w1
+        m00, m11, m22 = self.M11, self.M22, self.M33
+        m01, m02, m12 = a * c1, b * c2, c * c12
+        # symmetric 3 x 3 solve by cofactors
+        k00 = m11 * m22 - m12 * m12
+        k01 = m02 * m12 - m01 * m22
+        k02 = m01 * m12 - m02 * m11
+        k11 = m00 * m22 - m02 * m02
+        k12 = m01 * m02 - m00 * m12
+        k22 = m00 * m11 - m01 * m01
+        det = m00 * k00 + m01 * k01 + m02 * k02
+        return np.array([k00 * r0 + k01 * r1 + k02 * r2, k01 * r0 + k11 * r1 + k12 * r2,
+                         k02 * r0 + k12 * r1 + k22 * r2]) / det
 
     def energy(self, q, dq):
         """Kinetic 1/2 dq^T M dq plus potential m1 g y1 + m2 g y2 (heights of the link centres)."""

@@ -125,3 +125,13 @@ def test_bad_physical_parameters_raise(kw):
     with pytest.raises(SpecError) as info:
         CartArm(**kw)
     assert info.value.field == next(iter(kw))
+
+
+def test_closed_form_forward_dynamics_equals_the_generic_solve(arm, rng):
+    """The cart-arm's one-state fast path (cofactors, math module) against M^-1 (u - C dq - G)."""
+    from lexmpc.system import System
+    for _ in range(200):
+        q, dq, u = rng.uniform(-3, 3, 3), rng.uniform(-3, 3, 3), rng.uniform(-20, 20, 3)
+        fast = arm.forward_dynamics(q, dq, u)
+        slow = System.forward_dynamics(arm, q, dq, u)
+        assert np.max(np.abs(fast - slow)) <= 1e-12 * max(1.0, np.max(np.abs(slow)))
