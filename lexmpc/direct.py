@@ -95,6 +95,7 @@ class DirectOSQP:
         self.theta = np.zeros(self.theta_size)
         self.theta[self.const_col] = 1.0
         self.z = self.y = None
+        self.repolished = 0            # solves whose polishing failed and were re-solved tightly
 
     def set(self, param: cp.Parameter, value) -> None:
         """Write a parameter's value into theta (F-order, as CVXPY flattens; sparse: its nonzeros)."""
@@ -125,6 +126,14 @@ class DirectOSQP:
             if self.z is not None:
                 self.solver.warm_start(x=self.z, y=self.y)
         res = self.solver.solve(raise_error=False)
+        if res.info.status in _SOLVED and res.info.status_polish != 1 and self.settings.get("polishing"):
+            # polishing failed: the answer is only as exact as eps; solve again tightly from it
+            self.solver.update_settings(eps_abs=1e-8, eps_rel=1e-8)
+            self.solver.warm_start(x=res.x, y=res.y)
+            res = self.solver.solve(raise_error=False)
+            self.solver.update_settings(eps_abs=self.settings.get("eps_abs", 1e-3),
+                                        eps_rel=self.settings.get("eps_rel", 1e-3))
+            self.repolished += 1
         status = res.info.status
         elapsed = time.perf_counter() - t0
         if status not in _SOLVED or not np.all(np.isfinite(res.x)):

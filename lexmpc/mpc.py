@@ -28,7 +28,7 @@ from .errors import SpecError
 from .horizon import Grid, nominal_rollout, rollout, terminal_values
 from .level import LevelQP
 from .nominal import MinNormLaw
-from .qp import REFERENCE_SETTINGS, QPSolver
+from .qp import CONVERGED_OSQP, REALTIME_OSQP, REFERENCE_SETTINGS, QPSolver
 from .rows import first_step_rows, hard_tasks, n_levels_solved, soft_tasks
 from .sqp import LevelProblem, restore_feasibility, solve_level
 from .taskspace import TaskSpace
@@ -41,9 +41,13 @@ SUCCESS = {"converged", "max_iter", "stalled", "ok_partial", "warm_start", "dead
 #: the modes and what they set (docs/realtime.md): SQP cap and step tolerance, backtracking steps,
 #: the default solver and whether OSQP is driven through the direct path (lexmpc/direct.py)
 MODES = {
-    "default": dict(max_iter=10, tol=1e-4, max_backtracks=8, solver="OSQP", direct=False),
-    "realtime": dict(max_iter=2, tol=1e-3, max_backtracks=2, solver="OSQP", direct=True),
-    "converged": dict(max_iter=100, tol=1e-9, max_backtracks=8, solver="CLARABEL", direct=False),
+    "default": dict(max_iter=10, tol=1e-4, max_backtracks=8, solver="OSQP", direct=False, feasible_steps=False),
+    "realtime": dict(max_iter=2, tol=1e-3, max_backtracks=4, solver="OSQP", direct=True,
+                     settings=REALTIME_OSQP, feasible_steps=False),
+    "converged": dict(max_iter=100, tol=1e-8, max_backtracks=8, solver="OSQP", direct=True,
+                      settings=CONVERGED_OSQP, feasible_steps=False),
+    "reference": dict(max_iter=100, tol=1e-9, max_backtracks=8, solver="CLARABEL", direct=False,
+                      feasible_steps=False),
 }
 
 
@@ -76,13 +80,16 @@ class LexMPC(Controller):
         self.mode = mode
         cfg = MODES[mode]
         solver = solver or cfg["solver"]
-        if settings is None and mode == "converged":
+        if settings is None and mode in ("converged", "reference") and str(solver).upper() != "OSQP":
             settings = REFERENCE_SETTINGS.get(solver.upper())
+        if settings is None and str(solver).upper() == "OSQP":
+            settings = cfg.get("settings")
         direct = cfg["direct"] and str(solver).upper() == "OSQP" if direct is None else direct
         self.solver = QPSolver(solver, settings, direct=direct)
         self.max_iter = cfg["max_iter"] if sqp_iterations is None else int(sqp_iterations)
         self.tol = cfg["tol"] if sqp_tol is None else positive("sqp_tol", sqp_tol)
         self.max_backtracks = cfg["max_backtracks"]
+        self.feasible_steps = cfg["feasible_steps"]
         #: per-step time budget [s]: when it runs out the best feasible input so far is used
         self.deadline = None if deadline is None else positive("deadline", deadline)
         if self.max_iter < 1:
@@ -148,7 +155,7 @@ class LexMPC(Controller):
             U0, X0 = self._pick_warm_start(p, U_best, X_best, problem, rows, slack_cost, x, grid, refs)
             sol = solve_level(qp, self.solver, problem, rows, U0, slack_cost, self.max_iter, self.tol,
                               X0=X0, mu0=self._mu.get(p), max_backtracks=self.max_backtracks,
-                              deadline=until)
+                              deadline=until, feasible_steps=self.feasible_steps)
             if sol.status == "deadline":
                 info["deadline_hit"] = True
             qp_time += sol.qp_time

@@ -28,7 +28,14 @@ DEFAULT_SETTINGS = {
              "eps_prim_inf": 1e-10, "eps_dual_inf": 1e-10},
     "CLARABEL": {"tol_gap_abs": 1e-9, "tol_gap_rel": 1e-9, "tol_feas": 1e-9},
 }
-#: tight settings of the converged reference mode
+#: the realtime mode's OSQP: looser ADMM tolerances, the exact active set recovered by polishing
+#: (lexmpc/direct.py re-solves at 1e-8 when polishing fails, so the first-step rows stay exact)
+REALTIME_OSQP = {"eps_abs": 1e-5, "eps_rel": 1e-5, "max_iter": 20000, "polishing": True,
+                 "eps_prim_inf": 1e-10, "eps_dual_inf": 1e-10}
+#: the converged mode's OSQP (direct path): tight ADMM tolerances, polished
+CONVERGED_OSQP = {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iter": 50000, "polishing": True,
+                  "eps_prim_inf": 1e-12, "eps_dual_inf": 1e-12}
+#: tight settings of the reference mode
 REFERENCE_SETTINGS = {
     "OSQP": {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iter": 100000, "polishing": True,
              "eps_prim_inf": 1e-12, "eps_dual_inf": 1e-12},

@@ -132,23 +132,31 @@ def restore_feasibility(problem: LevelProblem, U0, U, alphas=(0.9, 0.75, 0.5, 0.
     U0 meets every constraint, U meets the linear ones; so does every point between them, and only the
     (nonlinear) terminal bounds need checking. Returns ``(U, X, alpha)``; alpha = 0 gives U0 back.
     """
-    a = np.asarray(alphas)[:, None, None]
-    U_try = U0 + a * (U - U0)                       # every candidate at once, one batched rollout
+    U_first = U0 + alphas[0] * (U - U0)             # usually enough: try it alone first
+    X_first = problem.rollout(U_first)
+    if problem.acceptable(X_first):
+        return U_first, X_first, float(alphas[0])
+    a = np.asarray(alphas[1:])[:, None, None]
+    U_try = U0 + a * (U - U0)                       # the other candidates at once, one batched rollout
     X_try = problem.rollout(U_try)
     ok = np.nonzero(problem.acceptable(X_try))[0]
     if ok.size:
-        return U_try[ok[0]], X_try[ok[0]], float(alphas[ok[0]])
+        return U_try[ok[0]], X_try[ok[0]], float(alphas[1 + ok[0]])
     return U0, (problem.rollout(U0) if X0 is None else X0), 0.0
 
 
 def solve_level(qp, solver, problem: LevelProblem, rows, U0, slack_cost, max_iter: int = 10,
                 tol: float = 1e-5, keep_iterates: bool = False, curvature: bool = True, X0=None,
-                mu0=None, max_backtracks: int = 8, deadline: float | None = None) -> LevelSolution:
+                mu0=None, max_backtracks: int = 8, deadline: float | None = None,
+                feasible_steps: bool = False) -> LevelSolution:
     """The SQP loop from the feasible warm start U0; ``slack_cost(u0)`` prices the soft rows.
 
     ``X0``: the rollout of U0 when the caller has it; ``mu0``: terminal multipliers to start the
     curvature term with (the previous control step's); ``deadline``: a ``time.perf_counter()`` instant
     after which no new iteration starts (status ``"deadline"``; the iterate reached so far is kept).
+    ``feasible_steps=True`` accepts only steps whose rollout meets the terminal bounds and lowers the
+    cost, so every iterate stays feasible (the realtime mode; the default is the l1 merit, which also
+    converges from infeasible starts).
     ``curvature=False`` drops the terminal-bound curvature (plain Gauss-Newton; for demonstration).
     """
     U = U0.copy()
@@ -186,14 +194,24 @@ def solve_level(qp, solver, problem: LevelProblem, rows, U0, slack_cost, max_ite
             status = "converged"
             mu = mu_qp if curvature else mu
             break
-        # backtracking on the merit: all step lengths 1, 1/2, 1/4, ... in one batched rollout
-        alphas = 0.5 ** np.arange(max_backtracks)
-        U_try = U + alphas[:, None, None] * d
+        # backtracking on the merit: the full step alone first (usually taken), then all shorter
+        # step lengths 1/2, 1/4, ... together in one batched rollout
+        def ok(X_try, U_try):
+            if feasible_steps:
+                return problem.acceptable(X_try) & (merit(X_try, U_try, 0.0) < merit(X, U, 0.0))
+            return merit(X_try, U_try, rho) < m0
+        U_try = U + d
         X_try = problem.rollout(U_try)
-        better = np.nonzero(merit(X_try, U_try, rho) < m0)[0]
-        accepted = bool(better.size)
+        accepted = bool(ok(X_try, U_try))
+        if not accepted and max_backtracks > 1:
+            alphas = 0.5 ** np.arange(1, max_backtracks)
+            U_b = U + alphas[:, None, None] * d
+            X_b = problem.rollout(U_b)
+            better = np.nonzero(ok(X_b, U_b))[0]
+            if better.size:
+                U_try, X_try, accepted = U_b[better[0]], X_b[better[0]], True
         if accepted:
-            U, X = U_try[better[0]], X_try[better[0]]
+            U, X = U_try, X_try
             if keep_iterates:
                 iterates.append(U)
         mu = mu_qp if curvature else mu

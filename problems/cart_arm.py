@@ -110,31 +110,42 @@ class CartArm(System):
         return out
 
     def forward_dynamics(self, q, dq, u):
-        """ddq = M^-1 (u - C dq - G); one real state in closed form (the MPC's rollouts call this
-        thousands of times a step, where numpy's per-call overhead dominates), else the generic path."""
-        if np.ndim(q) != 1 or np.iscomplexobj(q) or np.iscomplexobj(dq) or np.iscomplexobj(u):
-            return super().forward_dynamics(q, dq, u)
-        _, t1, t2 = q.tolist()
-        _, w1, w2 = dq.tolist()
-        u0, u1, u2 = u.tolist()
-        s1, c1, s2, c2 = math.sin(t1), math.cos(t1), math.sin(t2), math.cos(t2)
-        s12, c12 = math.sin(t1 - t2), math.cos(t1 - t2)
+        """ddq = M^-1 (u - C dq - G) by cofactors of the symmetric 3 x 3 M, for real states: with the
+        math module for one state, vectorized for a batch (the MPC's rollouts call this thousands of
+        times a step, and numpy's generic solve costs more than the arithmetic). Complex input (complex
+        step) takes the generic path."""
+        overridden = type(self).bias is not CartArm.bias or type(self).mass_matrix is not CartArm.mass_matrix
+        if overridden or np.iscomplexobj(q) or np.iscomplexobj(dq) or np.iscomplexobj(u):
+            return super().forward_dynamics(q, dq, u)       # a subclass's own model, or complex step
+        if np.ndim(q) == 1:
+            _, t1, t2 = q.tolist()
+            _, w1, w2 = dq.tolist()
+            u0, u1, u2 = u.tolist()
+            sin, cos = math.sin, math.cos
+        else:
+            q, dq, u = np.broadcast_arrays(q, dq, u)
+            t1, t2, w1, w2 = q[..., 1], q[..., 2], dq[..., 1], dq[..., 2]
+            u0, u1, u2 = u[..., 0], u[..., 1], u[..., 2]
+            sin, cos = np.sin, np.cos
+        s1, c1, s2, c2 = sin(t1), cos(t1), sin(t2), cos(t2)
+        s12, c12 = sin(t1 - t2), cos(t1 - t2)
         a, b, c, g = self.a, self.b, self.c, self.g
         r0 = u0 + a * s1 * w1 * w1 + b * s2 * w2 * w2                 # u - C dq - G, written out
         r1 = u1 + a * g * s1 - c * s12 * w2 * w2
         r2 = u2 + b * g * s2 + c * s12 * w1 * w1
         m00, m11, m22 = self.M11, self.M22, self.M33
         m01, m02, m12 = a * c1, b * c2, c * c12
-        # symmetric 3 x 3 solve by cofactors
-        k00 = m11 * m22 - m12 * m12
+        k00 = m11 * m22 - m12 * m12                                    # cofactors of M
         k01 = m02 * m12 - m01 * m22
         k02 = m01 * m12 - m02 * m11
         k11 = m00 * m22 - m02 * m02
         k12 = m01 * m02 - m00 * m12
         k22 = m00 * m11 - m01 * m01
         det = m00 * k00 + m01 * k01 + m02 * k02
-        return np.array([k00 * r0 + k01 * r1 + k02 * r2, k01 * r0 + k11 * r1 + k12 * r2,
-                         k02 * r0 + k12 * r1 + k22 * r2]) / det
+        out = (k00 * r0 + k01 * r1 + k02 * r2, k01 * r0 + k11 * r1 + k12 * r2, k02 * r0 + k12 * r1 + k22 * r2)
+        if np.ndim(q) == 1:
+            return np.array(out) / det
+        return np.stack(out, axis=-1) / det[..., None]
 
     def energy(self, q, dq):
         """Kinetic 1/2 dq^T M dq plus potential m1 g y1 + m2 g y2 (heights of the link centres)."""

@@ -135,3 +135,6 @@ def test_closed_form_forward_dynamics_equals_the_generic_solve(arm, rng):
         fast = arm.forward_dynamics(q, dq, u)
         slow = System.forward_dynamics(arm, q, dq, u)
         assert np.max(np.abs(fast - slow)) <= 1e-12 * max(1.0, np.max(np.abs(slow)))
+    q, dq, u = rng.uniform(-3, 3, (4, 7, 3)), rng.uniform(-3, 3, (4, 7, 3)), rng.uniform(-20, 20, (4, 7, 3))
+    fast, slow = arm.forward_dynamics(q, dq, u), System.forward_dynamics(arm, q, dq, u)   # batched
+    assert fast.shape == (4, 7, 3) and np.max(np.abs(fast - slow)) <= 1e-12 * np.max(np.abs(slow))
