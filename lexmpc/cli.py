@@ -4,6 +4,7 @@
     lexmpc run PROBLEM --controller NAME [--duration S] [--out DIR] [--set KEY=VALUE ...]
     lexmpc plot DIR [DIR ...] --out FIGDIR         paper-style figures of runs
     lexmpc paper [--out DIR]                       the paper's case study, every controller, figures
+    lexmpc bench [--duration S] [--modes ...]      MPC modes' compute time against CasADi + IPOPT
 
 Bad names or values print what is allowed and exit with status 2.
 """
@@ -51,6 +52,16 @@ def _parser() -> argparse.ArgumentParser:
     pa.add_argument("--duration", type=float, help="seconds to simulate (default 50)")
     pa.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     pa.add_argument("--quiet", action="store_true")
+    b = sub.add_parser("bench", help="per-step compute time of the MPC modes against a general NLP solver")
+    b.add_argument("--duration", type=float, default=4.0, help="closed-loop seconds per mode (default 4)")
+    b.add_argument("--modes", default="realtime,converged", help="comma-separated MPC modes")
+    b.add_argument("--no-reference", action="store_true", help="skip the CasADi + IPOPT reference")
+    b.add_argument("--no-growth", action="store_true", help="skip the growth table over N and levels")
+    b.add_argument("--growth-duration", type=float, default=1.0, help="closed-loop seconds per growth point")
+    b.add_argument("--every", type=int, default=5, help="reference: every k-th state of the closed loop")
+    b.add_argument("--short", action="store_true", help="a quick run that proves the benchmark works (CI)")
+    b.add_argument("--out", type=Path, default=Path("runs/bench.json"), help="JSON of every figure")
+
     pa.add_argument("--publish", type=Path, metavar="DIR",
                     help="also copy the table, results and figures into DIR (the docs use docs/paper)")
     return ap
@@ -62,12 +73,13 @@ def _controller_options(ap) -> None:
     g.add_argument("--horizon", type=float, help="MPC prediction horizon T [s] (default 0.5)")
     g.add_argument("--intervals", type=int, help="MPC intervals N over the horizon (default 25)")
     g.add_argument("--sqp-iterations", type=int, dest="sqp_iterations", help="SQP iteration cap per level (default 10)")
-    g.add_argument("--mode", help="MPC mode: default or converged (the tight reference)")
+    g.add_argument("--mode", help="MPC mode: default, realtime, converged or reference")
+    g.add_argument("--deadline", type=float, help="MPC per-step time budget [s]")
 
 
 def controller_options(args, controller: str) -> dict:
     """The controller options given on the command line; an option the controller lacks is an error."""
-    given = {k: getattr(args, k) for k in ("solver", "horizon", "intervals", "sqp_iterations", "mode")
+    given = {k: getattr(args, k) for k in ("solver", "horizon", "intervals", "sqp_iterations", "mode", "deadline")
              if getattr(args, k, None) is not None}
     for key in given:
         if key not in CLI_OPTIONS[controller]:
@@ -146,7 +158,20 @@ def cmd_paper(args) -> int:
     return 0
 
 
-COMMANDS = {"problems": cmd_problems, "run": cmd_run, "plot": cmd_plot, "paper": cmd_paper}
+def cmd_bench(args) -> int:
+    from .bench import run
+    from .mpc import MODES
+    modes = [m.strip() for m in args.modes.split(",") if m.strip()]
+    for m in modes:
+        if m not in MODES:
+            return _fail(f"unknown mode {m!r}; valid modes: {', '.join(MODES)}")
+    if args.short:
+        args.duration, args.growth_duration, args.every = 0.2, 0.1, 3
+    run(args.duration, modes, not args.no_reference, not args.no_growth, args.growth_duration, args.every, args.out)
+    return 0
+
+
+COMMANDS = {"problems": cmd_problems, "run": cmd_run, "plot": cmd_plot, "paper": cmd_paper, "bench": cmd_bench}
 
 
 def main(argv=None) -> int:

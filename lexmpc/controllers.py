@@ -37,7 +37,7 @@ CONTROLLERS: dict[str, tuple[Callable, str]] = {
 }
 #: the options each controller accepts from the command line (name -> keyword arguments)
 CLI_OPTIONS = {"pd": (), "nominal": (), "pointwise": ("solver",),
-               "mpc": ("solver", "horizon", "intervals", "sqp_iterations", "mode")}
+               "mpc": ("solver", "horizon", "intervals", "sqp_iterations", "mode", "deadline")}
 
 
 def make_controller(name: str, problem: Problem, **options):

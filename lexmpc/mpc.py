@@ -44,7 +44,7 @@ MODES = {
     "default": dict(max_iter=10, tol=1e-4, max_backtracks=8, solver="OSQP", direct=False, feasible_steps=False),
     "realtime": dict(max_iter=2, tol=1e-3, max_backtracks=4, solver="OSQP", direct=True,
                      settings=REALTIME_OSQP, feasible_steps=False),
-    "converged": dict(max_iter=100, tol=1e-8, max_backtracks=8, solver="OSQP", direct=True,
+    "converged": dict(max_iter=100, tol=1e-6, max_backtracks=8, solver="OSQP", direct=True,
                       settings=CONVERGED_OSQP, feasible_steps=False),
     "reference": dict(max_iter=100, tol=1e-9, max_backtracks=8, solver="CLARABEL", direct=False,
                       feasible_steps=False),

@@ -38,6 +38,7 @@ def summarize(problem: Problem, log: Log, controller_options: dict | None = None
             "controller_options": dict(controller_options or {}), "labels": problem.labels,
             "metrics": log.metrics(p["phi"], weights, steps), "timing": timing(log.step_time),
             "failures": int(log.failures), "fallbacks": int(log.fallbacks),
+            "deadline_hits": int(log.deadline_hits),
             "diverged": bool(log.diverged), "steps": int(len(log.t)),
             "iterations": iteration_stats(log.iterations)}
 

@@ -51,6 +51,11 @@ class Log:
     def fallbacks(self) -> int:
         return sum(f is not None for f in self.fallback)
 
+    @property
+    def deadline_hits(self) -> int:
+        """Steps whose time budget ran out (the MPC's ``deadline``): the best feasible input was used."""
+        return sum(bool(i.get("deadline_hit")) for i in self.info)
+
     def metrics(self, phi: float, weights: dict, step_times: dict | None = None) -> dict:
         from .metrics import compute_metrics
         return compute_metrics(self, phi, weights, step_times or {})

@@ -1,0 +1,91 @@
+"""The real-time machinery: the direct OSQP path equals problem.solve, the modes keep the first-step
+rows exact, the deadline keeps the best feasible input and is counted, and the benchmark runs."""
+import json
+
+import numpy as np
+import pytest
+
+from lexmpc.bench import row_violations
+from lexmpc.cli import main
+from lexmpc.horizon import Grid, nominal_rollout, terminal_values
+from lexmpc.mpc import MODES, LexMPC
+from lexmpc.problem import load_problem
+from lexmpc.qp import QPSolver
+from lexmpc.rows import first_step_rows
+from lexmpc.simulate import simulate
+from lexmpc.sqp import LevelProblem
+from lexmpc.taskspace import TaskSpace
+
+FAST = dict(horizon=0.2, intervals=10)
+
+
+def level_data(problem, mpc, t, x, refs):
+    grid = Grid.build(t, mpc.h, mpc.N, refs, problem.hierarchy.names)
+    X, U = nominal_rollout(problem.system, mpc.nominal, x, grid, refs, mpc.substeps)
+    ts = TaskSpace(problem.system, problem.hierarchy, t, x, refs.at(t))
+    p, cost_tasks, qp = mpc.levels[0]
+    lp = LevelProblem(problem.system, cost_tasks, problem.hierarchy.tasks, grid, x, 0.1, mpc.substeps,
+                      terminal_values(problem.system, problem.hierarchy.tasks, X[-1], grid))
+    rng = np.random.default_rng(0)
+    mu = rng.uniform(0, 5, len(problem.hierarchy.tasks))           # exercise the curvature rows too
+    return qp, lp.linearize(X, U, mu), first_step_rows(ts, problem.hierarchy, 1, None)
+
+
+def test_direct_path_equals_problem_solve():
+    """CVXPY's compiled map applied by lexmpc (and OSQP updated in place) gives the solution, the
+    multipliers and the statuses of problem.solve, on two different data sets in a row."""
+    problem = load_problem("cart-arm")
+    _, refs = problem.scenario.validated(problem.system, problem.hierarchy)
+    settings = {"eps_abs": 1e-10, "eps_rel": 1e-10, "polishing": True, "max_iter": 50000}
+    checked = LexMPC(problem.system, problem.hierarchy, **FAST)
+    direct = LexMPC(problem.system, problem.hierarchy, **FAST)
+    for x in (np.array([0, np.pi / 6, np.pi / 3, 0, 0, 0]), np.array([0.2, 0.4, 1.2, 0.3, -0.5, 0.8])):
+        qp_c, lin, rows = level_data(problem, checked, 0.0, x, refs)
+        qp_d, _, _ = level_data(problem, direct, 0.0, x, refs)
+        qp_c.set(lin, rows)
+        qp_d.set(lin, rows)
+        out_c = qp_c.solve(QPSolver("OSQP", settings))
+        out_d = qp_d.solve(QPSolver("OSQP", settings, direct=True))
+        assert out_c.ok and out_d.ok
+        Xc, Uc, mu_c = qp_c.solution()
+        Xd, Ud, mu_d = qp_d.solution()
+        assert np.max(np.abs(Uc - Ud)) < 1e-8 and np.max(np.abs(Xc - Xd)) < 1e-8
+        assert np.max(np.abs(mu_c - mu_d)) < 1e-6 * max(1.0, np.max(np.abs(mu_c)))
+
+
+@pytest.mark.parametrize("mode", ["realtime", "converged"])
+def test_modes_keep_the_first_step_rows_exact(mode):
+    problem = load_problem("cart-arm", {"duration": 0.4})
+    mpc = LexMPC(problem.system, problem.hierarchy, mode=mode, **FAST)
+    log = simulate(problem, mpc, progress=False)
+    assert log.failures == 0
+    v = row_violations(problem, log)
+    assert v["clf_rows"] <= 1e-7 and v["priority_rows"] <= 1e-7
+
+
+def test_a_deadline_keeps_the_best_feasible_input_and_is_counted():
+    """A budget too small for any level: level 1 still runs its first iteration (its warm start is
+    feasible), later levels are skipped, every step counts a deadline hit, and the rows still hold."""
+    problem = load_problem("cart-arm", {"duration": 0.2})
+    mpc = LexMPC(problem.system, problem.hierarchy, mode="realtime", deadline=1e-6, **FAST)
+    log = simulate(problem, mpc, progress=False)
+    assert log.deadline_hits == len(log.t) and log.failures == 0 and log.fallbacks == 0
+    assert all(s[-1] == "deadline" for s in log.status)
+    v = row_violations(problem, log)
+    assert v["clf_rows"] <= 1e-7
+
+
+def test_modes_are_documented_and_unknown_ones_refused():
+    assert {"default", "realtime", "converged", "reference"} <= set(MODES)
+    assert main(["bench", "--modes", "nope", "--no-reference", "--no-growth"]) == 2
+
+
+@pytest.mark.slow
+def test_the_short_benchmark_runs_and_writes_its_figures(tmp_path):
+    out = tmp_path / "bench.json"
+    assert main(["bench", "--short", "--no-growth", "--out", str(out)]) == 0
+    r = json.loads(out.read_text())
+    for mode in ("realtime", "converged"):
+        m = r["modes"][mode]
+        assert m["timing"]["median_ms"] > 0 and np.isfinite(m["J"]) and m["violations"]["clf_rows"] <= 1e-7
+    assert "skipped" in r["reference"] or r["reference"]["max_abs_u_difference_cold"] < 1e-4
