@@ -13,7 +13,14 @@ from .system import System
 
 
 def rk4_zoh(system: System, x: np.ndarray, u: np.ndarray, dt: float, substeps: int = 1) -> np.ndarray:
-    """Integrate xdot = f(x) + g(x) u over ``dt`` with u held, by ``substeps`` classical RK4 steps."""
+    """Integrate xdot = f(x) + g(x) u over ``dt`` with u held, by ``substeps`` classical RK4 steps.
+
+    A system that offers ``forward_dynamics_floats(q, dq, u)`` (plain Python floats in and out) has
+    one real state integrated with plain floats: the same arithmetic, without numpy's per-call cost.
+    """
+    floats = getattr(system, "forward_dynamics_floats", None)
+    if floats is not None and x.ndim == 1 and x.dtype.kind == "f" and np.asarray(u).dtype.kind == "f":
+        return np.array(_rk4_floats(floats, x.tolist(), np.asarray(u).tolist(), dt, substeps))
     h = dt / substeps
     for _ in range(substeps):
         k1 = system.xdot(x, u)
@@ -21,6 +28,23 @@ def rk4_zoh(system: System, x: np.ndarray, u: np.ndarray, dt: float, substeps: i
         k3 = system.xdot(x + 0.5 * h * k2, u)
         k4 = system.xdot(x + h * k3, u)
         x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    return x
+
+
+def _rk4_floats(ddq, x: list, u: list, dt: float, substeps: int) -> list:
+    """The RK4 steps of :func:`rk4_zoh` on Python lists (one state)."""
+    n = len(x) // 2
+    h = dt / substeps
+
+    def f(z):
+        return z[n:] + list(ddq(z[:n], z[n:], u))
+
+    for _ in range(substeps):
+        k1 = f(x)
+        k2 = f([a + 0.5 * h * b for a, b in zip(x, k1)])
+        k3 = f([a + 0.5 * h * b for a, b in zip(x, k2)])
+        k4 = f([a + h * b for a, b in zip(x, k3)])
+        x = [a + (h / 6.0) * (b1 + 2.0 * b2 + 2.0 * b3 + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]
     return x
 
 

@@ -40,8 +40,11 @@ class Grid:
 def rollout(system, x0: np.ndarray, U: np.ndarray, h: float, substeps: int) -> np.ndarray:
     """X (..., N+1, nx) of the model x_{k+1} = Phi(x_k, u_k) under input sequences U (..., N, nu).
 
-    Several sequences (leading dimensions of U) are rolled out together, one batched step at a time.
+    Several sequences (leading dimensions of U) are rolled out together, one batched step at a time,
+    or one after the other with plain floats when the system offers that path (faster for a few).
     """
+    if U.ndim == 3 and getattr(system, "forward_dynamics_floats", None) is not None and U.shape[0] <= 16:
+        return np.stack([rollout(system, x0, Uk, h, substeps) for Uk in U])
     N = U.shape[-2]
     X = np.empty(U.shape[:-2] + (N + 1, x0.size))
     X[..., 0, :] = x0

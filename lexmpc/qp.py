@@ -32,8 +32,9 @@ DEFAULT_SETTINGS = {
 #: (lexmpc/direct.py re-solves at 1e-8 when polishing fails, so the first-step rows stay exact)
 REALTIME_OSQP = {"eps_abs": 1e-5, "eps_rel": 1e-5, "max_iter": 20000, "polishing": True,
                  "eps_prim_inf": 1e-10, "eps_dual_inf": 1e-10}
-#: the converged mode's OSQP (direct path): tight ADMM tolerances, polished
-CONVERGED_OSQP = {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iter": 50000, "polishing": True,
+#: the converged mode's OSQP (direct path): polishing recovers the exact active-set solution, so the
+#: ADMM tolerance only has to be good enough for polishing to succeed (else a tight re-solve follows)
+CONVERGED_OSQP = {"eps_abs": 1e-6, "eps_rel": 1e-6, "max_iter": 50000, "polishing": True,
                   "eps_prim_inf": 1e-12, "eps_dual_inf": 1e-12}
 #: tight settings of the reference mode
 REFERENCE_SETTINGS = {

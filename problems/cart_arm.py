@@ -66,6 +66,10 @@ class CartArm(System):
         if np.any(~(umax > 0)):
             raise SpecError("u_max", f"must be > 0 (inf for unbounded), got {umax.tolist()}")
         self.u_max = umax
+        # the closed-form forward dynamics hold for this class's own M and bias only
+        self._own_model = type(self).bias is CartArm.bias and type(self).mass_matrix is CartArm.mass_matrix
+        if not self._own_model:
+            self.forward_dynamics_floats = None       # rk4_zoh then integrates the subclass's model
 
     def input_bounds(self):
         return -self.u_max, self.u_max.copy()
@@ -110,23 +114,24 @@ class CartArm(System):
         return out
 
     def forward_dynamics(self, q, dq, u):
-        """ddq = M^-1 (u - C dq - G) by cofactors of the symmetric 3 x 3 M, for real states: with the
-        math module for one state, vectorized for a batch (the MPC's rollouts call this thousands of
-        times a step, and numpy's generic solve costs more than the arithmetic). Complex input (complex
-        step) takes the generic path."""
-        overridden = type(self).bias is not CartArm.bias or type(self).mass_matrix is not CartArm.mass_matrix
-        if overridden or np.iscomplexobj(q) or np.iscomplexobj(dq) or np.iscomplexobj(u):
-            return super().forward_dynamics(q, dq, u)       # a subclass's own model, or complex step
-        if np.ndim(q) == 1:
-            _, t1, t2 = q.tolist()
-            _, w1, w2 = dq.tolist()
-            u0, u1, u2 = u.tolist()
-            sin, cos = math.sin, math.cos
-        else:
-            q, dq, u = np.broadcast_arrays(q, dq, u)
-            t1, t2, w1, w2 = q[..., 1], q[..., 2], dq[..., 1], dq[..., 2]
-            u0, u1, u2 = u[..., 0], u[..., 1], u[..., 2]
-            sin, cos = np.sin, np.cos
+        """ddq = M^-1 (u - C dq - G) by cofactors of the symmetric 3 x 3 M, for real states: plain
+        floats for one state, vectorized for a batch (the MPC's rollouts call this thousands of times
+        a step, and numpy's generic solve costs more than the arithmetic). Complex input (complex step)
+        and subclasses with their own M or bias take the generic path."""
+        q, dq, u = np.asarray(q), np.asarray(dq), np.asarray(u)
+        if self._own_model is False:
+            return super().forward_dynamics(q, dq, u)
+        real = q.dtype.kind == "f" and dq.dtype.kind == "f" and u.dtype.kind == "f"
+        if q.ndim == 1 and real:
+            return np.array(self.forward_dynamics_floats(q.tolist(), dq.tolist(), u.tolist()))
+        # batched, or complex (the cofactor formulas are analytic, so complex steps go through them)
+        q, dq, u = np.broadcast_arrays(q, dq, u)
+        out, det = self._cofactor_solve(q[..., 1], q[..., 2], dq[..., 1], dq[..., 2],
+                                        u[..., 0], u[..., 1], u[..., 2], np.sin, np.cos)
+        return np.stack(out, axis=-1) / np.asarray(det)[..., None]
+
+    def _cofactor_solve(self, t1, t2, w1, w2, u0, u1, u2, sin, cos):
+        """(numerators of ddq, det M) of M ddq = u - C dq - G, with M's cofactors."""
         s1, c1, s2, c2 = sin(t1), cos(t1), sin(t2), cos(t2)
         s12, c12 = sin(t1 - t2), cos(t1 - t2)
         a, b, c, g = self.a, self.b, self.c, self.g
@@ -135,17 +140,20 @@ class CartArm(System):
         r2 = u2 + b * g * s2 + c * s12 * w1 * w1
         m00, m11, m22 = self.M11, self.M22, self.M33
         m01, m02, m12 = a * c1, b * c2, c * c12
-        k00 = m11 * m22 - m12 * m12                                    # cofactors of M
+        k00 = m11 * m22 - m12 * m12
         k01 = m02 * m12 - m01 * m22
         k02 = m01 * m12 - m02 * m11
         k11 = m00 * m22 - m02 * m02
         k12 = m01 * m02 - m00 * m12
         k22 = m00 * m11 - m01 * m01
         det = m00 * k00 + m01 * k01 + m02 * k02
-        out = (k00 * r0 + k01 * r1 + k02 * r2, k01 * r0 + k11 * r1 + k12 * r2, k02 * r0 + k12 * r1 + k22 * r2)
-        if np.ndim(q) == 1:
-            return np.array(out) / det
-        return np.stack(out, axis=-1) / det[..., None]
+        return (k00 * r0 + k01 * r1 + k02 * r2, k01 * r0 + k11 * r1 + k12 * r2,
+                k02 * r0 + k12 * r1 + k22 * r2), det
+
+    def forward_dynamics_floats(self, q, dq, u):
+        """ddq for one state as Python floats (used by lexmpc.discretize.rk4_zoh)."""
+        out, det = self._cofactor_solve(q[1], q[2], dq[1], dq[2], u[0], u[1], u[2], math.sin, math.cos)
+        return out[0] / det, out[1] / det, out[2] / det
 
     def energy(self, q, dq):
         """Kinetic 1/2 dq^T M dq plus potential m1 g y1 + m2 g y2 (heights of the link centres)."""

@@ -138,3 +138,17 @@ def test_closed_form_forward_dynamics_equals_the_generic_solve(arm, rng):
     q, dq, u = rng.uniform(-3, 3, (4, 7, 3)), rng.uniform(-3, 3, (4, 7, 3)), rng.uniform(-20, 20, (4, 7, 3))
     fast, slow = arm.forward_dynamics(q, dq, u), System.forward_dynamics(arm, q, dq, u)   # batched
     assert fast.shape == (4, 7, 3) and np.max(np.abs(fast - slow)) <= 1e-12 * np.max(np.abs(slow))
+    qc = q + 1e-30j * rng.uniform(-1, 1, q.shape)                                          # complex step
+    fast, slow = arm.forward_dynamics(qc, dq, u), System.forward_dynamics(arm, qc, dq, u)
+    assert np.max(np.abs(fast.real - slow.real)) <= 1e-12 * np.max(np.abs(slow.real))
+    assert np.max(np.abs(fast.imag - slow.imag)) <= 1e-12 * np.max(np.abs(slow.imag))
+
+
+def test_float_rk4_equals_the_numpy_rk4(arm, rng):
+    """rk4_zoh's plain-float path (one real state) against the same RK4 through numpy."""
+    from lexmpc import discretize
+    for _ in range(50):
+        x, u = np.concatenate([rng.uniform(-3, 3, 3), rng.uniform(-3, 3, 3)]), rng.uniform(-20, 20, 3)
+        fast = discretize.rk4_zoh(arm, x, u, 0.02, 3)
+        slow = discretize.rk4_zoh(arm, x[None, :], u[None, :], 0.02, 3)[0]      # batched: numpy path
+        assert np.max(np.abs(fast - slow)) <= 1e-12 * max(1.0, np.max(np.abs(slow)))
