@@ -86,7 +86,7 @@ class LevelQP:
         if np.isfinite(hi).any():
             self.constraints["u_max"] = self.u[np.nonzero(np.isfinite(hi))[0]] <= hi[np.isfinite(hi)]
         self.problem = cp.Problem(cp.Minimize(cost), list(self.constraints.values()))
-        self._direct, self._used_direct, self._last = None, False, None
+        self._fast, self._used, self._last = {}, None, None      # fast solver paths, by kind
 
     def is_dpp(self) -> bool:
         return self.problem.is_dpp()
@@ -114,25 +114,34 @@ class LevelQP:
                 target.value = value
 
     def solve(self, solver):
-        """Solve with a :class:`lexmpc.qp.QPSolver`: through ``problem.solve`` (every value checked), or
-        with ``solver.direct`` (OSQP) through CVXPY's compiled map applied directly (lexmpc/direct.py)."""
-        self._used_direct = bool(solver.direct)
-        if not solver.direct:
+        """Solve with a :class:`lexmpc.qp.QPSolver`: through ``problem.solve`` (every value checked);
+        with ``solver.direct`` through CVXPY's compiled map applied directly (lexmpc/direct.py); with
+        ``solver.codegen`` through a CVXPYgen-generated solver (lexmpc/codegen.py)."""
+        kind = "codegen" if solver.codegen else "direct" if solver.direct else None
+        self._used = kind
+        if kind is None:
             self._write_parameters()
             return solver.solve(self.problem, [self.u, self.x])
-        if self._direct is None:
-            from .direct import DirectOSQP
+        fast = self._fast.get(kind)
+        if fast is None:
             self._write_parameters()                  # CVXPY compiles its map from valued Parameters
-            self._direct = DirectOSQP(self.problem, solver.settings)
+            if kind == "direct":
+                from .direct import DirectOSQP
+                fast = DirectOSQP(self.problem, solver.settings)
+            else:
+                from .codegen import CodegenQP
+                fast = CodegenQP(self.problem, {}, list(self.constraints.values()), solver.settings)
+            self._fast[kind] = fast
         for target, value, block in self._last:
-            self._direct.set(target.param if block else target, target.data(value) if block else value)
-        return solver.solve(self.problem, [self.u, self.x], direct=self._direct)
+            fast.set(target.param if block else target, target.data(value) if block else value)
+        return solver.solve(self.problem, [self.u, self.x], direct=fast)
 
     def solution(self):
         """(X (N, nx) of x_1..x_N, U (N, nu), terminal multipliers mu >= 0)."""
-        if self._used_direct:
-            x, u = self._direct.value(self.x), self._direct.value(self.u)
-            mu = self._direct.dual(self.constraints["terminal"])
+        if self._used is not None:
+            fast = self._fast[self._used]
+            x, u = fast.value(self.x), fast.value(self.u)
+            mu = fast.dual(self.constraints["terminal"])
         else:
             x, u, mu = self.x.value, self.u.value, self.constraints["terminal"].dual_value
         mu = np.zeros(self.Gt.shape[0]) if mu is None else np.maximum(np.asarray(mu, float), 0.0)

@@ -28,6 +28,7 @@ from .errors import SpecError
 from .horizon import Grid, nominal_rollout, rollout, terminal_values
 from .level import LevelQP
 from .nominal import MinNormLaw
+from .codegen import CODEGEN_OSQP
 from .qp import CONVERGED_OSQP, REALTIME_OSQP, REFERENCE_SETTINGS, QPSolver
 from .rows import first_step_rows, hard_tasks, n_levels_solved, soft_tasks
 from .sqp import LevelProblem, restore_feasibility, solve_level
@@ -48,6 +49,8 @@ MODES = {
                       settings=CONVERGED_OSQP, feasible_steps=False),
     "reference": dict(max_iter=100, tol=1e-9, max_backtracks=8, solver="CLARABEL", direct=False,
                       feasible_steps=False),
+    "codegen": dict(max_iter=2, tol=1e-3, max_backtracks=4, solver="OSQP", direct=False, codegen=True,
+                    settings=CODEGEN_OSQP, feasible_steps=False),
 }
 
 
@@ -85,7 +88,7 @@ class LexMPC(Controller):
         if settings is None and str(solver).upper() == "OSQP":
             settings = cfg.get("settings")
         direct = cfg["direct"] and str(solver).upper() == "OSQP" if direct is None else direct
-        self.solver = QPSolver(solver, settings, direct=direct)
+        self.solver = QPSolver(solver, settings, direct=direct, codegen=cfg.get("codegen", False))
         self.max_iter = cfg["max_iter"] if sqp_iterations is None else int(sqp_iterations)
         self.tol = cfg["tol"] if sqp_tol is None else positive("sqp_tol", sqp_tol)
         self.max_backtracks = cfg["max_backtracks"]

@@ -74,12 +74,14 @@ class QPSolver:
     """A named CVXPY solver with its settings; ``solve(problem)`` never raises on solver failure."""
 
     def __init__(self, name: str = "OSQP", settings: dict | None = None, warm_start: bool = True,
-                 direct: bool = False):
+                 direct: bool = False, codegen: bool = False):
         self.name = check_solver(name)
-        if direct and self.name != "OSQP":
-            raise SpecError("direct", f"the direct path exists for OSQP only, not {self.name}")
+        if (direct or codegen) and self.name != "OSQP":
+            raise SpecError("solver", f"the direct and generated paths exist for OSQP only, not {self.name}")
         #: solve through CVXPY's compiled parameter map applied directly (lexmpc/direct.py)
         self.direct = direct
+        #: solve through a CVXPYgen-generated C solver (lexmpc/codegen.py)
+        self.codegen = codegen
         self.settings = dict(DEFAULT_SETTINGS.get(self.name, {}) if settings is None else settings)
         self.warm_start = warm_start
         self.calls = 0

@@ -89,3 +89,23 @@ def test_the_short_benchmark_runs_and_writes_its_figures(tmp_path):
         m = r["modes"][mode]
         assert m["timing"]["median_ms"] > 0 and np.isfinite(m["J"]) and m["violations"]["clf_rows"] <= 1e-7
     assert "skipped" in r["reference"] or r["reference"]["max_abs_u_difference_cold"] < 1e-4
+
+
+@pytest.mark.slow
+def test_codegen_mode_matches_the_direct_path_and_reuses_its_cache(tmp_path, monkeypatch):
+    """The CVXPYgen-generated solver gives the direct path's closed loop; a second controller loads
+    the generated solvers from the disk cache instead of generating them again."""
+    pytest.importorskip("cvxpygen", reason="the codegen mode needs the optional extra lexmpc[codegen]")
+    monkeypatch.setenv("LEXMPC_CACHE", str(tmp_path))
+    problem = load_problem("cart-arm", {"duration": 0.1})
+    small = dict(horizon=0.1, intervals=5)
+    logs = {}
+    for mode in ("codegen", "realtime"):
+        logs[mode] = simulate(problem, LexMPC(problem.system, problem.hierarchy, mode=mode, **small), progress=False)
+    assert logs["codegen"].failures == 0
+    assert np.max(np.abs(logs["codegen"].u - logs["realtime"].u)) < 1e-4
+    assert row_violations(problem, logs["codegen"])["clf_rows"] <= 1e-7
+    again = LexMPC(problem.system, problem.hierarchy, mode="codegen", **small)
+    simulate(problem, again, progress=False)
+    fast = [qp._fast["codegen"] for _, _, qp in again.levels]
+    assert not any(f.generated for f in fast) and max(f.setup_time for f in fast) < 2.0
