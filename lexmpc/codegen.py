@@ -18,6 +18,7 @@ import logging
 import os
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -63,7 +64,8 @@ class CodegenQP:
             root.mkdir(parents=True, exist_ok=True)
             log.warning("generating a C solver for an MPC level (once; cached in %s)", folder)
             # CVXPYgen imports what it generates by the folder's name: generate from inside the cache
-            with contextlib.chdir(root), contextlib.redirect_stdout(io.StringIO()):
+            with contextlib.chdir(root), contextlib.redirect_stdout(io.StringIO()), warnings.catch_warnings():
+                warnings.filterwarnings("ignore", message="Reading from a sparse CVXPY", category=RuntimeWarning)
                 # a prefix of its own keeps the C++ types of several generated solvers apart in one process
                 cpg.generate_code(problem, code_dir=name, solver="OSQP", prefix=f"cg{key}_", wrapper=True)
             self.generated = True
