@@ -58,7 +58,11 @@ def closed_loop(problem, mode: str, **options) -> tuple[dict, object, object]:
     w = {t.name: t.weight for t in problem.hierarchy.tasks}
     m = log.metrics(problem.params["phi"], w)
     lo, hi = problem.system.input_bounds()
-    out = {"mode": mode, "timing": stats(log.step_time[1:]), "J": m["J"], "iae": m["iae"],
+    inst = log.dt * (problem.params["phi"] * np.sum(log.u**2, axis=1)
+                     + sum(w[n] * np.sum(e**2, axis=1) for n, e in log.eta.items()))
+    marks = [s for s in (1.0, 2.0, 4.0, 6.0, 8.0, 10.0) if s <= log.t[-1] + log.dt + 1e-9]
+    J_at = {f"{s:g}": float(np.sum(inst[:int(round(s / log.dt))])) for s in marks}
+    out = {"mode": mode, "timing": stats(log.step_time[1:]), "J": m["J"], "J_at_s": J_at, "iae": m["iae"],
            "violations": {**row_violations(problem, log),
                           "input_bounds": float(max(np.max(log.u - hi), np.max(lo - log.u), 0.0))},
            "fallbacks": int(log.fallbacks), "failures": int(log.failures),
