@@ -27,8 +27,8 @@ from .discretize import rk4_zoh
 from .errors import SpecError
 from .horizon import Grid, nominal_rollout, rollout, terminal_values
 from .level import LevelQP
-from .nominal import MinNormLaw
 from .codegen import CODEGEN_OSQP
+from .nominal import MinNormLaw
 from .qp import CONVERGED_OSQP, REALTIME_OSQP, REFERENCE_SETTINGS, QPSolver
 from .rows import first_step_rows, hard_tasks, n_levels_solved, soft_tasks
 from .sqp import LevelProblem, restore_feasibility, solve_level
@@ -40,17 +40,17 @@ from .validate import positive
 #: its feasible warm start)
 SUCCESS = {"converged", "max_iter", "stalled", "ok_partial", "warm_start", "deadline"}
 #: the modes and what they set (docs/realtime.md): SQP cap and step tolerance, backtracking steps,
-#: the default solver and whether OSQP is driven through the direct path (lexmpc/direct.py)
+#: the default solver and its settings, and whether OSQP is driven through the direct path
+#: (lexmpc/direct.py) or a generated solver (lexmpc/codegen.py)
 MODES = {
-    "default": dict(max_iter=10, tol=1e-4, max_backtracks=8, solver="OSQP", direct=False, feasible_steps=False),
+    "default": dict(max_iter=10, tol=1e-4, max_backtracks=8, solver="OSQP", direct=False),
     "realtime": dict(max_iter=2, tol=1e-3, max_backtracks=4, solver="OSQP", direct=True,
-                     settings=REALTIME_OSQP, feasible_steps=False),
+                     settings=REALTIME_OSQP),
     "converged": dict(max_iter=100, tol=1e-6, max_backtracks=8, solver="OSQP", direct=True,
-                      settings=CONVERGED_OSQP, feasible_steps=False),
-    "reference": dict(max_iter=100, tol=1e-9, max_backtracks=8, solver="CLARABEL", direct=False,
-                      feasible_steps=False),
+                      settings=CONVERGED_OSQP),
+    "reference": dict(max_iter=100, tol=1e-9, max_backtracks=8, solver="CLARABEL", direct=False),
     "codegen": dict(max_iter=2, tol=1e-3, max_backtracks=4, solver="OSQP", direct=False, codegen=True,
-                    settings=CODEGEN_OSQP, feasible_steps=False),
+                    settings=CODEGEN_OSQP),
 }
 
 
@@ -59,9 +59,10 @@ class LexMPC(Controller):
 
     Parameters: ``horizon`` T [s], ``intervals`` N (h = T / N), ``phi`` (62), ``solver`` by name,
     ``sqp_iterations`` and ``sqp_tol`` (the SQP's cap and step tolerance), ``model_substeps`` (RK4
-    steps per interval of the model and the nominal rollout), ``mode`` ``"default"`` or
-    ``"converged"`` (the reference: tight tolerances, 100 SQP iterations, CLARABEL unless a solver
-    is named).
+    steps per interval of the model and the nominal rollout), ``mode`` (one of :data:`MODES`:
+    ``"default"``, ``"realtime"``, ``"converged"``, ``"reference"``, ``"codegen"``; docs/realtime.md),
+    ``settings`` (the QP solver's, overriding the mode's), ``shift_warm_start``, ``direct`` (force the
+    direct OSQP path on or off) and ``deadline`` (a per-step time budget [s]).
     """
 
     name = "mpc"
@@ -92,7 +93,6 @@ class LexMPC(Controller):
         self.max_iter = cfg["max_iter"] if sqp_iterations is None else int(sqp_iterations)
         self.tol = cfg["tol"] if sqp_tol is None else positive("sqp_tol", sqp_tol)
         self.max_backtracks = cfg["max_backtracks"]
-        self.feasible_steps = cfg["feasible_steps"]
         #: per-step time budget [s]: when it runs out the best feasible input so far is used
         self.deadline = None if deadline is None else positive("deadline", deadline)
         if self.max_iter < 1:
@@ -158,7 +158,7 @@ class LexMPC(Controller):
             U0, X0 = self._pick_warm_start(p, U_best, X_best, problem, rows, slack_cost, x, grid, refs)
             sol = solve_level(qp, self.solver, problem, rows, U0, slack_cost, self.max_iter, self.tol,
                               X0=X0, mu0=self._mu.get(p), max_backtracks=self.max_backtracks,
-                              deadline=until, feasible_steps=self.feasible_steps)
+                              deadline=until)
             if sol.status == "deadline":
                 info["deadline_hit"] = True
             qp_time += sol.qp_time

@@ -147,16 +147,12 @@ def restore_feasibility(problem: LevelProblem, U0, U, alphas=(0.9, 0.75, 0.5, 0.
 
 def solve_level(qp, solver, problem: LevelProblem, rows, U0, slack_cost, max_iter: int = 10,
                 tol: float = 1e-5, keep_iterates: bool = False, curvature: bool = True, X0=None,
-                mu0=None, max_backtracks: int = 8, deadline: float | None = None,
-                feasible_steps: bool = False) -> LevelSolution:
+                mu0=None, max_backtracks: int = 8, deadline: float | None = None) -> LevelSolution:
     """The SQP loop from the feasible warm start U0; ``slack_cost(u0)`` prices the soft rows.
 
     ``X0``: the rollout of U0 when the caller has it; ``mu0``: terminal multipliers to start the
     curvature term with (the previous control step's); ``deadline``: a ``time.perf_counter()`` instant
     after which no new iteration starts (status ``"deadline"``; the iterate reached so far is kept).
-    ``feasible_steps=True`` accepts only steps whose rollout meets the terminal bounds and lowers the
-    cost, so every iterate stays feasible (the realtime mode; the default is the l1 merit, which also
-    converges from infeasible starts).
     ``curvature=False`` drops the terminal-bound curvature (plain Gauss-Newton; for demonstration).
     """
     U = U0.copy()
@@ -197,8 +193,6 @@ def solve_level(qp, solver, problem: LevelProblem, rows, U0, slack_cost, max_ite
         # backtracking on the merit: the full step alone first (usually taken), then all shorter
         # step lengths 1/2, 1/4, ... together in one batched rollout
         def ok(X_try, U_try):
-            if feasible_steps:
-                return problem.acceptable(X_try) & (merit(X_try, U_try, 0.0) < merit(X, U, 0.0))
             return merit(X_try, U_try, rho) < m0
         U_try = U + d
         X_try = problem.rollout(U_try)
