@@ -145,6 +145,7 @@ class LexMPC(Controller):
                 # out of time: the previous level's input is feasible for everything above
                 status += ["deadline"] * (len(self.levels) - p + 1)
                 info["deadline_hit"] = True
+                self._forget(p)
                 break
             u_prev = U_best[0]
             problem = LevelProblem(self.system, cost_tasks, self.tasks, grid, x, self.phi, self.substeps,
@@ -171,8 +172,7 @@ class LexMPC(Controller):
                 fallback = (f"level {p} failed ({sol.status}): "
                             + ("nominal input" if p == 1 else f"level {p - 1} input kept"))
                 info["levels"].append(level_info)
-                for q in range(p, len(self.levels) + 1):
-                    self._previous.pop(q, None)          # stale: not from the last control step
+                self._forget(p)
                 break
             if not problem.acceptable(sol.X):
                 # back along the segment to the feasible warm start until the terminal bounds hold
@@ -194,6 +194,12 @@ class LexMPC(Controller):
         self._t_previous = t
         return StepResult(u=U_best[0].copy(), status=status, fallback=fallback, failures=failures,
                           solve_time=time.perf_counter() - t_start, iterations=iterations, info=info)
+
+    def _forget(self, p: int) -> None:
+        """Drop the shifted warm starts of levels p.. (not solved this step, so they would be stale)."""
+        for q in range(p, len(self.levels) + 1):
+            self._previous.pop(q, None)
+            self._mu.pop(q, None)
 
     def _pick_warm_start(self, p, U_feasible, X_feasible, problem, rows, slack_cost, x, grid, refs):
         """(U, X): the feasible warm start, or the shifted previous solution if feasible and cheaper."""
