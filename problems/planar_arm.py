@@ -1,0 +1,54 @@
+"""A planar n-link arm on a fixed base: end-effector position above elbow position above posture.
+
+Links hang from a fixed pivot and point up at the start (angles from the upward vertical). With n = 3
+the end effector (2 dimensions) and the elbow (the end of link n-1, 2 dimensions) together ask for 4
+of the 3 degrees of freedom: the elbow gets what the end effector leaves, the posture (the angles)
+what both leave. A teaching system for priorities that share degrees of freedom.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from lexmpc.problem import Problem, ProblemPlugin, Scenario
+from lexmpc.setpoints import Constant
+from lexmpc.tasks import Hierarchy, Task
+
+from .planar_chain import PlanarChain
+
+
+def _defaults(n: int, cart: bool) -> dict:
+    q0 = ([0.0] if cart else []) + [0.3 * (k + 1) for k in range(n)]
+    out = {"n": float(n), "m": 1.0, "L": 1.0, "g": 9.81, "q0": q0, "dq0": [0.0] * len(q0),
+           "duration": 6.0, "dt": 0.02, "substeps": 10, "kp": 1.0, "kd": 5.0, "phi": 0.1}
+    if cart:
+        out["m0"] = 2.0
+    return out
+
+
+def arm_problem(name: str, params, cart: bool) -> Problem:
+    v = params.values
+    n = int(v["n"])
+    arm = PlanarChain(n, m=v["m"], L=v["L"], cart=cart, m0=v.get("m0", 2.0), g=v["g"])
+    q0 = np.asarray(v["q0"], float)
+    if q0.size != arm.n:                           # a changed n with the default q0: lay the arm out anew
+        q0 = np.array(([0.0] if cart else []) + [0.3 * (k + 1) for k in range(n)])
+    ee, elbow = arm.point(n), arm.point(max(n - 1, 1))
+    y_ee, y_el = ee.value(q0), elbow.value(q0)
+    levels = []
+    if cart:
+        levels.append([Task("cart", arm.cart_position(), eps=3.0)])
+    levels += [[Task("ee", ee, eps=4.0)], [Task("elbow", elbow, eps=4.0)], [Task("posture", arm.posture(), eps=4.0)]]
+    setpoints = {"ee": Constant(y_ee + np.array([0.4, -0.5])), "elbow": Constant(y_el + np.array([-0.3, 0.0])),
+                 "posture": Constant(np.zeros(n))}
+    if cart:
+        setpoints["cart"] = Constant([0.5])
+    scenario = Scenario(q0=q0, dq0=np.zeros(arm.n), setpoints=setpoints, duration=v["duration"],
+                        dt=v["dt"], substeps=v["substeps"])
+    labels = {"tasks": {"ee": ["x_ee [m]", "y_ee [m]"], "elbow": ["x_elbow [m]", "y_elbow [m]"],
+                        "posture": [f"theta{k + 1} [rad]" for k in range(n)], "cart": ["p [m]"]}}
+    return Problem(name, arm, Hierarchy(levels), scenario, params, labels)
+
+
+PLUGIN = ProblemPlugin(name="planar-arm", summary="a planar n-link arm on a fixed base: end effector > elbow > posture (teaching)",
+                       defaults=_defaults(3, cart=False), build=lambda p: arm_problem("planar-arm", p, cart=False),
+                       docs={"n": "number of links", "m": "mass of each link [kg]", "L": "length of each link [m]"})

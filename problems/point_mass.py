@@ -1,0 +1,80 @@
+"""A planar point mass (double integrator): the simplest illustration of strict priority.
+
+M = m I, no gravity (the plane is horizontal), q = (x, y). Level 1 wants x at one value; level 2 wants
+the whole position (x, y) somewhere else. The two conflict in x: strict priority gives x to level 1,
+and level 2 gets only what level 1 leaves free, y. Every controller shows it: level 2's x-error never
+closes, its y-error does, and level 1 is never disturbed.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from lexmpc.problem import Problem, ProblemPlugin, Scenario
+from lexmpc.setpoints import Constant
+from lexmpc.system import System
+from lexmpc.tasks import Hierarchy, Output, Task
+from lexmpc.validate import positive
+
+
+class PointMass(System):
+    name = "point-mass"
+    coordinate_names = ("x", "y")
+    input_names = ("fx", "fy")
+
+    def __init__(self, m: float = 1.0):
+        self.m = positive("m", m)
+
+    def mass_matrix(self, q):
+        q = np.asarray(q)
+        return np.broadcast_to(self.m * np.eye(2), q.shape[:-1] + (2, 2)).astype(np.result_type(q, float))
+
+    def bias(self, q, dq):
+        return np.zeros(np.broadcast_shapes(np.shape(q), np.shape(dq)), dtype=np.result_type(q, dq, float))
+
+    def gravity(self, q):
+        return np.zeros(np.shape(q), dtype=np.result_type(q, float))
+
+    def coriolis_matrix(self, q, dq):
+        return np.zeros(np.shape(q)[:-1] + (2, 2))
+
+    def energy(self, q, dq):
+        return 0.5 * self.m * np.sum(np.asarray(dq) ** 2, axis=-1)
+
+
+def coordinate(k: int) -> Output:
+    def J(q):
+        out = np.zeros(np.shape(q)[:-1] + (1, 2))
+        out[..., 0, k] = 1.0
+        return out
+    return Output(lambda q: np.asarray(q)[..., k:k + 1], 1, jacobian=J,
+                  jdot_dq=lambda q, dq: np.zeros(np.shape(q)[:-1] + (1,)), name="xy"[k])
+
+
+def position() -> Output:
+    return Output(lambda q: np.asarray(q)[..., 0:2], 2, jacobian=lambda q: np.broadcast_to(np.eye(2), np.shape(q)[:-1] + (2, 2)),
+                  jdot_dq=lambda q, dq: np.zeros(np.shape(q)[:-1] + (2,)), name="position")
+
+
+DEFAULTS = {"m": 1.0, "q0": [0.0, 0.0], "dq0": [0.0, 0.0], "x_goal": 1.0, "position_goal": [-1.0, 1.0],
+            "eps.x": 1.0, "eps.position": 1.0, "weight.x": 50.0, "weight.position": 50.0,
+            "nu.x": 1e3, "nu.position": 1e3, "duration": 8.0, "dt": 0.02, "substeps": 4,
+            "kp": 1.0, "kd": 2.0, "phi": 0.1}
+DOCS = {"m": "mass [kg]", "x_goal": "level 1: x set-point [m]", "position_goal": "level 2: (x, y) set-point [m]"}
+
+
+def build(params) -> Problem:
+    v = params.values
+    system = PointMass(v["m"])
+    tasks = [Task("x", coordinate(0), eps=v["eps.x"], weight=v["weight.x"], nu=v["nu.x"]),
+             Task("position", position(), eps=v["eps.position"], weight=v["weight.position"], nu=v["nu.position"])]
+    scenario = Scenario(q0=np.asarray(v["q0"], float), dq0=np.asarray(v["dq0"], float),
+                        setpoints={"x": Constant([v["x_goal"]]), "position": Constant(v["position_goal"])},
+                        duration=v["duration"], dt=v["dt"], substeps=v["substeps"])
+    labels = {"tasks": {"x": ["x [m]"], "position": ["x [m]", "y [m]"]},
+              "titles": {"x": "Level 1: x", "position": "Level 2: position (conflicts with level 1 in x)"},
+              "inputs": ["fx [N]", "fy [N]"]}
+    return Problem("point-mass", system, Hierarchy([[tasks[0]], [tasks[1]]]), scenario, params, labels)
+
+
+PLUGIN = ProblemPlugin(name="point-mass", summary="a planar point mass with two conflicting position tasks (teaching: strict priority)",
+                       defaults=DEFAULTS, build=build, docs=DOCS)
