@@ -33,6 +33,7 @@ class ResClf:
         self.c3 = self.gamma / self.eps                                    # (46): sigma = c3 V
         self.FtP_PF = self.F.T @ self.P_eps + self.P_eps @ self.F          # used in (49)
         self.PG2 = 2.0 * self.P_eps @ self.G                               # used in (50)
+        self.L_eps = np.linalg.cholesky(self.P_eps)                        # P_eps = L L^T (MPC curvature)
 
     def V(self, eta: np.ndarray) -> np.ndarray:
         """(43), batched over leading dimensions of eta (..., 2m)."""

@@ -68,7 +68,7 @@ class LevelProblem:
         self.sqrt_w = np.concatenate([np.full(2 * t.dim, np.sqrt(t.weight * grid.h)) for t in cost_tasks])
         self.tol = TERMINAL_TOL_ABS + TERMINAL_TOL_REL * V_bound
         self.V_bound = V_bound + self.tol
-        self.chol = [np.linalg.cholesky(t.clf.P_eps) for t in terminal_tasks]
+        self.chol = [t.clf.L_eps for t in terminal_tasks]
 
     # ----- nonlinear evaluations -------------------------------------------------------------
     def rollout(self, U):
