@@ -44,7 +44,8 @@ def levels_with_history(mpc, t, x, refs, solver, max_iter, tol, curvature=True):
             return float(np.sum(nu_w * np.maximum(rows.Gs @ u0 - rows.hs, 0) ** 2))
 
         sol = solve_level(qp, solver, lp, rows, U, slack, max_iter, tol, keep_iterates=True, curvature=curvature)
-        out.append({"iterates": sol.iterates, "final": sol.U, "X": sol.X, "status": sol.status})
+        out.append({"iterates": sol.iterates, "final": sol.U, "X": sol.X, "status": sol.status,
+                    "qp_steps": sol.step_norms})
         U, X = out[-1]["final"], out[-1]["X"]
     return out
 
@@ -67,7 +68,7 @@ def main(argv=None):
         plain = levels_with_history(mpc, t, x, refs, QPSolver("OSQP"), 30, 1e-10, curvature=False)
         rec = {"t": t, "levels": []}
         for p, (r, s, g) in enumerate(zip(ref, run, plain), start=1):
-            steps = [float(np.max(np.abs(b - a))) for a, b in zip(s["iterates"][:-1], s["iterates"][1:])]
+            steps = [float(v) for v in s["qp_steps"]]               # |u_qp - u| of every QP: the KKT measure
             assert r["status"] in ("converged", "stalled"), f"the reference did not converge: {r['status']}"
             dist = [float(np.max(np.abs(u - r["final"]))) for u in s["iterates"]]
             dist_gn = [float(np.max(np.abs(u - r["final"]))) for u in g["iterates"]]
@@ -83,7 +84,8 @@ def main(argv=None):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharey=True)
+    fig, grid = plt.subplots(2, 2, figsize=(10, 7), sharex=True)
+    axes, kkt_axes = grid[0], grid[1]
     for i, rec in enumerate(results):
         for lv, ax in zip(rec["levels"], axes):
             line, = ax.semilogy(np.arange(len(lv["distance_to_reference"])),
@@ -92,12 +94,18 @@ def main(argv=None):
             ax.semilogy(np.arange(len(lv["gauss_newton_only_distance"])),
                         np.maximum(lv["gauss_newton_only_distance"], 1e-16), ls=":", color=line.get_color(),
                         label="without curvature term" if i == 0 else None)
+        for lv, ax in zip(rec["levels"], kkt_axes):
+            ax.semilogy(np.arange(1, len(lv["step"]) + 1), np.maximum(lv["step"], 1e-16), marker="o", ms=3)
     for p, ax in enumerate(axes, start=1):
         ax.set_title(f"level {p}: OSQP-SQP against the CLARABEL reference")
-        ax.set_xlabel("SQP iteration")
         ax.axhline(1e-5, color="k", lw=0.8, ls="--")
         ax.grid(True, which="both", alpha=0.3)
     axes[0].set_ylabel(r"$\|u - u_{\mathrm{ref}}\|_\infty$")
+    for p, ax in enumerate(kkt_axes, start=1):
+        ax.set_title(f"level {p}: KKT measure (QP step) of the OSQP-SQP")
+        ax.set_xlabel("SQP iteration")
+        ax.grid(True, which="both", alpha=0.3)
+    kkt_axes[0].set_ylabel(r"$\|u_{qp} - u\|_\infty$ (0 exactly at a KKT point)")
     axes[1].legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(args.out / "sqp_convergence.png", dpi=120)
