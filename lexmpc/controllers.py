@@ -20,6 +20,7 @@ def _nominal(problem: Problem, **options):
 
 
 def _pointwise(problem: Problem, **options):
+    options.setdefault("barriers", problem.barriers)
     return PointwiseCLFQP(problem.system, problem.hierarchy, **options)
 
 

@@ -8,7 +8,10 @@
 
 Each level's problem is built once with Parameters for its rows and solved again at every step.
 Fallbacks (documented): a failed level p >= 2 keeps u*_{p-1}; a failed level 1 uses the nominal
-law (clipped to U). Each is logged in the step's status and counted.
+law (clipped to U). Each is logged in the step's status and counted. With joint limits
+(``barriers``, lexmpc/barriers.py) their rows come first at every level, above all tasks; a level-1
+failure (for example a task that pulls beyond a limit) then gives the nominal input passed through a
+safety filter, the input nearest to it that meets the barrier rows.
 """
 from __future__ import annotations
 
@@ -53,21 +56,42 @@ class PointwiseLevel:
             self.Gs.value, self.hs.value = rows.Gs, rows.hs
 
 
+class SafetyFilter:
+    """min |u - u_ref|^2 s.t. the barrier rows and U: the input closest to u_ref that keeps the limits."""
+
+    def __init__(self, nu: int, n_rows: int, u_min, u_max):
+        self.u = cp.Variable(nu, name="u")
+        self.G = cp.Parameter((n_rows, nu), name="Gb")
+        self.h = cp.Parameter(n_rows, name="hb")
+        self.u_ref = cp.Parameter(nu, name="u_ref")
+        cons = [self.G @ self.u <= self.h]
+        lo, hi = np.isfinite(u_min), np.isfinite(u_max)
+        if lo.any():
+            cons.append(self.u[np.nonzero(lo)[0]] >= u_min[lo])
+        if hi.any():
+            cons.append(self.u[np.nonzero(hi)[0]] <= u_max[hi])
+        self.problem = cp.Problem(cp.Minimize(cp.sum_squares(self.u - self.u_ref)), cons)
+
+
 class PointwiseCLFQP(Controller):
     """Hierarchical CLF-QP controller: levels 1..k-1 of (14)-(15), returns u*_{k-1}."""
 
     name = "pointwise"
 
-    def __init__(self, system, hierarchy, solver: str = "OSQP", settings: dict | None = None):
+    def __init__(self, system, hierarchy, solver: str = "OSQP", settings: dict | None = None, barriers=None):
         self.system, self.hierarchy = system, hierarchy
+        #: joint limits as barrier rows above every task (lexmpc/barriers.py), or None
+        self.barriers = barriers
+        n_bar = barriers.count if barriers is not None else 0
         self.solver = QPSolver(solver, settings)
         self.nominal = MinNormLaw(system, hierarchy)
         self.u_min, self.u_max = system.input_bounds()
         self.levels = []
         for p in range(1, n_levels_solved(hierarchy) + 1):
             soft = soft_tasks(hierarchy, p)
-            self.levels.append(PointwiseLevel(system.nu, len(hard_tasks(hierarchy, p)), len(soft),
+            self.levels.append(PointwiseLevel(system.nu, n_bar + len(hard_tasks(hierarchy, p)), len(soft),
                                               np.array([t.nu for t in soft]), self.u_min, self.u_max))
+        self.filter = SafetyFilter(system.nu, n_bar, self.u_min, self.u_max) if n_bar else None
 
     def step(self, t, x, refs) -> StepResult:
         t0 = time.perf_counter()
@@ -77,7 +101,7 @@ class PointwiseCLFQP(Controller):
         u_prev, status, fallback, failures = None, [], None, 0
         residuals, slacks = [], []
         for p, level in enumerate(self.levels, start=1):
-            rows = first_step_rows(ts, self.hierarchy, p, u_prev)
+            rows = first_step_rows(ts, self.hierarchy, p, u_prev, self.barriers)
             level.set_rows(rows)
             out = self.solver.solve(level.problem, [level.u])
             if out.ok:
@@ -93,6 +117,14 @@ class PointwiseCLFQP(Controller):
                 fallback = f"level {p} failed ({out.status}): nominal law"
             else:
                 fallback = f"level {p} failed ({out.status}): level {p - 1} input kept"
+            if self.filter is not None and p == 1:
+                # the limits come first: a level-1 conflict with them (or any failure) gives the
+                # nominal input made safe, the input nearest to it that meets the barrier rows
+                Gb, hb = self.barriers.rows(ts)
+                self.filter.G.value, self.filter.h.value, self.filter.u_ref.value = Gb, hb, u_prev
+                if self.solver.solve(self.filter.problem, [self.filter.u]).ok:
+                    u_prev = self.filter.u.value.copy()
+                    fallback += ", filtered by the joint limits"
             break
         info = {"hard_row_residual": residuals, "slacks": slacks}
         return StepResult(u=u_prev, status=status, fallback=fallback, failures=failures,

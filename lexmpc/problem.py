@@ -62,6 +62,8 @@ class Problem:
     params: Parameters
     #: figure labels: {"tasks": {task: [label per component]}, "titles": {task: title}, "inputs": [..]}
     labels: dict = field(default_factory=dict)
+    #: joint limits as barrier rows (lexmpc.barriers.JointLimits), or None
+    barriers: object = None
 
 
 @dataclass
@@ -78,7 +80,12 @@ class ProblemPlugin:
         params = Parameters(self.defaults, self.docs)
         if overrides:
             params.update(overrides)
-        return self.build(params)
+        problem = self.build(params)
+        if problem.barriers is None and all(k in params.values for k in ("q_min", "q_max", "dq_max")):
+            from .barriers import JointLimits
+            lim = JointLimits(problem.system.n, params["q_min"], params["q_max"], params["dq_max"])
+            problem.barriers = lim if lim.count else None
+        return problem
 
 
 def _discover() -> dict[str, ProblemPlugin]:

@@ -42,8 +42,11 @@ class Rows:
     hs: np.ndarray
 
 
-def first_step_rows(ts, hierarchy, p: int, u_prev: np.ndarray | None) -> Rows:
-    """Rows of level p at the task space ``ts`` (a :class:`lexmpc.taskspace.TaskSpace`)."""
+def first_step_rows(ts, hierarchy, p: int, u_prev: np.ndarray | None, barriers=None) -> Rows:
+    """Rows of level p at the task space ``ts`` (a :class:`lexmpc.taskspace.TaskSpace`).
+
+    ``barriers`` (a :class:`lexmpc.barriers.JointLimits`) adds its rows first, hard, at every level.
+    """
     hard = hard_tasks(hierarchy, p)
     R = [ts.rows[t.name] for t in hard]
     Gh = np.array([r.LgV for r in R]).reshape(len(R), -1)
@@ -54,4 +57,7 @@ def first_step_rows(ts, hierarchy, p: int, u_prev: np.ndarray | None) -> Rows:
     S = [ts.rows[t.name] for t in soft_tasks(hierarchy, p)]
     Gs = np.array([r.LgV for r in S]).reshape(len(S), Gh.shape[1])
     hs = np.array([-(r.LfV + r.sigma) for r in S])
+    if barriers is not None and barriers.count:
+        Gb, hb = barriers.rows(ts)
+        Gh, hh = np.vstack([Gb, Gh]), np.concatenate([hb, hh])
     return Rows(Gh, hh, Gs, hs)
