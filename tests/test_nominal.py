@@ -50,16 +50,21 @@ def test_taskspace_clf_rows_match_derivative_of_v(problem, rng):
             assert row.sigma == pytest.approx(task.clf.c3 * row.V, rel=1e-14)
 
 
+def served_states(problem, law, rng, k):
+    """(u, task space, stack) of ``law`` on k random states and references, keeping those away from
+    the singularity (where levels 1 and 2 are served exactly)."""
+    for x in states(rng, k):
+        u, ts, stack = law.evaluate(0.0, x, random_refs(problem, rng))
+        if stack.conditioning[1] >= 2 * DAMPING_THRESHOLD:
+            yield u, ts, stack
+
+
 def test_min_norm_clf_decrease_on_served_levels(problem, rng):
     """Levels 1 and 2 (away from the singularity): Vdot_i = LfV_i + LgV_i u <= -sigma_i, with
     equality when the CLF constraint is active (psi0 > 0). Level 3 is never served (N_3 = 0)."""
     law = make_controller("nominal", problem)
     checked, active = 0, 0
-    for x in states(rng, 400):
-        refs = random_refs(problem, rng)
-        u, ts, stack = law.evaluate(0.0, x, refs)
-        if stack.conditioning[1] < 2 * DAMPING_THRESHOLD:
-            continue
+    for u, ts, stack in served_states(problem, law, rng, 400):
         checked += 1
         for name in ("cart", "ee"):
             r = ts.rows[name]
@@ -79,11 +84,7 @@ def test_pd_commands_are_realized_on_served_levels(problem, rng):
     law = make_controller("pd", problem)
     kp, kd = problem.params["kp"], problem.params["kd"]
     checked = 0
-    for x in states(rng, 200):
-        refs = random_refs(problem, rng)
-        u, ts, stack = law.evaluate(0.0, x, refs)
-        if stack.conditioning[1] < 2 * DAMPING_THRESHOLD:
-            continue
+    for u, ts, stack in served_states(problem, law, rng, 200):
         checked += 1
         for name in ("cart", "ee"):
             r = ts.rows[name]
