@@ -51,9 +51,13 @@ def _rk4_floats(ddq, x: list, u: list, dt: float, substeps: int) -> list:
 def rk4_zoh_jacobians(system: System, x: np.ndarray, u: np.ndarray, dt: float, substeps: int = 1):
     """Phi(x, u) and its Jacobians A = dPhi/dx, B = dPhi/du, for x (..., nx) and u (..., nu).
 
-    Complex step on the whole integrator (exact to machine precision) when the system allows it,
-    central differences otherwise. Returns ``(x_next, A, B)`` with A (..., nx, nx), B (..., nx, nu).
+    A system with analytic derivatives of its dynamics (``xdot_jacobians(x, u)`` returning xdot,
+    d xdot/dx and d xdot/du, batched) has them chained through the RK4 stages (:func:`_rk4_chain`);
+    otherwise complex step on the whole integrator (exact to machine precision) when the system
+    allows it, central differences last. Returns ``(x_next, A, B)`` with A (..., nx, nx), B (..., nx, nu).
     """
+    if getattr(system, "xdot_jacobians", None) is not None:
+        return _rk4_chain(system.xdot_jacobians, np.asarray(x, float), np.asarray(u, float), dt, substeps)
     nx = x.shape[-1]
     xu = np.concatenate([x, u], axis=-1)
 
@@ -62,3 +66,32 @@ def rk4_zoh_jacobians(system: System, x: np.ndarray, u: np.ndarray, dt: float, s
 
     D = jacobian(phi, xu, system.complex_step)
     return rk4_zoh(system, x, u, dt, substeps), D[..., :nx], D[..., nx:]
+
+
+def _rk4_chain(xdot_jacobians, x, u, dt: float, substeps: int):
+    """RK4 with its Jacobians by the chain rule through the stages. With z_1 = x, z_2 = x + h/2 k_1,
+    z_3 = x + h/2 k_2, z_4 = x + h k_3 and k_s = F(z_s, u):
+
+        dk_s = F_x(z_s) dz_s + F_u(z_s) du,    x+ = x + h/6 (k_1 + 2 k_2 + 2 k_3 + k_4)
+
+    and the substeps compose as A <- A_step A, B <- A_step B + B_step.
+    """
+    nx = x.shape[-1]
+    eye = np.eye(nx)
+    h = dt / substeps
+    A = np.broadcast_to(eye, x.shape[:-1] + (nx, nx)).copy()
+    B = np.zeros(x.shape[:-1] + (nx, u.shape[-1]))
+    for _ in range(substeps):
+        k, Fx, Fu = xdot_jacobians(x, u)
+        ks, Kx, Ku = [k], [Fx], [Fu]
+        for c in (0.5, 0.5, 1.0):                     # z_s = x + c h k_{s-1}
+            k, Fx, Fu = xdot_jacobians(x + (c * h) * ks[-1], u)
+            ks.append(k)
+            Kx.append(Fx + (c * h) * (Fx @ Kx[-1]))
+            Ku.append(Fu + (c * h) * (Fx @ Ku[-1]))
+        w = (1.0, 2.0, 2.0, 1.0)
+        x = x + (h / 6.0) * sum(wi * k for wi, k in zip(w, ks))
+        A_step = eye + (h / 6.0) * sum(wi * K for wi, K in zip(w, Kx))
+        B_step = (h / 6.0) * sum(wi * K for wi, K in zip(w, Ku))
+        A, B = A_step @ A, A_step @ B + B_step
+    return x, A, B
