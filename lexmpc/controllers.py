@@ -12,10 +12,12 @@ from .problem import Problem
 
 def _pd(problem: Problem, **options):
     p = problem.params
+    options.setdefault("barriers", problem.barriers)
     return PDLaw(problem.system, problem.hierarchy, kp=p["kp"], kd=p["kd"], **options)
 
 
 def _nominal(problem: Problem, **options):
+    options.setdefault("barriers", problem.barriers)
     return MinNormLaw(problem.system, problem.hierarchy, **options)
 
 
@@ -26,6 +28,7 @@ def _pointwise(problem: Problem, **options):
 
 def _mpc(problem: Problem, **options):
     options.setdefault("phi", problem.params["phi"])
+    options.setdefault("barriers", problem.barriers)
     return LexMPC(problem.system, problem.hierarchy, **options)
 
 

@@ -10,6 +10,10 @@ tasks, first step only). With h = T / N:
           G_h u_0 <= h_h                                   (hard first-step rows, lexmpc/rows.py)
           G_s u_0 - delta <= h_s                           (slacked first-step rows)
           u_min <= u_k <= u_max
+          S x_k <= b_k,  k = 1..N                         (joint limits along the horizon, if any)
+
+with ``limits=S`` from :meth:`lexmpc.barriers.JointLimits.state_rows` and the Parameter b_k =
+max(b, S xbar_k) (lexmpc/sqp.py: LevelProblem.limit_bounds); their first-step barrier rows are among G_h.
 
 ``E``, ``e`` hold sqrt(lambda_i h) times the Gauss-Newton linearization of eta_i along the horizon for
 the level's cost tasks I_p u J_p (62); ``R``, ``r`` the curvature of the terminal bounds weighted by
@@ -48,7 +52,7 @@ class LevelQP:
     """The DPP QP of one level with its Parameters (see the module docstring)."""
 
     def __init__(self, nx: int, nu: int, N: int, n_eta: int, n_terminal: int, n_curv: int,
-                 n_hard: int, n_soft: int, nu_weights, phi_h: float, u_min, u_max):
+                 n_hard: int, n_soft: int, nu_weights, phi_h: float, u_min, u_max, limits=None):
         self.nx, self.nu, self.N = nx, nu, N
         self.x = cp.Variable(N * nx, name="x")
         self.u = cp.Variable(N * nu, name="u")
@@ -80,6 +84,9 @@ class LevelQP:
             self.hs = cp.Parameter(n_soft, name="hs")
             self.constraints["soft"] = self.Gs @ u0 - self.delta <= self.hs
             cost = cost + cp.sum_squares(cp.multiply(np.sqrt(np.asarray(nu_weights, float)), self.delta))
+        self.bl = None
+        if limits is not None:
+            self._limit_rows(limits)
         lo, hi = np.tile(u_min, N), np.tile(u_max, N)
         if np.isfinite(lo).any():
             self.constraints["u_min"] = self.u[np.nonzero(np.isfinite(lo))[0]] >= lo[np.isfinite(lo)]
@@ -87,6 +94,20 @@ class LevelQP:
             self.constraints["u_max"] = self.u[np.nonzero(np.isfinite(hi))[0]] <= hi[np.isfinite(hi)]
         self.problem = cp.Problem(cp.Minimize(cost), list(self.constraints.values()))
         self._fast, self._used, self._last = {}, None, None      # fast solver paths, by kind
+
+    def _limit_rows(self, S) -> None:
+        """S x_k <= b_k at k = 1..N, hard, with the bounds b_k a Parameter.
+
+        The joint limits are linear in the state, so S is a constant: only the predicted x_k (through
+        the linearized dynamics) depends on the iterate. The SQP sets b_k = max(b, S xbar_k): the
+        limits themselves wherever the iterate meets them, the iterate's own value where it does not,
+        so the iterate is a feasible point of every QP (hard limits b alone could make it infeasible
+        where the first-step rows and U cannot stop a joint in time on the model) and no QP step makes
+        a violation of the linearized prediction worse.
+        """
+        self.bl = cp.Parameter(self.N * S.shape[0], name="bl")
+        S_all = sp.kron(sp.eye(self.N), sp.csr_array(S), format="csr")
+        self.constraints["limits"] = S_all @ self.x <= self.bl
 
     def is_dpp(self) -> bool:
         return self.problem.is_dpp()
@@ -100,6 +121,8 @@ class LevelQP:
             out.append((self.A, lin.A, True))
         if self.delta is not None:
             out += [(self.Gs, rows.Gs, False), (self.hs, rows.hs, False)]
+        if self.bl is not None:
+            out.append((self.bl, lin.bl, False))
         return out
 
     def set(self, lin, rows) -> None:

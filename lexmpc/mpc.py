@@ -15,6 +15,15 @@ the StepResult and counted): a failed level p >= 2 keeps u*_{p-1}; a failed leve
 input kappa(x(t)). A level whose final iterate violates a terminal bound also falls back to its warm
 start, or to the point nearest the SQP's result on the segment between them that meets them
 (sqp.restore_feasibility). Every level's problem is built once.
+
+Joint limits (``barriers``, a :class:`lexmpc.barriers.JointLimits`; docs/mpc.md, section 6): their
+first-step barrier rows G_b u_0 <= h_b come first among the hard rows of every level, and along the
+horizon S x_k <= b (k = 1..N) enter every level as hard rows, relaxed to the iterate's own values
+where it breaks them (lexmpc/level.py: LevelQP._limit_rows). The nominal rollout of step 1 passes
+each nominal input through the safety filter (lexmpc/barriers.py: BarrierFilter), and level 1's warm
+start u_0 is projected onto its hard rows (barrier and CLF rows, input bounds); when no input meets
+them all, level 1 conflicts with the limits: the step reports it (status "barrier_conflict", counted
+as a failure, ``info["barrier_conflict"]``) and applies the filtered nominal input.
 """
 from __future__ import annotations
 
@@ -22,6 +31,7 @@ import time
 
 import numpy as np
 
+from .barriers import LEAST_VIOLATION_WEIGHT, BarrierFilter, SafetyFilter
 from .controller import Controller, StepResult
 from .discretize import rk4_zoh
 from .errors import SpecError
@@ -62,7 +72,9 @@ class LexMPC(Controller):
     steps per interval of the model and the nominal rollout), ``mode`` (one of :data:`MODES`:
     ``"default"``, ``"realtime"``, ``"converged"``, ``"reference"``, ``"codegen"``; docs/realtime.md),
     ``settings`` (the QP solver's, overriding the mode's), ``shift_warm_start``, ``direct`` (force the
-    direct OSQP path on or off) and ``deadline`` (a per-step time budget [s]).
+    direct OSQP path on or off), ``deadline`` (a per-step time budget [s]) and ``barriers`` (joint
+    limits, a :class:`lexmpc.barriers.JointLimits`, hard at the first step of every level and along
+    the horizon; not in the ``codegen`` mode).
     """
 
     name = "mpc"
@@ -70,9 +82,16 @@ class LexMPC(Controller):
     def __init__(self, system, hierarchy, horizon: float = 0.5, intervals: int = 25, phi: float = 0.1,
                  solver: str | None = None, sqp_iterations: int | None = None, sqp_tol: float | None = None,
                  model_substeps: int = 1, mode: str = "default", settings: dict | None = None,
-                 shift_warm_start: bool = True, direct: bool | None = None, deadline: float | None = None):
+                 shift_warm_start: bool = True, direct: bool | None = None, deadline: float | None = None,
+                 barriers=None):
         if mode not in MODES:
             raise SpecError("mode", f"unknown {mode!r}; valid modes: {', '.join(MODES)}")
+        #: joint limits (lexmpc/barriers.py), or None
+        self.barriers = barriers if barriers is not None and barriers.count else None
+        if self.barriers is not None and MODES[mode].get("codegen"):
+            raise SpecError("barriers", "the codegen mode does not take joint limits (its generated solvers "
+                                        "have no barrier rows); use mode 'realtime', the same SQP on the "
+                                        "direct OSQP path")
         if int(intervals) != intervals or intervals < 1:
             raise SpecError("intervals", f"must be a whole number >= 1, got {intervals!r}")
         if int(model_substeps) != model_substeps or model_substeps < 1:
@@ -102,13 +121,26 @@ class LexMPC(Controller):
         self.nominal = MinNormLaw(system, hierarchy)
         self.u_min, self.u_max = system.input_bounds()
         self.tasks = hierarchy.tasks
+        n_bar, self.limits = 0, None
+        #: the law rolled out for the warm starts: kappa, through the safety filter with joint limits
+        self.warm_law = self.nominal
+        if self.barriers is not None:
+            n_bar = self.barriers.count
+            self.limits = self.barriers.state_rows(system.nx)
+            self.warm_law = MinNormLaw(system, hierarchy, barriers=self.barriers)
+            # level 1's warm-start input projected onto all its hard rows (barrier and CLF rows, U),
+            # by the least-violation projection: a conflict is a result that still breaks a row
+            self.first_filter = SafetyFilter(system.nu, n_bar + len(hard_tasks(hierarchy, 1)),
+                                             self.u_min, self.u_max, slack_weight=LEAST_VIOLATION_WEIGHT)
+            self.filter_solver = QPSolver("OSQP", direct=True)       # its own: the levels' counts stay theirs
         self.levels = []
         for p in range(1, n_levels_solved(hierarchy) + 1):
             cost_tasks = [t for lv in hierarchy.levels[:p + 1] for t in lv]        # I_p u J_p
             soft = soft_tasks(hierarchy, p)
             qp = LevelQP(system.nx, system.nu, self.N, sum(2 * t.dim for t in cost_tasks), len(self.tasks),
-                         sum(2 * t.dim for t in self.tasks), len(hard_tasks(hierarchy, p)), len(soft),
-                         [t.nu for t in soft], self.phi * self.h, self.u_min, self.u_max)
+                         sum(2 * t.dim for t in self.tasks), n_bar + len(hard_tasks(hierarchy, p)), len(soft),
+                         [t.nu for t in soft], self.phi * self.h, self.u_min, self.u_max,
+                         limits=None if self.limits is None else self.limits[0])
             self.levels.append((p, cost_tasks, qp))
         self.reset()
 
@@ -124,7 +156,7 @@ class LexMPC(Controller):
         if U is None or not self.shift_warm_start or abs(grid.t[0] - self._t_previous - self.h) > 1e-9:
             return None
         X = rollout(self.system, x0, U[1:], self.h, self.substeps)          # x_0 .. x_{N-1}
-        tail = self.nominal(grid.t[-2], X[-1], refs.at(grid.t[-2]))
+        tail = self.warm_law(grid.t[-2], X[-1], refs.at(grid.t[-2]))
         x_N = rk4_zoh(self.system, X[-1], tail, self.h, self.substeps)
         return np.vstack([U[1:], tail[None, :]]), np.vstack([X, x_N[None, :]])
 
@@ -134,7 +166,7 @@ class LexMPC(Controller):
         grid = Grid.build(t, self.h, self.N, refs, [tk.name for tk in self.tasks])
         refs_at = refs.at(t)
         ts = TaskSpace(self.system, self.hierarchy, t, x, refs_at)
-        X_nom, U_nom = nominal_rollout(self.system, self.nominal, x, grid, refs, self.substeps)
+        X_nom, U_nom = nominal_rollout(self.system, self.warm_law, x, grid, refs, self.substeps)
         U_best, X_best = U_nom, X_nom
         status, iterations, fallback, failures = [], [], None, 0
         info = {"levels": []}
@@ -148,9 +180,23 @@ class LexMPC(Controller):
                 self._forget(p)
                 break
             u_prev = U_best[0]
+            rows = first_step_rows(ts, self.hierarchy, p, u_prev, self.barriers)
+            if self.barriers is not None and p == 1:
+                warm = self._barrier_warm_start(rows, U_best, X_best)
+                if warm is None:
+                    # no input meets the barrier rows, level 1's CLF rows and U: the limits win
+                    failures += 1
+                    status.append("barrier_conflict")
+                    iterations.append(0)
+                    fallback = "level 1 conflicts with the joint limits: nominal input filtered by the joint limits"
+                    info["barrier_conflict"] = True
+                    info["levels"].append({"p": 1, "status": "barrier_conflict", "iterations": 0})
+                    self._forget(1)
+                    break
+                U_best, X_best = warm
             problem = LevelProblem(self.system, cost_tasks, self.tasks, grid, x, self.phi, self.substeps,
-                                   V_bound=terminal_values(self.system, self.tasks, X_best[-1], grid))
-            rows = first_step_rows(ts, self.hierarchy, p, u_prev)
+                                   V_bound=terminal_values(self.system, self.tasks, X_best[-1], grid),
+                                   limits=self.limits)
             nu_w = np.array([tk.nu for tk in soft_tasks(self.hierarchy, p)])
 
             def slack_cost(u0, rows=rows, nu_w=nu_w):
@@ -171,6 +217,8 @@ class LexMPC(Controller):
                 iterations.append(sol.iterations)
                 fallback = (f"level {p} failed ({sol.status}): "
                             + ("nominal input" if p == 1 else f"level {p - 1} input kept"))
+                if p == 1 and self.barriers is not None:
+                    fallback += ", filtered by the joint limits"
                 info["levels"].append(level_info)
                 self._forget(p)
                 break
@@ -195,6 +243,22 @@ class LexMPC(Controller):
         return StepResult(u=U_best[0].copy(), status=status, fallback=fallback, failures=failures,
                           solve_time=time.perf_counter() - t_start, iterations=iterations, info=info)
 
+    def _barrier_warm_start(self, rows, U, X):
+        """(U, X): the filtered nominal rollout ``U`` with u_0 moved to the nearest input meeting level
+        1's hard rows (barrier and CLF rows) and U, or None when there is none (a conflict).
+
+        The filter keeps the barrier rows at every step of the rollout, but the filtered u_0 may break
+        the CLF rows of level 1; the SQP needs a warm start meeting all first-step rows (its iterates
+        are convex combinations of points that meet them, so they hold at every iterate).
+        """
+        if BarrierFilter.meets(rows.Gh, rows.hh, U[0]):
+            return U, X
+        u0 = self.first_filter.project(rows.Gh, rows.hh, U[0], self.filter_solver)
+        if u0 is None or not BarrierFilter.meets(rows.Gh, rows.hh, u0, 1e-7):
+            return None
+        U = np.vstack([u0[None, :], U[1:]])
+        return U, rollout(self.system, X[0], U, self.h, self.substeps)
+
     def _forget(self, p: int) -> None:
         """Drop the shifted warm starts of levels p.. (not solved this step, so they would be stale)."""
         for q in range(p, len(self.levels) + 1):
@@ -211,6 +275,8 @@ class LexMPC(Controller):
         if np.any(rows.Gh @ u0 > rows.hh) or np.any(u0 < self.u_min) or np.any(u0 > self.u_max):
             return U_feasible, X_feasible
         if np.max(problem.violation(X_shift), initial=0.0) > 0.0:
+            return U_feasible, X_feasible
+        if problem.limit_violation(X_shift) > problem.limit_violation(X_feasible) + 1e-12:
             return U_feasible, X_feasible
         cost_shift = problem.stage_cost(X_shift, U_shift) + slack_cost(u0)
         cost_feas = problem.stage_cost(X_feasible, U_feasible) + slack_cost(U_feasible[0])

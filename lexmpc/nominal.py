@@ -6,6 +6,16 @@ or min-norm RES-CLF commands (47)-(51).
     min-norm:  mu_i = kappa_i(x) = -psi0 psi1 / |psi1|^2 if psi0 > 0, else 0    (47)-(50)
 
 A^-1 is applied level by level (see :mod:`lexmpc.stack`).
+
+With joint limits (``barriers``, a :class:`lexmpc.barriers.JointLimits`) the law's input goes through
+the safety filter :class:`lexmpc.barriers.BarrierFilter`, the input nearest to it that meets the
+barrier rows G u <= h and the input bounds:
+
+    u_f = argmin |u - kappa(x)|^2 + w 1^T s   s.t.   G u <= h + s,  s >= 0,  u in U
+
+Reported in the StepResult: status ``["filtered"]`` when the filter changed the input; when no input
+of U meets the rows, the least-violation input (status ``["barrier_infeasible"]``, a counted
+fallback); when the filter's solve fails, the documented fallback of the law, gravity compensation.
 """
 from __future__ import annotations
 
@@ -13,6 +23,7 @@ import time
 
 import numpy as np
 
+from .barriers import BarrierFilter
 from .clf import min_norm
 from .controller import Controller, StepResult
 from .stack import DAMPING_THRESHOLD, NullSpaceStack
@@ -25,10 +36,15 @@ from .validate import positive
 class TaskPriorityLaw(Controller):
     """Feedback-linearizing task-priority law; subclasses choose the task commands mu_i."""
 
-    def __init__(self, system: System, hierarchy: Hierarchy, damping_threshold: float = DAMPING_THRESHOLD):
+    def __init__(self, system: System, hierarchy: Hierarchy, damping_threshold: float = DAMPING_THRESHOLD,
+                 barriers=None):
         self.system, self.hierarchy = system, hierarchy
         self.damping_threshold = positive("damping_threshold", damping_threshold)
         self.u_min, self.u_max = system.input_bounds()
+        #: joint limits kept by the safety filter (lexmpc/barriers.py), or None
+        self.barriers = barriers if barriers is not None and barriers.count else None
+        self.filter = (BarrierFilter(self.barriers, system.nu, self.u_min, self.u_max)
+                       if self.barriers is not None else None)
 
     def mu(self, task, rows) -> np.ndarray:
         raise NotImplementedError
@@ -51,20 +67,32 @@ class TaskPriorityLaw(Controller):
         return np.clip(u, self.u_min, self.u_max), ts, stack
 
     def __call__(self, t: float, x: np.ndarray, refs_at: dict) -> np.ndarray:
-        """kappa(x): the input alone (used by the MPC's nominal rollout)."""
-        return self.evaluate(t, x, refs_at, clf_rows=False)[0]
+        """kappa(x): the input alone (used by the MPC's nominal rollout), filtered with barriers."""
+        u, ts, _ = self.evaluate(t, x, refs_at, clf_rows=False)
+        return u if self.filter is None else self.filter(ts, u)[0]
 
     def step(self, t, x, refs) -> StepResult:
         t0 = time.perf_counter()
         x = self.system.check_state(x)
         try:
-            u, _, stack = self.evaluate(t, x, refs.at(t), clf_rows=False)
+            u, ts, stack = self.evaluate(t, x, refs.at(t), clf_rows=False)
             ok = bool(np.all(np.isfinite(u)))
         except np.linalg.LinAlgError:
             ok, stack = False, None
+        note = None
+        if ok and self.filter is not None:
+            u, note = self.filter(ts, u)
+            ok = note != "failed"
         if ok:
             info = {"conditioning": stack.conditioning}
-            return StepResult(u=u, solve_time=time.perf_counter() - t0, info=info)
+            if note is None:
+                return StepResult(u=u, solve_time=time.perf_counter() - t0, info=info)
+            info["barrier_filter"] = note
+            if note == "filtered":
+                return StepResult(u=u, status=["filtered"], solve_time=time.perf_counter() - t0, info=info)
+            # no input of U keeps the limits: the one that violates the barrier rows least
+            return StepResult(u=u, status=["barrier_infeasible"], fallback="joint limits: least violation",
+                              failures=1, solve_time=time.perf_counter() - t0, info=info)
         # documented fallback: gravity compensation holds the robot where it is
         u = np.clip(self.system.gravity(x[: self.system.n]), self.u_min, self.u_max)
         return StepResult(u=u, status=["failed"], fallback="gravity", failures=1,

@@ -20,6 +20,7 @@ import time
 import cvxpy as cp
 import numpy as np
 
+from .barriers import SafetyFilter  # the safety filter lives with the rows it keeps
 from .controller import Controller, StepResult
 from .nominal import MinNormLaw
 from .qp import QPSolver
@@ -54,23 +55,6 @@ class PointwiseLevel:
         self.Gh.value, self.hh.value = rows.Gh, rows.hh
         if self.delta is not None:
             self.Gs.value, self.hs.value = rows.Gs, rows.hs
-
-
-class SafetyFilter:
-    """min |u - u_ref|^2 s.t. the barrier rows and U: the input closest to u_ref that keeps the limits."""
-
-    def __init__(self, nu: int, n_rows: int, u_min, u_max):
-        self.u = cp.Variable(nu, name="u")
-        self.G = cp.Parameter((n_rows, nu), name="Gb")
-        self.h = cp.Parameter(n_rows, name="hb")
-        self.u_ref = cp.Parameter(nu, name="u_ref")
-        cons = [self.G @ self.u <= self.h]
-        lo, hi = np.isfinite(u_min), np.isfinite(u_max)
-        if lo.any():
-            cons.append(self.u[np.nonzero(lo)[0]] >= u_min[lo])
-        if hi.any():
-            cons.append(self.u[np.nonzero(hi)[0]] <= u_max[hi])
-        self.problem = cp.Problem(cp.Minimize(cp.sum_squares(self.u - self.u_ref)), cons)
 
 
 class PointwiseCLFQP(Controller):

@@ -7,11 +7,13 @@ solves the level QP and globalizes by backtracking on the l1 merit function
 
     merit(u) = cost(u) + rho * sum_l max(0, V_l(x_N(u)) - Vbar_l)
 
-with rho >= 2 max(mu_l, 1). Because the first-step rows and the input bounds are linear in u and
-every trial point is a convex combination of two points satisfying them, they hold at every iterate;
-only the terminal bounds are nonlinear. Stops when the QP step |u_qp - ubar|_inf <= ``tol``, when no
-step decreases the merit, or after ``max_iter`` iterations. The step norm is the stationarity
-measure reported (it is zero exactly at a KKT point of the level's NLP, the cost gradient being exact).
+with rho >= 2 max(mu_l, 1). With joint limits along the horizon (S x_k <= b, k = 1..N) the QP keeps
+S x_k <= max(b, S xbar_k) and the merit adds rho sum_k 1^T max(0, S x_k(u) - b). Because the
+first-step rows and the input bounds are linear in u and every trial point is a convex combination of
+two points satisfying them, they hold at every iterate; only the terminal bounds are nonlinear. Stops
+when the QP step |u_qp - ubar|_inf <= ``tol``, when no step decreases the merit, or after ``max_iter``
+iterations. The step norm is the stationarity measure reported (it is zero exactly at a KKT point of
+the level's NLP, the cost gradient being exact).
 """
 from __future__ import annotations
 
@@ -40,6 +42,7 @@ class Linearization:
     r: np.ndarray
     Gt: np.ndarray
     ht: np.ndarray
+    bl: np.ndarray | None = None      # joint-limit bounds along the horizon (with limits)
 
 
 @dataclass
@@ -61,8 +64,10 @@ class LevelSolution:
 class LevelProblem:
     """The nonlinear level problem (17)/(18) on a horizon: cost, terminal values, linearization."""
 
-    def __init__(self, system, cost_tasks, terminal_tasks, grid, x0, phi, substeps, V_bound):
+    def __init__(self, system, cost_tasks, terminal_tasks, grid, x0, phi, substeps, V_bound, limits=None):
         self.system, self.grid, self.x0, self.substeps = system, grid, x0, substeps
+        #: (S, b): joint limits S x_k <= b along the horizon (k = 1..N), or None
+        self.limits = limits
         self.cost_tasks, self.terminal_tasks = cost_tasks, terminal_tasks
         self.phi_h = phi * grid.h
         self.sqrt_w = np.concatenate([np.full(2 * t.dim, np.sqrt(t.weight * grid.h)) for t in cost_tasks])
@@ -85,6 +90,19 @@ class LevelProblem:
             eta = task_eta(self.system, t, X[..., 1:, :], g.yd[t.name][1:], g.dyd[t.name][1:])
             c = c + t.weight * g.h * np.sum(eta**2, axis=(-2, -1))
         return c if np.ndim(c) else float(c)
+
+    def limit_violation(self, X):
+        """sum_k 1^T max(0, S x_k - b) over k = 1..N: one total per trajectory (0 without limits)."""
+        if self.limits is None:
+            return np.zeros(X.shape[:-2]) if X.ndim > 2 else 0.0
+        S, b = self.limits
+        v = np.sum(np.maximum(X[..., 1:, :] @ S.T - b, 0.0), axis=(-2, -1))
+        return v if np.ndim(v) else float(v)
+
+    def limit_bounds(self, X) -> np.ndarray:
+        """b_k = max(b, S xbar_k), k = 1..N, stacked: the QP's limit bounds around the iterate X."""
+        S, b = self.limits
+        return np.maximum(X[1:] @ S.T, b).reshape(-1)
 
     def terminal_values(self, X) -> np.ndarray:
         return terminal_values(self.system, self.terminal_tasks, X[..., -1, :], self.grid)
@@ -123,7 +141,8 @@ class LevelProblem:
             Rs.append(np.sqrt(m) * (L.T @ E_N))                      # mu (x-xbar)^T E^T P E (x-xbar)
         R = np.vstack(Rs)
         return Linearization(A=A, B=B, c=c.reshape(-1), E=E, e=e.reshape(-1), R=R, r=R @ xN,
-                             Gt=np.array(Gt), ht=np.array(ht))
+                             Gt=np.array(Gt), ht=np.array(ht),
+                             bl=None if self.limits is None else self.limit_bounds(X))
 
 
 def restore_feasibility(problem: LevelProblem, U0, U, alphas=(0.9, 0.75, 0.5, 0.25, 0.1, 0.03), X0=None):
@@ -163,7 +182,8 @@ def solve_level(qp, solver, problem: LevelProblem, rows, U0, slack_cost, max_ite
     def merit(X, U, rho):
         """The l1 merit of one trajectory, or of a batch (leading dimension) of them."""
         slack = slack_cost(U[0]) if U.ndim == 2 else np.array([slack_cost(u[0]) for u in U])
-        return problem.stage_cost(X, U) + slack + rho * np.sum(problem.violation(X), axis=-1)
+        merit = problem.stage_cost(X, U) + slack + rho * np.sum(problem.violation(X), axis=-1)
+        return merit if problem.limits is None else merit + rho * problem.limit_violation(X)
 
     qp_time, status, steps, merits = 0.0, "max_iter", [], []
     it, last = 0, 0.0

@@ -217,7 +217,7 @@ DEFAULTS = {
     "m0": 2.0, "m1": 1.0, "m2": 1.0, "L1": 1.0, "L2": 1.0,
     "l1": None, "l2": None, "I1": None, "I2": None, "g": 9.81, "hc": 0.0,
     "u_max": [np.inf, np.inf, np.inf],
-    # joint limits as barrier rows above every task (pointwise CLF-QP); inf: none
+    # joint limits: barrier rows above every task (pointwise, MPC), a safety filter (PD, nominal); inf: none
     "q_min": [-np.inf] * 3, "q_max": [np.inf] * 3, "dq_max": [np.inf] * 3,
     # scenario (64) and set-point table: rows [t, dp, dx_ee, dy_ee, dtheta1] relative to y(x(0))
     "q0": [0.0, np.pi / 6, np.pi / 3], "dq0": [0.0, 0.0, 0.0],
@@ -236,7 +236,7 @@ DOCS = {
     "l2": "link 2 centre of mass [m] (L2/2)", "I1": "link 1 inertia [kg m^2] (m1 L1^2/12)",
     "I2": "link 2 inertia [kg m^2] (m2 L2^2/12)", "g": "gravity [m/s^2]", "hc": "cart height [m]",
     "u_max": "input bounds |u_j| <= u_max_j [N, N m]",
-    "q_min": "lower joint limits (barrier rows; pointwise controller)", "q_max": "upper joint limits",
+    "q_min": "lower joint limits (barrier rows: pointwise, MPC; safety filter: PD, nominal)", "q_max": "upper joint limits",
     "dq_max": "joint velocity limits |dq_j| <= dq_max_j", "q0": "initial q [m, rad, rad]",
     "dq0": "initial dq", "setpoints": "rows [t, dp, dx_ee, dy_ee, dtheta1], relative to y(x(0))",
     "duration": "run length [s]", "dt": "control period [s]", "substeps": "RK4 plant steps per period",

@@ -60,7 +60,7 @@ DEFAULTS = {"m": 1.0, "q0": [0.0, 0.0], "dq0": [0.0, 0.0], "x_goal": 1.0, "posit
             "nu.x": 1e3, "nu.position": 1e3, "duration": 8.0, "dt": 0.02, "substeps": 4,
             "kp": 1.0, "kd": 2.0, "phi": 0.1,
             "q_min": [-np.inf, -np.inf], "q_max": [np.inf, np.inf], "dq_max": [np.inf, np.inf]}
-DOCS = {"q_max": "upper position limits (barrier rows; pointwise controller)", "m": "mass [kg]", "x_goal": "level 1: x set-point [m]", "position_goal": "level 2: (x, y) set-point [m]"}
+DOCS = {"q_max": "upper position limits (barrier rows: pointwise, MPC; safety filter: PD, nominal)", "m": "mass [kg]", "x_goal": "level 1: x set-point [m]", "position_goal": "level 2: (x, y) set-point [m]"}
 
 
 def build(params) -> Problem:
