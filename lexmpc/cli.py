@@ -117,9 +117,10 @@ def run_one(problem_name: str, controller: str, overrides, out: Path, duration=N
     if duration is not None:
         overrides.append(f"duration={duration!r}")      # recorded in summary.json with the rest
     problem = load_problem(problem_name, overrides)
-    ctrl = make_controller(controller, problem, **(options or {}))
+    options = {**problem.controller_defaults.get(controller, {}), **(options or {})}
+    ctrl = make_controller(controller, problem, **options)
     log = simulate(problem, ctrl, progress=False if quiet else None)
-    return write_run(problem, log, out, controller_options=options or {})
+    return write_run(problem, log, out, controller_options=options)
 
 
 def _report(summary: dict, out: Path) -> None:

@@ -45,7 +45,10 @@ CLI_OPTIONS = {"pd": (), "nominal": (), "pointwise": ("solver",),
 
 
 def make_controller(name: str, problem: Problem, **options):
-    """Build the controller ``name`` for ``problem``; unknown names list the valid ones."""
+    """Build the controller ``name`` for ``problem``; unknown names list the valid ones. Options not
+    given take the problem's own defaults (``problem.controller_defaults``), then the controller's."""
     if name not in CONTROLLERS:
         raise UnknownNameError("controller", name, CONTROLLERS)
+    for key, value in problem.controller_defaults.get(name, {}).items():
+        options.setdefault(key, value)
     return CONTROLLERS[name][0](problem, **options)

@@ -64,6 +64,9 @@ class Problem:
     labels: dict = field(default_factory=dict)
     #: joint limits as barrier rows (lexmpc.barriers.JointLimits), or None
     barriers: object = None
+    #: the problem's own defaults of controller options, {controller name: {option: value}}; what the
+    #: caller gives wins (e.g. the Panda's MPC uses CLARABEL: OSQP hits its iteration limit there)
+    controller_defaults: dict = field(default_factory=dict)
 
 
 @dataclass

@@ -106,7 +106,9 @@ def build(params) -> Problem:
               "titles": {"position": "Hand position (level 1)", "orientation": "Hand orientation error (level 2)",
                          "posture": "Posture (level 3)"},
               "inputs": [f"tau{k + 1} [N m]" for k in range(7)]}
-    return Problem("panda", robot, hierarchy, scenario, params, labels)
+    # OSQP reaches its iteration limit on this robot's MPC levels (light wrist, 7 joints); CLARABEL does not
+    return Problem("panda", robot, hierarchy, scenario, params, labels,
+                   controller_defaults={"mpc": {"solver": "CLARABEL"}})
 
 
 def _tool_rotation(robot, q) -> np.ndarray:

@@ -161,3 +161,17 @@ def test_bad_urdf_input_is_named(pair):
         robot.frame_orientation("ee", np.eye(3) * 2)
     with pytest.raises(SpecError, match="posture.joints"):
         robot.posture(["elbow"])
+
+
+@pytest.mark.slow
+def test_panda_mpc_runs_five_seconds_without_level_one_fallback(panda):
+    """5 s of the Panda scenario under the MPC (realtime mode, CLARABEL, the URDF's joint limits as
+    barrier rows): no fallback and no limit conflict at level 1, and the hand closes on its target."""
+    log = simulate(panda, make_controller("mpc", panda, mode="realtime"), duration=5.0, progress=False)
+    assert not log.diverged and np.all(np.isfinite(log.u))
+    assert not [f for f in log.fallback if f and f.startswith("level 1")]
+    assert not [s for s in log.status if "barrier_conflict" in s]
+    e = np.linalg.norm(log.y["position"] - log.yd["position"], axis=1)
+    assert e[-1] < 0.6 * e[0]
+    q = log.x[:, :7]
+    assert np.all(q >= panda.barriers.q_min - 1e-6) and np.all(q <= panda.barriers.q_max + 1e-6)
