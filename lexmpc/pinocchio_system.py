@@ -173,7 +173,8 @@ class PinocchioSystem(System):
 
     def frame_position(self, frame: str, axes: str = "xyz") -> Output:
         """y = the world position of ``frame`` (the components in ``axes``), J = its linear Jacobian
-        (LOCAL_WORLD_ALIGNED), Jdot dq = its classical acceleration at ddq = 0."""
+        (LOCAL_WORLD_ALIGNED), Jdot dq = its classical acceleration at ddq = 0, and the matrix Jdot
+        from Pinocchio's Jacobian time variation (its LOCAL_WORLD_ALIGNED linear rows are d/dt of J)."""
         fid, rows = self.frame_id(frame), _axes(axes)
         pin, LWA = self.pin, self.pin.LOCAL_WORLD_ALIGNED
 
@@ -192,7 +193,15 @@ class PinocchioSystem(System):
                 self._kinematics(qi, vi)
                 return pin.getFrameClassicalAcceleration(self.model, self.data, fid, LWA).linear[rows]
             return _each(one, q, dq, shape=(len(rows),))
-        return Output(h, len(rows), jacobian=J, jdot_dq=jdq, complex_step=False, name=f"{frame}.position")
+
+        def jdot(q, dq):
+            def one(qi, vi):
+                pin.computeJointJacobiansTimeVariation(self.model, self.data, qi, vi)
+                pin.updateFramePlacements(self.model, self.data)
+                return pin.getFrameJacobianTimeVariation(self.model, self.data, fid, LWA)[rows]
+            return _each(one, q, dq, shape=(len(rows), self.n))
+        return Output(h, len(rows), jacobian=J, jdot_dq=jdq, complex_step=False, name=f"{frame}.position",
+                      jdot=jdot)
 
     def frame_orientation(self, frame: str, target) -> Output:
         """y = log3(R_d^T R(q)) (SO(3) logarithm of the orientation error, a rotation vector in the
@@ -259,7 +268,8 @@ class PinocchioSystem(System):
         S = np.eye(self.n)[idx]
         return Output(lambda q: np.asarray(q)[..., idx], len(idx),
                       jacobian=lambda q: np.broadcast_to(S, np.shape(q)[:-1] + S.shape).copy(),
-                      jdot_dq=lambda q, dq: np.zeros(np.shape(q)[:-1] + (len(idx),)), name="posture")
+                      jdot_dq=lambda q, dq: np.zeros(np.shape(q)[:-1] + (len(idx),)), name="posture",
+                      jdot=lambda q, dq: np.zeros(np.shape(q)[:-1] + S.shape))
 
 
 def _axes(axes: str) -> list[int]:

@@ -23,20 +23,22 @@ JDOT_FD_STEP = 1e-3
 class Output:
     """A task output y = h(q) of dimension ``dim`` with J(q) and Jdot(q, dq) dq.
 
-    Give ``jacobian`` and ``jdot_dq`` when known in closed form; otherwise J comes from complex-step
+    Give ``jacobian``, ``jdot_dq`` (and the matrix ``jdot``) when known in closed form; otherwise J comes from complex-step
     differentiation of ``h`` and Jdot dq = d^2/ds^2 h(q + s dq) from a central difference of exact
     complex-step directional derivatives (relative error about 1e-10). Set ``complex_step=False``
     for an ``h`` that cannot take complex input (central differences are then used throughout).
     """
 
     def __init__(self, h: Callable, dim: int, jacobian: Callable | None = None,
-                 jdot_dq: Callable | None = None, complex_step: bool = True, name: str = "output"):
+                 jdot_dq: Callable | None = None, complex_step: bool = True, name: str = "output",
+                 jdot: Callable | None = None):
         if not callable(h):
             raise SpecError(f"{name}.h", "must be a callable h(q) -> y")
         self.h, self.dim, self.name = h, int(dim), name
         if self.dim < 1:
             raise SpecError(f"{name}.dim", f"must be >= 1, got {dim}")
         self._jac, self._jdot, self.complex_step = jacobian, jdot_dq, complex_step
+        self._jdot_matrix = jdot
 
     def value(self, q) -> np.ndarray:
         return self.h(q)
@@ -50,8 +52,11 @@ class Output:
     def jdot(self, q, dq) -> np.ndarray:
         """The matrix Jdot(q, dq) = sum_k dJ/dq_k dq_k = d/dq (J(q) dq), shape (..., dim, n).
 
-        Complex step on J when J is given in closed form (and complex-safe), else central differences.
+        Given in closed form (``jdot``), else complex step on J when J is given in closed form (and
+        complex-safe), else central differences.
         """
+        if self._jdot_matrix is not None:
+            return self._jdot_matrix(q, dq)
         exact = self.complex_step and self._jac is not None
         return directional(self.jacobian, q, dq, exact)
 

@@ -175,3 +175,17 @@ def test_panda_mpc_runs_five_seconds_without_level_one_fallback(panda):
     assert e[-1] < 0.6 * e[0]
     q = log.x[:, :7]
     assert np.all(q >= panda.barriers.q_min - 1e-6) and np.all(q <= panda.barriers.q_max + 1e-6)
+
+
+def test_frame_jacobian_time_variation_matches_finite_differences(panda, rng):
+    """The matrix Jdot (Pinocchio's Jacobian time variation) against d/ds J(q + s dq); Jdot dq against
+    the classical acceleration; for posture both are zero."""
+    robot = panda.system
+    pos = robot.frame_position("panda_hand_tcp")
+    for _ in range(5):
+        q, dq = panda.scenario.q0 + rng.uniform(-0.5, 0.5, 7), rng.uniform(-1, 1, 7)
+        s = 1e-6
+        fd = (pos.jacobian(q + s * dq) - pos.jacobian(q - s * dq)) / (2 * s)
+        assert np.abs(pos.jdot(q, dq) - fd).max() < 1e-8
+        assert np.abs(pos.jdot(q, dq) @ dq - pos.jdot_dq(q, dq)).max() < 1e-12
+    assert not np.any(robot.posture().jdot(q, dq))
