@@ -184,6 +184,8 @@ def main(argv=None) -> int:
         return COMMANDS[args.command](args)
     except SpecError as exc:
         return _fail(str(exc))
+    except ImportError as exc:           # an optional extra a problem or mode needs (the message says which)
+        return _fail(str(exc))
     except LexMPCError as exc:
         print(f"lexmpc: error: {exc}", file=sys.stderr)
         return 1

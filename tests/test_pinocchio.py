@@ -189,3 +189,14 @@ def test_frame_jacobian_time_variation_matches_finite_differences(panda, rng):
         assert np.abs(pos.jdot(q, dq) - fd).max() < 1e-8
         assert np.abs(pos.jdot(q, dq) @ dq - pos.jdot_dq(q, dq)).max() < 1e-12
     assert not np.any(robot.posture().jdot(q, dq))
+
+
+def test_a_missing_extra_is_a_clear_cli_error(monkeypatch, capsys, tmp_path):
+    import lexmpc.pinocchio_system as ps
+    from lexmpc import cli
+
+    def missing():
+        raise ImportError(f"the Pinocchio plugin needs pinocchio; {ps.INSTALL_HINT}")
+    monkeypatch.setattr(ps, "import_pinocchio", missing)
+    assert cli.main(["run", "cart-arm-urdf", "--controller", "pd", "--duration", "0.1", "--out", str(tmp_path)]) == 2
+    assert "pip install -e '.[pin]'" in capsys.readouterr().err
