@@ -179,8 +179,10 @@ class PinocchioSystem(System):
         pin, LWA = self.pin, self.pin.LOCAL_WORLD_ALIGNED
 
         def h(q):
-            return _each(lambda qi: (self._kinematics(qi), self.data.oMf[fid].translation[rows])[1], q,
-                         shape=(len(rows),))
+            def one(qi):
+                pin.framesForwardKinematics(self.model, self.data, qi)      # placements only
+                return self.data.oMf[fid].translation[rows]
+            return _each(one, q, shape=(len(rows),))
 
         def J(q):
             def one(qi):
@@ -213,16 +215,16 @@ class PinocchioSystem(System):
         fid, pin = self.frame_id(frame), self.pin
         Rd = _rotation("target", target)
 
-        def error(qi):
-            self._kinematics(qi)
-            return Rd.T @ self.data.oMf[fid].rotation
-
         def h(q):
-            return _each(lambda qi: pin.log3(error(qi)), q, shape=(3,))
+            def one(qi):
+                pin.framesForwardKinematics(self.model, self.data, qi)      # placements only
+                return pin.log3(Rd.T @ self.data.oMf[fid].rotation)
+            return _each(one, q, shape=(3,))
 
         def J(q):
             def one(qi):
-                Re = error(qi)
+                self._kinematics(qi)
+                Re = Rd.T @ self.data.oMf[fid].rotation
                 return pin.Jlog3(Re) @ pin.getFrameJacobian(self.model, self.data, fid, pin.LOCAL)[3:]
             return _each(one, q, shape=(3, self.n))
 
