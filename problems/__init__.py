@@ -1,1 +1,5 @@
-"""Plugin problems for lexmpc: each module defines ``PLUGIN = lexmpc.problem.ProblemPlugin(...)``."""
+"""The problem plugins shipped with lexmpc, installed as ``lexmpc.problems``.
+
+Each module defines ``PLUGIN = lexmpc.ProblemPlugin(...)`` (lexmpc/plugins/discovery.py finds them);
+importing one is cheap and loads no robot file.
+"""

@@ -16,19 +16,22 @@ b = m2 l2, c = m2 L1 l2:
 C follows from M by Christoffel symbols; the paper's entry (2,3) has dth1 where dth2 belongs (with it,
 energy is not conserved and Mdot - 2C is not skew-symmetric; see the tests). Tasks (54)-(56):
 y1 = p (cart), y2 = end-effector (x, y) (ee), y3 = theta1.
+
+The CasADi twins of the state equation and of the end-effector output (``casadi_xdot``,
+``casadi_h``) serve the IPOPT reference of ``lexmpc bench``; casadi is imported only when they are
+called.
 """
+
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
-from lexmpc.errors import SpecError
-from lexmpc.problem import Problem, ProblemPlugin, Scenario
-from lexmpc.setpoints import Steps
-from lexmpc.system import System
-from lexmpc.tasks import Hierarchy, Output, Task
-from lexmpc.validate import positive
+from lexmpc import Coordinate, Hierarchy, Output, Problem, ProblemPlugin, Scenario, SpecError, Steps, System, Task
+from lexmpc.model.symbolic import mechanical_xdot, require_casadi
+from lexmpc.validation import positive
 
 # Set-point steps relative to y(x(0)) (docs/paper-errata.md): t, dp, dx_ee, dy_ee, dtheta1
 PAPER_STEPS = [
@@ -62,17 +65,14 @@ class CartArm(System):
         self.M11 = self.m0 + self.m1 + self.m2
         self.M22 = self.m1 * self.l1**2 + self.m2 * self.L1**2 + self.I1
         self.M33 = self.m2 * self.l2**2 + self.I2
-        umax = np.full(3, np.inf) if u_max is None else np.broadcast_to(np.asarray(u_max, float), (3,)).copy()
-        if np.any(~(umax > 0)):
-            raise SpecError("u_max", f"must be > 0 (inf for unbounded), got {umax.tolist()}")
-        self.u_max = umax
+        self.set_input_bounds(u_max)
         # the closed-form forward dynamics hold for this class's own M and bias only
         self._own_model = type(self).bias is CartArm.bias and type(self).mass_matrix is CartArm.mass_matrix
-        if not self._own_model:
-            self.forward_dynamics_floats = None       # rk4_zoh then integrates the subclass's model
 
-    def input_bounds(self):
-        return -self.u_max, self.u_max.copy()
+    @property
+    def has_float_dynamics(self) -> bool:
+        """The closed-form float path, unless a subclass changes M or the bias."""
+        return self._own_model
 
     def mass_matrix(self, q):
         q = np.asarray(q)
@@ -114,12 +114,13 @@ class CartArm(System):
         return out
 
     def forward_dynamics(self, q, dq, u):
-        """ddq = M^-1 (u - C dq - G) by cofactors of the symmetric 3 x 3 M, for real states: plain
+        """Ddq = M^-1 (u - C dq - G) by cofactors of the symmetric 3 x 3 M, for real states: plain
         floats for one state, vectorized for a batch (the MPC's rollouts call this thousands of times
         a step, and numpy's generic solve costs more than the arithmetic). Complex input (complex step)
-        and subclasses with their own M or bias take the generic path."""
+        and subclasses with their own M or bias take the generic path.
+        """
         q, dq, u = np.asarray(q), np.asarray(dq), np.asarray(u)
-        if self._own_model is False:
+        if not self._own_model:
             return super().forward_dynamics(q, dq, u)
         real = q.dtype.kind == "f" and dq.dtype.kind == "f" and u.dtype.kind == "f"
         if q.ndim == 1 and real:
@@ -151,7 +152,7 @@ class CartArm(System):
                 k02 * r0 + k12 * r1 + k22 * r2), det
 
     def forward_dynamics_floats(self, q, dq, u):
-        """ddq for one state as Python floats (used by lexmpc.discretize.rk4_zoh)."""
+        """Ddq for one state as Python floats (used by lexmpc.model.rk4_zoh)."""
         out, det = self._cofactor_solve(q[1], q[2], dq[1], dq[2], u[0], u[1], u[2], math.sin, math.cos)
         return out[0] / det, out[1] / det, out[2] / det
 
@@ -165,17 +166,11 @@ class CartArm(System):
 
     # ----- task outputs (54)-(56), batched, with closed-form J and Jdot dq ------------------------
     def cart_position(self) -> Output:
-        def h(q):
-            return np.asarray(q)[..., 0:1]
-
-        def J(q):
-            q = np.asarray(q)
-            out = np.zeros(q.shape[:-1] + (1, 3))
-            out[..., 0, 0] = 1.0
-            return out
-        return Output(h, 1, jacobian=J, jdot_dq=lambda q, dq: np.zeros(np.shape(q)[:-1] + (1,)), name="cart")
+        """y1 = p (54)."""
+        return Coordinate(self, 0, name="cart")
 
     def end_effector(self) -> Output:
+        """y2 = (p + L1 sin th1 + L2 sin th2, hc + L1 cos th1 + L2 cos th2) (55)."""
         L1, L2, hc = self.L1, self.L2, self.hc
 
         def h(q):
@@ -197,19 +192,30 @@ class CartArm(System):
             t1, t2, w1, w2 = q[..., 1], q[..., 2], dq[..., 1], dq[..., 2]
             return np.stack([-L1 * np.sin(t1) * w1**2 - L2 * np.sin(t2) * w2**2,
                              -L1 * np.cos(t1) * w1**2 - L2 * np.cos(t2) * w2**2], -1)
-        return Output(h, 2, jacobian=J, jdot_dq=jdq, name="ee")
+
+        def casadi_h(q):
+            ca = require_casadi()
+            return ca.vertcat(q[0] + L1 * ca.sin(q[1]) + L2 * ca.sin(q[2]), hc + L1 * ca.cos(q[1]) + L2 * ca.cos(q[2]))
+        return Output(h, 2, jacobian=J, jdot_dq=jdq, name="ee", casadi_h=casadi_h)
 
     def joint(self, k: int) -> Output:
-        if k not in (0, 1, 2):
-            raise SpecError("joint", f"index must be 0, 1 or 2, got {k!r}")
+        """Y = q_k (y3 = theta1 (56) for k = 1)."""
+        return Coordinate(self, k)
 
-        def J(q):
-            q = np.asarray(q)
-            out = np.zeros(q.shape[:-1] + (1, 3))
-            out[..., 0, k] = 1.0
-            return out
-        return Output(lambda q: np.asarray(q)[..., k:k + 1], 1, jacobian=J,
-                      jdot_dq=lambda q, dq: np.zeros(np.shape(q)[:-1] + (1,)), name=self.coordinate_names[k])
+    # ----- the CasADi twin of the state equation (the IPOPT reference) ----------------------------
+    def casadi_xdot(self, x: Any, u: Any) -> Any:
+        """Xdot = (dq, M^-1 (u - C dq - G)) on CasADi symbols, the same formulas as above."""
+        ca = require_casadi()
+        q, dq = x[0:3], x[3:6]
+        th1, th2, w1, w2 = q[1], q[2], dq[1], dq[2]
+        m01, m02, m12 = self.a * ca.cos(th1), self.b * ca.cos(th2), self.c * ca.cos(th1 - th2)
+        M = ca.vertcat(ca.horzcat(self.M11, m01, m02), ca.horzcat(m01, self.M22, m12),
+                       ca.horzcat(m02, m12, self.M33))
+        s12 = ca.sin(th1 - th2)
+        bias = ca.vertcat(-self.a * ca.sin(th1) * w1**2 - self.b * ca.sin(th2) * w2**2,
+                          -self.a * self.g * ca.sin(th1) + self.c * s12 * w2**2,
+                          -self.b * self.g * ca.sin(th2) - self.c * s12 * w1**2)
+        return mechanical_xdot(M, bias, dq, u)
 
 
 DEFAULTS = {
@@ -236,7 +242,8 @@ DOCS = {
     "l2": "link 2 centre of mass [m] (L2/2)", "I1": "link 1 inertia [kg m^2] (m1 L1^2/12)",
     "I2": "link 2 inertia [kg m^2] (m2 L2^2/12)", "g": "gravity [m/s^2]", "hc": "cart height [m]",
     "u_max": "input bounds |u_j| <= u_max_j [N, N m]",
-    "q_min": "lower joint limits (barrier rows: pointwise, MPC; safety filter: PD, nominal)", "q_max": "upper joint limits",
+    "q_min": "lower joint limits (barrier rows: pointwise, MPC; safety filter: PD, nominal)",
+    "q_max": "upper joint limits",
     "dq_max": "joint velocity limits |dq_j| <= dq_max_j", "q0": "initial q [m, rad, rad]",
     "dq0": "initial dq", "setpoints": "rows [t, dp, dx_ee, dy_ee, dtheta1], relative to y(x(0))",
     "duration": "run length [s]", "dt": "control period [s]", "substeps": "RK4 plant steps per period",
@@ -251,7 +258,8 @@ def build(params) -> Problem:
     v = params.values
     arm = CartArm(**{k: v[k] for k in ("m0", "m1", "m2", "L1", "L2", "l1", "l2", "I1", "I2", "g", "hc", "u_max")})
     outputs = {"cart": arm.cart_position(), "ee": arm.end_effector(), "theta1": arm.joint(1)}
-    tasks = {name: Task(name, out, eps=v[f"eps.{name}"], weight=v[f"weight.{name}"], nu=v[f"nu.{name}"])
+    tasks = {name: Task(name, out, clf_epsilon=v[f"eps.{name}"], cost_weight=v[f"weight.{name}"],
+                        slack_weight=v[f"nu.{name}"])
              for name, out in outputs.items()}
     hierarchy = Hierarchy([[tasks["cart"]], [tasks["ee"]], [tasks["theta1"]]])
     table = np.asarray(v["setpoints"], dtype=float)

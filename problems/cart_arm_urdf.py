@@ -10,13 +10,12 @@ With q_urdf = T q, T = [[1, 0, 0], [0, 1, 0], [0, -1, 1]], the two models are on
 (``tests/test_pinocchio.py`` checks this within 1e-9). Tasks and set-points are those of ``cart-arm``;
 the inputs are the URDF's joint efforts (cart force, shoulder torque, relative elbow torque).
 """
+
 from __future__ import annotations
 
 import numpy as np
 
-from lexmpc.problem import Problem, ProblemPlugin, Scenario
-from lexmpc.setpoints import Steps
-from lexmpc.tasks import Hierarchy, Task
+from lexmpc import FramePosition, Hierarchy, PinocchioSystem, Posture, Problem, ProblemPlugin, Scenario, Steps, Task
 
 from .cart_arm import DEFAULTS, DOCS, CartArm
 
@@ -32,7 +31,7 @@ def _link(name: str, mass: float, com: float, inertia: float) -> str:
 
 
 def cart_arm_urdf(arm: CartArm) -> str:
-    """The URDF text of ``arm`` (a :class:`problems.cart_arm.CartArm`), joints p, theta1, phi2."""
+    """The URDF text of ``arm`` (a :class:`lexmpc.problems.cart_arm.CartArm`), joints p, theta1, phi2."""
     effort = lambda k: arm.u_max[k] if np.isfinite(arm.u_max[k]) else 0.0     # URDF: 0 = no limit
     joint = ('<joint name="{n}" type="{t}"><parent link="{p}"/><child link="{c}"/>'
              '<origin xyz="0 0 {z!r}"/><axis xyz="{a}"/><limit lower="-1e12" upper="1e12" effort="{e!r}" '
@@ -51,9 +50,8 @@ def cart_arm_urdf(arm: CartArm) -> str:
         '</robot>'])
 
 
-def urdf_system(arm: CartArm):
+def urdf_system(arm: CartArm) -> PinocchioSystem:
     """The Pinocchio system of ``arm``'s URDF, gravity g along -z."""
-    from lexmpc.pinocchio_system import PinocchioSystem
     return PinocchioSystem.from_urdf(cart_arm_urdf(arm), name="cart-arm-urdf", gravity=[0.0, 0.0, -arm.g])
 
 
@@ -61,9 +59,10 @@ def build(params) -> Problem:
     v = params.values
     arm = CartArm(**{k: v[k] for k in ("m0", "m1", "m2", "L1", "L2", "l1", "l2", "I1", "I2", "g", "hc", "u_max")})
     robot = urdf_system(arm)
-    outputs = {"cart": robot.posture(["p"]), "ee": robot.frame_position("ee", "xz"),
-               "theta1": robot.posture(["theta1"])}
-    tasks = {name: Task(name, out, eps=v[f"eps.{name}"], weight=v[f"weight.{name}"], nu=v[f"nu.{name}"])
+    outputs = {"cart": Posture(robot, ["p"]), "ee": FramePosition(robot, "ee", "xz"),
+               "theta1": Posture(robot, ["theta1"])}
+    tasks = {name: Task(name, out, clf_epsilon=v[f"eps.{name}"], cost_weight=v[f"weight.{name}"],
+                        slack_weight=v[f"nu.{name}"])
              for name, out in outputs.items()}
     hierarchy = Hierarchy([[tasks["cart"]], [tasks["ee"]], [tasks["theta1"]]])
     q0 = T_ABS_TO_URDF @ np.asarray(v["q0"], float)            # q0 is given in absolute angles

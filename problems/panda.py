@@ -18,16 +18,27 @@ joint torques, bounded by the URDF's effort limits; the URDF's joint limits are 
 ``q_min``, ``q_max`` and ``dq_max`` (barrier rows where a controller takes them: set them to inf
 to drop them). The URDF ships inside example-robot-data: nothing is downloaded.
 """
+
 from __future__ import annotations
 
 from importlib import metadata
 
 import numpy as np
 
-from lexmpc.errors import SpecError
-from lexmpc.problem import Problem, ProblemPlugin, Scenario
-from lexmpc.setpoints import Constant
-from lexmpc.tasks import Hierarchy, Task
+from lexmpc import (
+    Constant,
+    FrameOrientation,
+    FramePosition,
+    Hierarchy,
+    MissingExtraError,
+    PinocchioSystem,
+    Posture,
+    Problem,
+    ProblemPlugin,
+    Scenario,
+    SpecError,
+    Task,
+)
 
 URDF_SUFFIX = "panda_description/urdf/panda.urdf"
 TOOL = "panda_hand_tcp"
@@ -41,18 +52,17 @@ def panda_urdf() -> str:
     try:
         files = metadata.files("example-robot-data") or []
     except metadata.PackageNotFoundError:
-        raise ImportError("the panda problem needs example-robot-data; install the extra: "
-                          "python3 -m pip install -e '.[pin]'") from None
+        raise MissingExtraError("example-robot-data", "pin", "the panda problem") from None
     for f in files:
         if str(f).endswith(URDF_SUFFIX):
             return str(f.locate())
-    raise ImportError(f"example-robot-data is installed but has no {URDF_SUFFIX}")
+    raise MissingExtraError("example-robot-data", "pin", f"the panda problem (the installed one has no {URDF_SUFFIX})")
 
 
-def panda_system(finger: float = 0.02, armature: float = 0.1, u_max=None):
+def panda_system(finger: float = 0.02, armature: float = 0.1, u_max=None) -> PinocchioSystem:
     """The arm with its fingers locked and ``armature`` (reflected rotor inertia [kg m^2], added to
-    the diagonal of M) on every joint."""
-    from lexmpc.pinocchio_system import PinocchioSystem
+    the diagonal of M) on every joint.
+    """
     robot = PinocchioSystem.from_urdf(panda_urdf(), name="panda", locked={j: finger for j in FINGERS}, u_max=u_max)
     robot.set_armature(armature)
     return robot
@@ -71,7 +81,8 @@ DOCS = {
     "q0": "initial joint angles [rad] (example-robot-data's reference posture)", "dq0": "initial joint rates",
     "dq_goal": "the hand's target pose is that of q0 + dq_goal [rad] (reachable by construction)",
     "finger": "opening of each locked finger [m]",
-    "armature": "reflected rotor inertia on every joint [kg m^2] (the URDF has none; 0: the bare URDF)", "duration": "run length [s]", "dt": "control period [s]",
+    "armature": "reflected rotor inertia on every joint [kg m^2] (the URDF has none; 0: the bare URDF)",
+    "duration": "run length [s]", "dt": "control period [s]",
     "substeps": "RK4 plant steps per period", "kp": "PD stiffness (65)", "kd": "PD damping (65)",
     "phi": "input weight of the cost (62)",
     "u_max": "torque bounds [N m] (the URDF's effort limits)",
@@ -90,11 +101,12 @@ def build(params) -> Problem:
     goal = q0 + np.asarray(v["dq_goal"], float)
     if goal.shape != (7,):
         raise SpecError("dq_goal", f"expected 7 entries, got {goal.size}")
-    position = robot.frame_position(TOOL)
-    orientation = robot.frame_orientation(TOOL, target=_tool_rotation(robot, goal))
-    posture = robot.posture()
+    position = FramePosition(robot, TOOL)
+    orientation = FrameOrientation(robot, TOOL, target=_tool_rotation(robot, goal))
+    posture = Posture(robot)
     outs = {"position": position, "orientation": orientation, "posture": posture}
-    tasks = {k: Task(k, o, eps=v[f"eps.{k}"], weight=v[f"weight.{k}"], nu=v[f"nu.{k}"]) for k, o in outs.items()}
+    tasks = {k: Task(k, o, clf_epsilon=v[f"eps.{k}"], cost_weight=v[f"weight.{k}"], slack_weight=v[f"nu.{k}"])
+             for k, o in outs.items()}
     hierarchy = Hierarchy([[tasks["position"]], [tasks["orientation"]], [tasks["posture"]]])
     setpoints = {"position": Constant(position.value(goal)), "orientation": Constant(np.zeros(3)),
                  "posture": Constant(q0)}
@@ -111,19 +123,19 @@ def build(params) -> Problem:
                    controller_defaults={"mpc": {"solver": "CLARABEL"}})
 
 
-def _tool_rotation(robot, q) -> np.ndarray:
-    import pinocchio as pin
-    pin.framesForwardKinematics(robot.model, robot.data, q)
+def _tool_rotation(robot: PinocchioSystem, q: np.ndarray) -> np.ndarray:
+    robot.pin.framesForwardKinematics(robot.model, robot.data, q)
     return robot.data.oMf[robot.frame_id(TOOL)].rotation.copy()
 
 
 def _defaults() -> dict:
     """The defaults, with the URDF's limits when the extra is installed (inf otherwise: the plugin
-    is still listed, and building it says what to install)."""
+    is still listed, and building it says what to install).
+    """
     out = dict(DEFAULTS)
     try:
         robot = panda_system()
-    except ImportError:
+    except MissingExtraError:
         lim = {"u_max": [np.inf] * 7, "q_min": [-np.inf] * 7, "q_max": [np.inf] * 7, "dq_max": [np.inf] * 7}
     else:
         q_min, q_max, dq_max = robot.joint_limits()
@@ -135,4 +147,4 @@ def _defaults() -> dict:
 
 PLUGIN = ProblemPlugin(name="panda",
                        summary="7-DOF Franka Panda from URDF (Pinocchio): hand position > orientation > posture",
-                       defaults=_defaults(), build=build, docs=DOCS)
+                       defaults=_defaults, build=build, docs=DOCS)

@@ -5,18 +5,18 @@ the end effector (2 dimensions) and the elbow (the end of link n-1, 2 dimensions
 of the 3 degrees of freedom: the elbow gets what the end effector leaves, the posture (the angles)
 what both leave. A teaching system for priorities that share degrees of freedom.
 """
+
 from __future__ import annotations
 
 import numpy as np
 
-from lexmpc.problem import Problem, ProblemPlugin, Scenario
-from lexmpc.setpoints import Constant
-from lexmpc.tasks import Hierarchy, Task
+from lexmpc import Constant, Hierarchy, Problem, ProblemPlugin, Scenario, Task
 
 from .planar_chain import PlanarChain
 
 
-def _defaults(n: int, cart: bool) -> dict:
+def arm_defaults(n: int, cart: bool) -> dict:
+    """The parameters of an n-link arm problem (with a cart or on a fixed base) and their defaults."""
     q0 = ([0.0] if cart else []) + [0.3 * (k + 1) for k in range(n)]
     out = {"n": float(n), "m": 1.0, "L": 1.0, "g": 9.81, "q0": q0, "dq0": [0.0] * len(q0),
            "duration": 6.0, "dt": 0.02, "substeps": 10, "kp": 1.0, "kd": 5.0, "phi": 0.1}
@@ -36,8 +36,9 @@ def arm_problem(name: str, params, cart: bool) -> Problem:
     y_ee, y_el = ee.value(q0), elbow.value(q0)
     levels = []
     if cart:
-        levels.append([Task("cart", arm.cart_position(), eps=3.0)])
-    levels += [[Task("ee", ee, eps=4.0)], [Task("elbow", elbow, eps=4.0)], [Task("posture", arm.posture(), eps=4.0)]]
+        levels.append([Task("cart", arm.cart_position(), clf_epsilon=3.0)])
+    levels += [[Task("ee", ee, clf_epsilon=4.0)], [Task("elbow", elbow, clf_epsilon=4.0)],
+               [Task("posture", arm.posture(), clf_epsilon=4.0)]]
     setpoints = {"ee": Constant(y_ee + np.array([0.4, -0.5])), "elbow": Constant(y_el + np.array([-0.3, 0.0])),
                  "posture": Constant(np.zeros(n))}
     if cart:
@@ -49,6 +50,7 @@ def arm_problem(name: str, params, cart: bool) -> Problem:
     return Problem(name, arm, Hierarchy(levels), scenario, params, labels)
 
 
-PLUGIN = ProblemPlugin(name="planar-arm", summary="a planar n-link arm on a fixed base: end effector > elbow > posture (teaching)",
-                       defaults=_defaults(3, cart=False), build=lambda p: arm_problem("planar-arm", p, cart=False),
+PLUGIN = ProblemPlugin(name="planar-arm",
+                       summary="a planar n-link arm on a fixed base: end effector > elbow > posture (teaching)",
+                       defaults=arm_defaults(3, cart=False), build=lambda p: arm_problem("planar-arm", p, cart=False),
                        docs={"n": "number of links", "m": "mass of each link [kg]", "L": "length of each link [m]"})

@@ -12,19 +12,19 @@ mass of link j (L_k for k < j, l_j for k = j, 0 for k > j):
 (the Christoffel symbols of this M; for n = 2 on a cart these are the cart-arm's M, corrected C and G,
 which the tests check). Everything is closed form, batched and complex-safe.
 """
+
 from __future__ import annotations
 
 import numpy as np
 
-from lexmpc.errors import SpecError
-from lexmpc.system import System
-from lexmpc.tasks import Output
-from lexmpc.validate import finite_vector, positive
+from lexmpc import Coordinate, Output, Posture, SpecError, System
+from lexmpc.validation import finite_vector, positive
 
 
 class PlanarChain(System):
     """n links (masses ``m``, lengths ``L``; centres of mass at L/2, inertias m L^2 / 12), fixed base
-    or a cart of mass ``m0`` (``cart=True``)."""
+    or a cart of mass ``m0`` (``cart=True``).
+    """
 
     def __init__(self, n: int = 3, m=1.0, L=1.0, cart: bool = False, m0: float = 2.0, g: float = 9.81,
                  u_max=None):
@@ -49,11 +49,7 @@ class PlanarChain(System):
         self.coordinate_names = (("p",) if self.cart else ()) + tuple(f"theta{k + 1}" for k in range(self.nl))
         self.input_names = (("force",) if self.cart else ()) + tuple(f"tau{k + 1}" for k in range(self.nl))
         self.name = f"{'cart-' if self.cart else ''}{self.nl}-link"
-        umax = np.full(self.n, np.inf) if u_max is None else np.broadcast_to(np.asarray(u_max, float), (self.n,))
-        self.u_max = np.array(umax, dtype=float)
-
-    def input_bounds(self):
-        return -self.u_max, self.u_max.copy()
+        self.set_input_bounds(u_max)
 
     def _angles(self, q):
         q = np.asarray(q)
@@ -89,7 +85,10 @@ class PlanarChain(System):
         return np.concatenate([cp, cth], axis=-1)
 
     def coriolis_matrix(self, q, dq):
-        """C with Mdot - 2C skew-symmetric: C_kl = A_kl sin(theta_k - theta_l) dtheta_l, C_pk = -B_k sin(theta_k) dtheta_k."""
+        """C with Mdot - 2C skew-symmetric.
+
+        C_kl = A_kl sin(theta_k - theta_l) dtheta_l,  C_pk = -B_k sin(theta_k) dtheta_k.
+        """
         th, w = self._angles(q), self._angles(dq)
         dth = th[..., :, None] - th[..., None, :]
         Cth = self.A * np.sin(dth) * w[..., None, :]
@@ -136,25 +135,14 @@ class PlanarChain(System):
 
     def posture(self) -> Output:
         """All link angles (the cart position left out)."""
-        off, n = (1 if self.cart else 0), self.nl
-
-        def J(q):
-            out = np.zeros(np.shape(q)[:-1] + (n, self.n))
-            out[..., np.arange(n), off + np.arange(n)] = 1.0
-            return out
-        return Output(lambda q: np.asarray(q)[..., off:], n, jacobian=J,
-                      jdot_dq=lambda q, dq: np.zeros(np.shape(q)[:-1] + (n,)), name="posture")
+        off = 1 if self.cart else 0
+        return Posture(self, range(off, self.n), name="posture")
 
     def cart_position(self) -> Output:
+        """The cart's position p."""
         if not self.cart:
             raise SpecError("cart_position", "this chain has a fixed base")
-
-        def J(q):
-            out = np.zeros(np.shape(q)[:-1] + (1, self.n))
-            out[..., 0, 0] = 1.0
-            return out
-        return Output(lambda q: np.asarray(q)[..., 0:1], 1, jacobian=J,
-                      jdot_dq=lambda q, dq: np.zeros(np.shape(q)[:-1] + (1,)), name="cart")
+        return Coordinate(self, 0, name="cart")
 
     def centre_of_mass(self) -> Output:
         """The (x, y) centre of mass of the links (Jacobian and Jdot dq by complex step)."""

@@ -8,7 +8,8 @@ phi = w t + phase):
     ddy_d(t) = -r w^2 (cos phi, sin phi)
 
 used as feed-forward by the nominal and PD laws (a_i = mu_i + ddy_d (51)), in eta = (y - y_d,
-J dq - dy_d) by every controller, and along the horizon t_k = t + k h by the MPC (horizon.Grid).
+J dq - dy_d) by every controller, and along the horizon t_k = t + k h by the MPC
+(lexmpc/controllers/mpc/horizon.py).
 
 Hierarchy: end effector (2 dimensions) above posture (the n link angles). With n = 3 the posture gets
 the one degree of freedom the end effector leaves (the self-motion) and keeps the elbow bent on one
@@ -20,15 +21,13 @@ the circle with the circle's velocity: q0 is the configuration on y_d(0) nearest
 The arm moves in a horizontal plane by default (g = 0, like a SCARA arm); ``g=9.81`` puts it in the
 vertical plane (docs/examples.md: the pointwise CLF-QP then loses the circle).
 """
+
 from __future__ import annotations
 
 import numpy as np
 
-from lexmpc.errors import SpecError
-from lexmpc.problem import Problem, ProblemPlugin, Scenario
-from lexmpc.setpoints import Constant, Trajectory
-from lexmpc.tasks import Hierarchy, Task
-from lexmpc.validate import finite_vector, positive
+from lexmpc import Constant, Hierarchy, Problem, ProblemPlugin, Scenario, SpecError, Task, Trajectory
+from lexmpc.validation import finite_vector, positive
 
 from .planar_chain import PlanarChain
 
@@ -75,7 +74,8 @@ def default_posture(n: int) -> list:
 
 DEFAULTS = {"n": 3.0, "m": 1.0, "L": 1.0, "g": 0.0, "centre": [1.2, 1.2], "radius": 0.4, "period": 4.0,
             "phase": 0.0, "posture": list(POSTURE), "eps.ee": 0.5, "eps.posture": 0.5,
-            "weight.ee": 5000.0, "weight.posture": 50.0, "duration": 8.0, "dt": 0.02, "substeps": 10, "kp": 1.0, "kd": 5.0, "phi": 0.1}
+            "weight.ee": 5000.0, "weight.posture": 50.0, "duration": 8.0, "dt": 0.02, "substeps": 10, "kp": 1.0,
+            "kd": 5.0, "phi": 0.1}
 
 DOCS = {"n": "number of links", "m": "mass of each link [kg]", "L": "length of each link [m]",
         "g": "gravity [m/s^2] (0: horizontal plane, 9.81: vertical plane)",
@@ -101,8 +101,9 @@ def build(params) -> Problem:
     ref = circle(v["centre"], v["radius"], v["period"], v["phase"])
     y0, dy0, _ = ref(0.0)
     q0, dq0 = start_on(ee, y0, dy0, posture)
-    hierarchy = Hierarchy([[Task("ee", ee, eps=v["eps.ee"], weight=v["weight.ee"])],
-                           [Task("posture", arm.posture(), eps=v["eps.posture"], weight=v["weight.posture"])]])
+    hierarchy = Hierarchy([[Task("ee", ee, clf_epsilon=v["eps.ee"], cost_weight=v["weight.ee"])],
+                           [Task("posture", arm.posture(), clf_epsilon=v["eps.posture"],
+                                 cost_weight=v["weight.posture"])]])
     scenario = Scenario(q0=q0, dq0=dq0, setpoints={"ee": ref, "posture": Constant(posture)},
                         duration=v["duration"], dt=v["dt"], substeps=v["substeps"])
     labels = {"tasks": {"ee": ["x_ee [m]", "y_ee [m]"], "posture": [f"theta{k + 1} [rad]" for k in range(n)]},

@@ -5,18 +5,18 @@ the whole position (x, y) somewhere else. The two conflict in x: strict priority
 and level 2 gets only what level 1 leaves free, y. Every controller shows it: level 2's x-error never
 closes, its y-error does, and level 1 is never disturbed.
 """
+
 from __future__ import annotations
 
 import numpy as np
 
-from lexmpc.problem import Problem, ProblemPlugin, Scenario
-from lexmpc.setpoints import Constant
-from lexmpc.system import System
-from lexmpc.tasks import Hierarchy, Output, Task
-from lexmpc.validate import positive
+from lexmpc import Constant, Coordinate, Hierarchy, Output, Posture, Problem, ProblemPlugin, Scenario, System, Task
+from lexmpc.validation import positive
 
 
 class PointMass(System):
+    """A point mass m in the horizontal plane: M = m I, no gravity."""
+
     name = "point-mass"
     coordinate_names = ("x", "y")
     input_names = ("fx", "fy")
@@ -41,18 +41,6 @@ class PointMass(System):
         return 0.5 * self.m * np.sum(np.asarray(dq) ** 2, axis=-1)
 
 
-def coordinate(k: int) -> Output:
-    def J(q):
-        out = np.zeros(np.shape(q)[:-1] + (1, 2))
-        out[..., 0, k] = 1.0
-        return out
-    return Output(lambda q: np.asarray(q)[..., k:k + 1], 1, jacobian=J,
-                  jdot_dq=lambda q, dq: np.zeros(np.shape(q)[:-1] + (1,)), name="xy"[k])
-
-
-def position() -> Output:
-    return Output(lambda q: np.asarray(q)[..., 0:2], 2, jacobian=lambda q: np.broadcast_to(np.eye(2), np.shape(q)[:-1] + (2, 2)),
-                  jdot_dq=lambda q, dq: np.zeros(np.shape(q)[:-1] + (2,)), name="position")
 
 
 DEFAULTS = {"m": 1.0, "q0": [0.0, 0.0], "dq0": [0.0, 0.0], "x_goal": 1.0, "position_goal": [-1.0, 1.0],
@@ -60,14 +48,18 @@ DEFAULTS = {"m": 1.0, "q0": [0.0, 0.0], "dq0": [0.0, 0.0], "x_goal": 1.0, "posit
             "nu.x": 1e3, "nu.position": 1e3, "duration": 8.0, "dt": 0.02, "substeps": 4,
             "kp": 1.0, "kd": 2.0, "phi": 0.1,
             "q_min": [-np.inf, -np.inf], "q_max": [np.inf, np.inf], "dq_max": [np.inf, np.inf]}
-DOCS = {"q_max": "upper position limits (barrier rows: pointwise, MPC; safety filter: PD, nominal)", "m": "mass [kg]", "x_goal": "level 1: x set-point [m]", "position_goal": "level 2: (x, y) set-point [m]"}
+DOCS = {"q_max": "upper position limits (barrier rows: pointwise, MPC; safety filter: PD, nominal)", "m": "mass [kg]",
+        "x_goal": "level 1: x set-point [m]", "position_goal": "level 2: (x, y) set-point [m]"}
 
 
 def build(params) -> Problem:
     v = params.values
     system = PointMass(v["m"])
-    tasks = [Task("x", coordinate(0), eps=v["eps.x"], weight=v["weight.x"], nu=v["nu.x"]),
-             Task("position", position(), eps=v["eps.position"], weight=v["weight.position"], nu=v["nu.position"])]
+    position: Output = Posture(system, name="position")
+    tasks = [Task("x", Coordinate(system, "x"), clf_epsilon=v["eps.x"], cost_weight=v["weight.x"],
+                  slack_weight=v["nu.x"]),
+             Task("position", position, clf_epsilon=v["eps.position"], cost_weight=v["weight.position"],
+                  slack_weight=v["nu.position"])]
     scenario = Scenario(q0=np.asarray(v["q0"], float), dq0=np.asarray(v["dq0"], float),
                         setpoints={"x": Constant([v["x_goal"]]), "position": Constant(v["position_goal"])},
                         duration=v["duration"], dt=v["dt"], substeps=v["substeps"])
@@ -77,5 +69,6 @@ def build(params) -> Problem:
     return Problem("point-mass", system, Hierarchy([[tasks[0]], [tasks[1]]]), scenario, params, labels)
 
 
-PLUGIN = ProblemPlugin(name="point-mass", summary="a planar point mass with two conflicting position tasks (teaching: strict priority)",
+PLUGIN = ProblemPlugin(name="point-mass",
+                       summary="a planar point mass with two conflicting position tasks (teaching: strict priority)",
                        defaults=DEFAULTS, build=build, docs=DOCS)

@@ -4,8 +4,8 @@
 States come from a short closed loop of the nominal law (51) on the paper's scenario. On those
 states we time, call by call:
 
-    nominal   MinNormLaw.__call__(t, x, refs.at(t))     min-norm RES-CLF commands (47)-(51)
-    pd        PDLaw.__call__(t, x, refs.at(t))          PD commands (65) with (39)
+    nominal   MinNormLaw.kappa(t, x, refs.at(t))        min-norm RES-CLF commands (47)-(51)
+    pd        PDLaw.kappa(t, x, refs.at(t))             PD commands (65) with (39)
     solve     np.linalg.solve(M, rhs)                   reference: one bare forward-dynamics solve,
                                                         M and rhs = u - C dq - G computed beforehand
     dynamics  system.forward_dynamics(q, dq, u)         M, bias and the solve together
@@ -33,15 +33,13 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))    # run from a checkout without install
 
 import lexmpc  # noqa: E402
-from lexmpc.controllers import make_controller  # noqa: E402
-from lexmpc.problem import load_problem  # noqa: E402
-from lexmpc.simulate import simulate  # noqa: E402
+from lexmpc import load_problem  # noqa: E402
 
 
 def collect_states(problem, n_states: int):
     """(t_k, x_k, u_k) of the first ``n_states`` control steps of a nominal-law closed loop."""
-    law = make_controller("nominal", problem)
-    log = simulate(problem, law, duration=n_states * problem.scenario.dt, progress=False)
+    law = problem.controller("nominal")
+    log = problem.simulate(law, duration=n_states * problem.scenario.dt, progress=False)
     if log.diverged or log.fallbacks:
         raise SystemExit("the closed loop used to collect states diverged or fell back; nothing to time")
     return log.t, log.x, log.u
@@ -94,16 +92,16 @@ def main(argv=None) -> int:
     M = [system.mass_matrix(x[:n]) for x in X]
     rhs = [u - system.bias(x[:n], x[n:]) for x, u in zip(X, U)]
 
-    nominal = make_controller("nominal", problem)
-    pd = make_controller("pd", problem)
+    nominal = problem.controller("nominal")
+    pd = problem.controller("pd")
     cases = {
         "solve": (np.linalg.solve, list(zip(M, rhs))),
         "dynamics": (system.forward_dynamics, [(x[:n], x[n:], u) for x, u in zip(X, U)]),
-        "nominal": (nominal.__call__, list(zip(T, X, refs_at))),
-        "pd": (pd.__call__, list(zip(T, X, refs_at))),
+        "nominal": (nominal.kappa, list(zip(T, X, refs_at))),
+        "pd": (pd.kappa, list(zip(T, X, refs_at))),
     }
     # sanity: the law reproduces the inputs the closed loop applied
-    err = max(float(np.max(np.abs(nominal(t, x, r) - u))) for t, x, r, u in zip(T, X, refs_at, U))
+    err = max(float(np.max(np.abs(nominal.kappa(t, x, r) - u))) for t, x, r, u in zip(T, X, refs_at, U))
     if err > 1e-9:
         raise SystemExit(f"MinNormLaw does not reproduce the logged inputs (max error {err:.3g})")
 

@@ -15,11 +15,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from lexmpc.discretize import rk4_zoh
-from lexmpc.nominal import MinNormLaw
-from lexmpc.problem import load_problem
-from lexmpc.stack import NullSpaceStack
-from problems.cart_arm import CartArm
+from lexmpc import MinNormLaw, NullSpaceStack, load_problem
+from lexmpc.model import rk4_zoh
+from lexmpc.problems.cart_arm import CartArm
 
 
 class PaperC(CartArm):
@@ -77,7 +75,7 @@ def singularity_sweep(problem, rng) -> float:
     for offset in np.concatenate([np.linspace(0.1, -0.1, 401), [0.0, 1e-12, -1e-12, 1e-8, -1e-8]]):
         th1 = rng.uniform(-1.0, 1.0)
         x = np.array([rng.uniform(-1, 1), th1, th1 + offset, *rng.uniform(-1, 1, 3)])
-        u = law(0.0, x, refs.at(rng.choice([0.0, 10.0, 20.0])))
+        u = law.kappa(0.0, x, refs.at(rng.choice([0.0, 10.0, 20.0])))
         assert np.all(np.isfinite(u))
         worst = max(worst, float(np.max(np.abs(u))))
     return worst

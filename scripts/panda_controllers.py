@@ -19,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from lexmpc.cli import run_one
-from lexmpc.plots import load_run, save_all
+from lexmpc.plotting import save_all
+from lexmpc.runs import load_run, run_and_write
 
 RUNS = {"pd": ("pd", {}), "nominal": ("nominal", {}), "pointwise": ("pointwise", {}),
         "mpc-realtime": ("mpc", {"mode": "realtime"}), "mpc-default": ("mpc", {"mode": "default"})}
@@ -49,7 +49,7 @@ def main(argv=None) -> int:
         controller, options = RUNS[name]
         out = args.runs / name
         t0 = time.perf_counter()
-        summary = run_one("panda", controller, [], out, duration=args.duration, quiet=True, options=options)
+        summary = run_and_write("panda", controller, [], out, duration=args.duration, quiet=True, options=options)
         wall = time.perf_counter() - t0
         run = load_run(out)
         steps = run.step_time * 1e3
@@ -61,7 +61,8 @@ def main(argv=None) -> int:
                          "V1_rises": int(np.sum(np.diff(run.V["position"]) > 0)), "steps": len(run.t)}
         r = results[name]
         print(f"{name:13s} step median {r['median_ms']:8.2f} ms  p95 {r['p95_ms']:8.2f}  max {r['max_ms']:8.2f}  "
-              f"fallbacks {r['fallbacks']} (level 1: {r['level1_fallbacks']})  V1 rose on {r['V1_rises']} steps  final |e| "
+              f"fallbacks {r['fallbacks']} (level 1: {r['level1_fallbacks']})  V1 rose on {r['V1_rises']} steps  "
+              f"final |e| "
               + ", ".join(f"{k} {v:.3g}" for k, v in final.items()) + f"  ({wall:.1f} s)", flush=True)
         dirs.append(out)
     args.out.mkdir(parents=True, exist_ok=True)

@@ -13,8 +13,7 @@ import copy
 
 import numpy as np
 
-from lexmpc import Hierarchy, load_problem, make_controller, simulate
-from lexmpc.problem import Problem
+from lexmpc import Hierarchy, Problem, load_problem
 
 
 def position_error(log):
@@ -31,19 +30,18 @@ def only_levels(problem, levels) -> Problem:
 
 def report(label: str, log) -> None:
     e = position_error(log)
-    residual = max(max(i.get("hard_row_residual", [-np.inf])[:1]) for i in log.info)
+    residual = max((r.levels[0].hard_residual for r in log.results if r.levels), default=-np.inf)
     print(f"{label:42s} position error {e[0]:.3f} -> max {e.max():.3f}, final {e[-1]:.3f} m; "
           f"largest level-1 row residual {residual:.1e}; fallbacks {log.fallbacks}", flush=True)
 
 
 def main() -> int:
     panda = load_problem("panda")
-    report("default scenario (3 levels, dt = 20 ms)",
-           simulate(panda, make_controller("pointwise", panda), progress=False))
+    report("default scenario (3 levels, dt = 20 ms)", panda.simulate(panda.controller("pointwise"), progress=False))
     alone = only_levels(panda, [panda.hierarchy.levels[0]])
-    report("hand position alone (1 level)", simulate(alone, make_controller("pointwise", alone), progress=False))
+    report("hand position alone (1 level)", alone.simulate(alone.controller("pointwise"), progress=False))
     fast = load_problem("panda", {"dt": 0.002, "substeps": 2})
-    report("default scenario, dt = 2 ms", simulate(fast, make_controller("pointwise", fast), progress=False))
+    report("default scenario, dt = 2 ms", fast.simulate(fast.controller("pointwise"), progress=False))
     return 0
 
 

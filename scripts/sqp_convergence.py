@@ -16,15 +16,12 @@ from pathlib import Path
 
 import numpy as np
 
-from lexmpc.controllers import make_controller
-from lexmpc.horizon import Grid, nominal_rollout, terminal_values
-from lexmpc.mpc import LexMPC
-from lexmpc.problem import load_problem
-from lexmpc.qp import REFERENCE_SETTINGS, QPSolver
-from lexmpc.rows import first_step_rows, soft_tasks
-from lexmpc.simulate import simulate
-from lexmpc.sqp import LevelProblem, solve_level
-from lexmpc.taskspace import TaskSpace
+from lexmpc import LexMPC, Status, TaskSpace, load_problem
+from lexmpc.controllers.mpc.horizon import Grid, nominal_rollout
+from lexmpc.controllers.mpc.level import Plan
+from lexmpc.controllers.mpc.sqp import solve_sqp
+from lexmpc.qp import QPSolver
+from lexmpc.qp.settings import REFERENCE_SETTINGS
 
 
 def levels_with_history(mpc, t, x, refs, solver, max_iter, tol, curvature=True):
@@ -32,18 +29,16 @@ def levels_with_history(mpc, t, x, refs, solver, max_iter, tol, curvature=True):
     system, hierarchy = mpc.system, mpc.hierarchy
     grid = Grid.build(t, mpc.h, mpc.N, refs, hierarchy.names)
     ts = TaskSpace(system, hierarchy, t, x, refs.at(t))
-    X, U = nominal_rollout(system, mpc.nominal, x, grid, refs, mpc.substeps)
+    X, U = nominal_rollout(system, mpc.nominal.kappa, x, grid, refs, mpc.substeps)
     out = []
-    for p, cost_tasks, qp in mpc.levels:
-        rows = first_step_rows(ts, hierarchy, p, U[0])
-        lp = LevelProblem(system, cost_tasks, hierarchy.tasks, grid, x, mpc.phi, mpc.substeps,
-                          terminal_values(system, hierarchy.tasks, X[-1], grid))
-        nu_w = np.array([tk.nu for tk in soft_tasks(hierarchy, p)])
+    for level in mpc.levels:
+        rows = level.rows(ts, U[0])
+        nlp = level.nlp(grid, x, Plan(U, X))
 
-        def slack(u0, rows=rows, nu_w=nu_w):
-            return float(np.sum(nu_w * np.maximum(rows.Gs @ u0 - rows.hs, 0) ** 2))
+        def slack(u0, rows=rows, level=level):
+            return level.slack_cost(rows, u0)
 
-        sol = solve_level(qp, solver, lp, rows, U, slack, max_iter, tol, keep_iterates=True, curvature=curvature)
+        sol = solve_sqp(level.qp, solver, nlp, rows, U, slack, max_iter, tol, keep_iterates=True, curvature=curvature)
         out.append({"iterates": sol.iterates, "final": sol.U, "X": sol.X, "status": sol.status,
                     "qp_steps": sol.step_norms})
         U, X = out[-1]["final"], out[-1]["X"]
@@ -56,7 +51,7 @@ def main(argv=None):
     ap.add_argument("--states", type=int, default=5)
     args = ap.parse_args(argv)
     problem = load_problem("cart-arm", {"duration": 12.0})
-    log = simulate(problem, make_controller("nominal", problem), progress=False)
+    log = problem.simulate(problem.controller("nominal"), progress=False)
     _, refs = problem.scenario.validated(problem.system, problem.hierarchy)
     picks = np.linspace(0, len(log.t) - 1, args.states + 2).astype(int)[1:-1]
     mpc = LexMPC(problem.system, problem.hierarchy)
@@ -69,7 +64,8 @@ def main(argv=None):
         rec = {"t": t, "levels": []}
         for p, (r, s, g) in enumerate(zip(ref, run, plain), start=1):
             steps = [float(v) for v in s["qp_steps"]]               # |u_qp - u| of every QP: the KKT measure
-            assert r["status"] in ("converged", "stalled"), f"the reference did not converge: {r['status']}"
+            if r["status"] not in (Status.CONVERGED, Status.STALLED):
+                raise SystemExit(f"the reference did not converge: {r['status'].value}")
             dist = [float(np.max(np.abs(u - r["final"]))) for u in s["iterates"]]
             dist_gn = [float(np.max(np.abs(u - r["final"]))) for u in g["iterates"]]
             rec["levels"].append({"p": p, "step": steps, "distance_to_reference": dist,
@@ -77,7 +73,7 @@ def main(argv=None):
                                   "reference_iterations": len(r["iterates"]) - 1})
             print(f"t = {t:5.2f} s, level {p}: {len(steps)} OSQP-SQP iterations, final |u - u_ref| = "
                   f"{dist[-1]:.2e} (reference: {len(r['iterates']) - 1} iterations); without the curvature "
-                  f"term: {len(dist_gn) - 1} iterations, |u - u_ref| = {dist_gn[-1]:.2e} ({g['status']})")
+                  f"term: {len(dist_gn) - 1} iterations, |u - u_ref| = {dist_gn[-1]:.2e} ({g['status'].value})")
         results.append(rec)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "sqp_convergence.json").write_text(json.dumps(results, indent=1))

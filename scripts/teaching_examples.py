@@ -19,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from lexmpc.cli import run_one
-from lexmpc.plots import _pyplot, load_run, save_all
+from lexmpc.plotting import pyplot, save_all
+from lexmpc.runs import load_run, run_and_write
 
 EXAMPLES = ["point-mass", "planar-arm", "cart-chain", "planar-circle"]
 
@@ -34,7 +34,7 @@ def tracking_errors(run, period: float) -> tuple[float, float]:
 def circle_figures(dirs, out: Path) -> list[Path]:
     """circle_path.png (the end-effector path against the circle, one panel per controller) and
     circle_error.png (e(t) = |y_ee - y_d| for every controller)."""
-    plt = _pyplot()
+    plt = pyplot()
     runs = [load_run(d) for d in dirs]
     fig, axes = plt.subplots(1, len(runs), figsize=(3.2 * len(runs), 3.4), squeeze=False)
     for i, (ax, r) in enumerate(zip(axes[0], runs)):
@@ -89,7 +89,7 @@ def main(argv=None):
         dirs = []
         for ctrl in args.controllers.split(","):
             options = {"mode": "realtime"} if ctrl == "mpc" else {}
-            run_one(name, ctrl, args.set, args.runs / name / ctrl, quiet=True, options=options)
+            run_and_write(name, ctrl, args.set, args.runs / name / ctrl, quiet=True, options=options)
             dirs.append(args.runs / name / ctrl)
         figs = save_all(dirs, args.out / name)
         if name == "planar-circle":

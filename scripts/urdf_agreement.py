@@ -13,10 +13,11 @@ import argparse
 
 import numpy as np
 
-from lexmpc.derivatives import jacobian
-from lexmpc.discretize import rk4_zoh, rk4_zoh_jacobians
-from problems.cart_arm import CartArm
-from problems.cart_arm_urdf import T_ABS_TO_URDF as T, urdf_system
+from lexmpc import FramePosition
+from lexmpc.model import jacobian, rk4_zoh, rk4_zoh_jacobians
+from lexmpc.problems.cart_arm import CartArm
+from lexmpc.problems.cart_arm_urdf import T_ABS_TO_URDF as T
+from lexmpc.problems.cart_arm_urdf import urdf_system
 
 
 def main(argv=None) -> int:
@@ -28,7 +29,7 @@ def main(argv=None) -> int:
     rng = np.random.default_rng(1)
     q, dq, u = rng.uniform(-2.5, 2.5, (k, 3)), rng.uniform(-3, 3, (k, 3)), rng.normal(size=(k, 3)) * 5
     qu, dqu, Tinv = q @ T.T, dq @ T.T, np.linalg.inv(T)
-    ee, eeu = arm.end_effector(), robot.frame_position("ee", "xz")
+    ee, eeu = arm.end_effector(), FramePosition(robot, "ee", "xz")
     rows = {
         "M": np.abs(T.T @ robot.mass_matrix(qu) @ T - arm.mass_matrix(q)).max(),
         "C dq + G": np.abs(robot.bias(qu, dqu) @ T - arm.bias(q, dq)).max(),

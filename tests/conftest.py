@@ -8,7 +8,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import numpy as np
 import pytest
 
-from lexmpc.problem import load_problem
+from lexmpc import load_problem
 
 
 @pytest.fixture

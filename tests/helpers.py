@@ -25,7 +25,7 @@ def log_uniform_offsets(rng, k, lo=1e-8, hi=1e-2):
 
 def paper_coriolis(arm, q, dq):
     """The paper's C(q, dq): entry (2,3) (0-based [1, 2]) has dtheta1 where dtheta2 belongs."""
-    from problems.cart_arm import CartArm
+    from lexmpc.problems.cart_arm import CartArm
     C = np.array(CartArm.coriolis_matrix(arm, q, dq), copy=True)
     C[..., 1, 2] = arm.c * np.sin(q[..., 1] - q[..., 2]) * dq[..., 1]
     return C
@@ -33,7 +33,7 @@ def paper_coriolis(arm, q, dq):
 
 def make_paper_arm(**kw):
     """A CartArm whose bias uses the paper's (wrong) C: bias = C_paper dq + G."""
-    from problems.cart_arm import CartArm
+    from lexmpc.problems.cart_arm import CartArm
 
     class PaperCartArm(CartArm):
         name = "cart-arm-paper-C"

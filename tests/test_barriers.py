@@ -4,13 +4,8 @@ a task is reported and handled by the safety filter."""
 import numpy as np
 import pytest
 
-from lexmpc.barriers import BarrierFilter, JointLimits
-from lexmpc.controllers import make_controller
-from lexmpc.errors import SpecError
-from lexmpc.mpc import LexMPC
-from lexmpc.problem import load_problem
-from lexmpc.simulate import simulate
-from lexmpc.taskspace import TaskSpace
+from lexmpc import FallbackKind, JointLimits, LexMPC, SpecError, Status, TaskSpace, load_problem
+from lexmpc.limits.safety_filter import FilterOutcome, SafetyFilter
 
 # a short horizon keeps the MPC's closed loops quick (as in tests/test_mpc.py)
 FAST = dict(horizon=0.2, intervals=10)
@@ -22,7 +17,7 @@ TOWARDS_LIMIT = {"q_max": [0.5, np.inf], "q0": [0.3, 0.0], "dq0": [0.5, 0.0], "d
 
 def _barrier_residual(problem, log) -> float:
     """The largest (G u - h) / (1 + |h|) of the barrier rows at the applied inputs of a run."""
-    _, refs = problem.scenario.validated(problem.system, problem.hierarchy)
+    refs = problem.references()
     worst = -np.inf
     for t, x, u in zip(log.t, log.x, log.u):
         ts = TaskSpace(problem.system, problem.hierarchy, t, x, refs.at(t), clf_rows=False)
@@ -34,10 +29,10 @@ def _barrier_residual(problem, log) -> float:
 def test_a_position_limit_beyond_the_set_point_holds_and_the_conflict_is_reported():
     """Level 1 wants x = 1, the limit is x <= 0.5: the limit wins, with no violation at all."""
     problem = load_problem("point-mass", {"q_max": [0.5, np.inf]})
-    log = simulate(problem, make_controller("pointwise", problem), progress=False)
+    log = problem.simulate(problem.controller("pointwise"), progress=False)
     assert np.max(log.x[:, 0]) <= 0.5 + 1e-6
     assert np.max(log.x[:, 0]) > 0.45                            # it does go up to the limit
-    assert log.fallbacks > 0 and all("filtered by the joint limits" in f for f in log.fallback if f)
+    assert log.fallbacks > 0 and all(f.filtered for f in log.fallback if f is not None)
     assert abs(log.y["position"][-1, 1] - 1.0) < 0.2               # level 2 still gets y
 
 
@@ -46,15 +41,15 @@ def test_joint_limits_on_the_case_study():
     limit = np.pi / 6 + 0.1
     free = load_problem("cart-arm", {"duration": 15.0})
     bounded = load_problem("cart-arm", {"duration": 15.0, "q_max": [np.inf, limit, np.inf]})
-    log_free = simulate(free, make_controller("pointwise", free), progress=False)
-    log = simulate(bounded, make_controller("pointwise", bounded), progress=False)
+    log_free = free.simulate(free.controller("pointwise"), progress=False)
+    log = bounded.simulate(bounded.controller("pointwise"), progress=False)
     assert np.max(log_free.x[:, 1]) > limit + 0.05                 # without the rows it goes beyond
     assert np.max(log.x[:, 1]) <= limit + 1e-6
 
 
 def test_a_velocity_limit_holds():
     problem = load_problem("point-mass", {"dq_max": [0.3, 0.3]})
-    log = simulate(problem, make_controller("pointwise", problem), progress=False)
+    log = problem.simulate(problem.controller("pointwise"), progress=False)
     assert np.max(np.abs(log.x[:, 2:])) <= 0.3 + 1e-6
 
 
@@ -71,15 +66,16 @@ def test_the_safety_filter_keeps_the_limits_of_the_pd_and_nominal_laws(law, limi
     """The laws pull x to 1 (beyond x <= 0.5) or faster than 0.3 m/s; the filtered input keeps the limits,
     and every step the filter changed is reported."""
     problem = load_problem("point-mass", limits)
-    controller = make_controller(law, problem)
-    log = simulate(problem, controller, progress=False)
+    controller = problem.controller(law)
+    log = problem.simulate(controller, progress=False)
     if "q_max" in limits:
         assert np.max(log.x[:, 0]) <= 0.5 + 1e-6 and np.max(log.x[:, 0]) > 0.45
     else:
         assert np.max(np.abs(log.x[:, 2:])) <= 0.3 + 1e-6 and np.max(np.abs(log.x[:, 2:])) > 0.29
-    filtered = sum(s == ["filtered"] for s in log.status)
-    assert filtered > 0 and filtered == controller.filter.counts["filtered"]
-    assert all(i.get("barrier_filter") == "filtered" for s, i in zip(log.status, log.info) if s == ["filtered"])
+    filtered = sum(s == (Status.FILTERED,) for s in log.status)
+    assert filtered > 0 and filtered == controller.filter.counts[FilterOutcome.FILTERED]
+    # the filter's outcome at every step it changed the input (the step's status) is FILTERED
+    assert all(s == (Status.FILTERED,) for s in log.status if Status.FILTERED in s)
     assert log.failures == 0 and log.fallbacks == 0
     assert _barrier_residual(problem, log) <= 1e-6
 
@@ -88,43 +84,46 @@ def test_the_filter_gives_the_least_violation_when_the_input_bounds_cannot_keep_
     """Braking needs fx <= -9.775 at x = 0.49 moving at 1 m/s; with |fx| <= 2 the filter returns the
     input of U that violates the row least, and says so."""
     problem = load_problem("point-mass", {"q_max": [0.5, np.inf]})
-    _, refs = problem.scenario.validated(problem.system, problem.hierarchy)
+    refs = problem.references()
     x = np.array([0.49, 0.0, 1.0, 0.0])
     ts = TaskSpace(problem.system, problem.hierarchy, 0.0, x, refs.at(0.0), clf_rows=False)
-    free = BarrierFilter(problem.barriers, 2, np.full(2, -np.inf), np.full(2, np.inf))
-    u, note = free(ts, np.array([5.0, 1.0]))
-    assert note == "filtered" and np.allclose(u, [-9.775, 1.0], atol=1e-6)
-    u, note = free(ts, np.array([-20.0, 1.0]))
-    assert note is None and np.array_equal(u, [-20.0, 1.0])           # already safe: untouched
-    bounded = BarrierFilter(problem.barriers, 2, np.full(2, -2.0), np.full(2, 2.0))
-    u, note = bounded(ts, np.array([5.0, 1.0]))
-    assert note == "least_violation" and np.allclose(u, [-2.0, 1.0], atol=1e-6)
-    assert bounded.counts["least_violation"] == 1
+    G, h = problem.barriers.rows(ts)
+    free = SafetyFilter(2, problem.barriers.count, np.full(2, -np.inf), np.full(2, np.inf))
+    u, note = free.apply(G, h, np.array([5.0, 1.0]))
+    assert note is FilterOutcome.FILTERED and np.allclose(u, [-9.775, 1.0], atol=1e-6)
+    u, note = free.apply(G, h, np.array([-20.0, 1.0]))
+    assert note is FilterOutcome.PASSED and np.array_equal(u, [-20.0, 1.0])   # already safe: untouched
+    bounded = SafetyFilter(2, problem.barriers.count, np.full(2, -2.0), np.full(2, 2.0))
+    u, note = bounded.apply(G, h, np.array([5.0, 1.0]))
+    assert note is FilterOutcome.LEAST_VIOLATION and np.allclose(u, [-2.0, 1.0], atol=1e-6)
+    assert bounded.counts[FilterOutcome.LEAST_VIOLATION] == 1
 
 
 @pytest.mark.parametrize("mode", ["default", "realtime"])
 def test_mpc_keeps_a_position_limit_beyond_the_set_point_and_reports_the_conflict(mode):
     problem = load_problem("point-mass", TOWARDS_LIMIT)
-    log = simulate(problem, make_controller("mpc", problem, mode=mode, **FAST), progress=False)
+    log = problem.simulate(problem.controller("mpc", mode=mode, **FAST), progress=False)
     assert np.max(log.x[:, 0]) <= 0.5 + 1e-6
     assert np.max(log.x[:, 0]) > 0.49                             # it does go up to the limit
     # the first-step barrier rows hold at every applied input, solved or fallback
     assert _barrier_residual(problem, log) <= 1e-6
     # at the limit level 1 (x -> 1) conflicts with it: reported, not raised, and the limits win
-    conflicts = [k for k, s in enumerate(log.status) if s == ["barrier_conflict"]]
+    conflicts = [k for k, s in enumerate(log.status) if s == (Status.BARRIER_CONFLICT,)]
     assert conflicts and log.failures >= len(conflicts)
-    assert all(log.info[k].get("barrier_conflict") for k in conflicts)
-    assert all("conflicts with the joint limits" in log.fallback[k] for k in conflicts)
+    assert all(Status.BARRIER_CONFLICT in log.results[k].status for k in conflicts)
+    # the conflict's fallback: the nominal input, filtered by the joint limits
+    assert all(log.fallback[k].kind is FallbackKind.NOMINAL_INPUT and log.fallback[k].level == 1
+               and log.fallback[k].filtered for k in conflicts)
     # before the conflicts the levels are solved, with the barrier rows among their hard rows
-    solved = [i for i in log.info if not i.get("barrier_conflict")]
-    assert solved and all(lv["hard_residual"] <= 1e-6 for i in solved for lv in i["levels"])
+    solved = [r for r in log.results if Status.BARRIER_CONFLICT not in r.status]
+    assert solved and all(lv.hard_residual <= 1e-6 for r in solved for lv in r.levels)
 
 
 def test_mpc_keeps_a_velocity_limit():
     problem = load_problem("point-mass", {"dq_max": [0.3, 0.3], "duration": 1.5})
-    mpc = make_controller("mpc", problem, **FAST)
-    assert mpc.levels[0][2].bl is not None and mpc.levels[0][2].is_dpp()
-    log = simulate(problem, mpc, progress=False)
+    mpc = problem.controller("mpc", **FAST)
+    assert mpc.levels[0].qp.bl is not None and mpc.levels[0].qp.is_dpp()
+    log = problem.simulate(mpc, progress=False)
     assert np.max(np.abs(log.x[:, 2:])) <= 0.3 + 1e-6 and np.max(np.abs(log.x[:, 2:])) > 0.29
     assert _barrier_residual(problem, log) <= 1e-6
 
@@ -133,16 +132,16 @@ def test_mpc_without_limits_is_unchanged():
     """No limits (None, or a JointLimits with none finite) build nothing: the inputs are bit-identical."""
     problem = load_problem("point-mass", {"duration": 0.3})
     assert problem.barriers is None
-    runs = [simulate(problem, c, progress=False).u for c in (
-        LexMPC(problem.system, problem.hierarchy, phi=problem.params["phi"], **FAST),
-        make_controller("mpc", problem, **FAST),
-        make_controller("mpc", problem, barriers=JointLimits(2), **FAST))]
+    runs = [problem.simulate(c, progress=False).u for c in (
+        LexMPC(problem.system, problem.hierarchy, input_weight=problem.params["phi"], **FAST),
+        problem.controller("mpc", **FAST),
+        problem.controller("mpc", barriers=JointLimits(2), **FAST))]
     assert np.array_equal(runs[0], runs[1]) and np.array_equal(runs[0], runs[2])
-    mpc = make_controller("mpc", problem, barriers=JointLimits(2), **FAST)
-    assert mpc.barriers is None and all(qp.bl is None for _, _, qp in mpc.levels)
+    mpc = problem.controller("mpc", barriers=JointLimits(2), **FAST)
+    assert mpc.barriers is None and all(level.qp.bl is None for level in mpc.levels)
 
 
 def test_the_codegen_mode_refuses_limits():
     problem = load_problem("point-mass", {"q_max": [0.5, np.inf]})
     with pytest.raises(SpecError, match="barriers"):
-        make_controller("mpc", problem, mode="codegen")
+        problem.controller("mpc", mode="codegen")

@@ -1,5 +1,7 @@
 """The CasADi/IPOPT reference solver: the symbolic cart-arm equals the numpy plugin, and IPOPT solves
 the same level problems of Algorithm 1 as lexmpc's SQP (same solutions, no lower-cost point missed)."""
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -7,21 +9,20 @@ ca = pytest.importorskip("casadi", reason="the CasADi/IPOPT reference solver nee
 
 from helpers import random_states  # noqa: E402
 
-from lexmpc.casadi_model import output_functions, rk4_function, xdot_function  # noqa: E402
-from lexmpc.controllers import make_controller  # noqa: E402
-from lexmpc.discretize import rk4_zoh  # noqa: E402
-from lexmpc.errors import SpecError  # noqa: E402
-from lexmpc.horizon import Grid, nominal_rollout, terminal_values  # noqa: E402
-from lexmpc.ipopt_reference import IpoptLexMPC  # noqa: E402
-from lexmpc.mpc import SUCCESS, LexMPC  # noqa: E402
-from lexmpc.problem import load_problem  # noqa: E402
-from lexmpc.rows import first_step_rows, soft_tasks  # noqa: E402
-from lexmpc.simulate import simulate  # noqa: E402
-from lexmpc.sqp import LevelProblem, solve_level  # noqa: E402
-from lexmpc.taskspace import TaskSpace  # noqa: E402
-from problems.cart_arm_casadi import install  # noqa: E402
+from lexmpc import Hierarchy, LexMPC, Output, SpecError, Status, System, TaskSpace, load_problem  # noqa: E402
+from lexmpc.controllers.mpc.horizon import Grid, nominal_rollout, terminal_values  # noqa: E402
+from lexmpc.controllers.mpc.level_nlp import LevelNLP  # noqa: E402
+from lexmpc.controllers.mpc.sqp import solve_sqp  # noqa: E402
+from lexmpc.controllers.rows import first_step_rows  # noqa: E402
+from lexmpc.experiments.casadi_model import output_functions  # noqa: E402
+from lexmpc.experiments.ipopt_reference import IpoptLexMPC  # noqa: E402
+from lexmpc.model.discretization import rk4_zoh  # noqa: E402
+from lexmpc.model.symbolic import rk4_function, xdot_function  # noqa: E402
+from lexmpc.problems.cart_arm import CartArm  # noqa: E402
 
 TOL = 1e-12
+#: the statuses of a usable MPC level solution
+SUCCESS = {Status.CONVERGED, Status.MAX_ITER, Status.STALLED, Status.PARTIAL, Status.WARM_START, Status.DEADLINE}
 
 
 def _close(a, b, tol=TOL):
@@ -31,8 +32,7 @@ def _close(a, b, tol=TOL):
 
 @pytest.mark.parametrize("overrides", [{}, {"m0": 3.0, "L1": 1.3, "L2": 0.7, "l1": 0.4, "I2": 0.05, "hc": 0.25}])
 def test_casadi_cart_arm_equals_the_numpy_plugin(overrides, rng):
-    problem = load_problem("cart-arm", overrides)
-    install(problem)
+    problem = load_problem("cart-arm", overrides)        # the CartArm and its outputs carry their CasADi twins
     arm = problem.system
     f = xdot_function(arm)
     step = rk4_function(arm, 0.02, 3)
@@ -52,13 +52,24 @@ def test_casadi_cart_arm_equals_the_numpy_plugin(overrides, rng):
 
 
 def test_a_system_without_the_casadi_protocol_is_rejected():
-    problem = load_problem("cart-arm")          # a fresh build: nothing installed
+    problem = load_problem("cart-arm")
+
+    class CartArmWithoutTwin(CartArm):
+        """The cart-arm without its CasADi state equation."""
+
+        casadi_xdot = System.casadi_xdot
+
     with pytest.raises(SpecError) as e:
-        IpoptLexMPC(problem.system, problem.hierarchy)
+        IpoptLexMPC(CartArmWithoutTwin(), problem.hierarchy)
     assert e.value.field == "system.casadi_xdot"
-    problem.system.casadi_xdot = lambda x, u: x
+    # the state equation's twin is there, the cart task's output has none
+    cart = problem.hierarchy["cart"]
+    plain = Output(cart.output.value, cart.dim, jacobian=cart.output.jacobian, jdot_dq=cart.output.jdot_dq,
+                   name="cart")
+    hierarchy = Hierarchy([[dataclasses.replace(t, output=plain) if t.name == "cart" else t for t in level]
+                           for level in problem.hierarchy.levels])
     with pytest.raises(SpecError) as e:
-        IpoptLexMPC(problem.system, problem.hierarchy)
+        IpoptLexMPC(problem.system, hierarchy)
     assert e.value.field == "cart.output.casadi_h"
     with pytest.raises(SpecError):
         IpoptLexMPC(problem.system, problem.hierarchy, hessian="newton")
@@ -66,11 +77,10 @@ def test_a_system_without_the_casadi_protocol_is_rejected():
 
 @pytest.fixture(scope="module")
 def case():
-    """The case study with its CasADi twins, and 3 states of a short nominal closed loop."""
+    """The case study (with its CasADi twins), and 3 states of a short nominal closed loop."""
     problem = load_problem("cart-arm", {"duration": 2.0})
-    install(problem)
-    log = simulate(problem, make_controller("nominal", problem), progress=False)
-    _, refs = problem.scenario.validated(problem.system, problem.hierarchy)
+    log = problem.simulate(problem.controller("nominal"), progress=False)
+    refs = problem.references()
     return problem, refs, [(log.t[k], log.x[k]) for k in (0, 40, 80)]
 
 
@@ -86,24 +96,23 @@ def test_ipopt_levels_agree_with_the_converged_sqp(case):
         mpc.reset()
         r = mpc.step(t, x, refs)
         assert r.fallback is None and all(s in SUCCESS for s in r.status)
-        for lv, info in zip(plan.levels, r.info["levels"]):
-            worst["step u0"] = max(worst["step u0"], float(np.max(np.abs(lv.u0 - np.array(info["u0"])))))
+        for lv, report in zip(plan.levels, r.levels):
+            worst["step u0"] = max(worst["step u0"], float(np.max(np.abs(lv.u0 - np.array(report.u0)))))
         assert np.max(np.abs(plan.u - r.u)) < 1e-5
 
         # each level on the same data (x, bounds and rows from IPOPT's previous level), by the SQP
         grid = Grid.build(t, mpc.h, mpc.N, refs, H.names)
         ts = TaskSpace(sysm, H, t, x, refs.at(t))
-        X_prev, U_prev = nominal_rollout(sysm, mpc.nominal, x, grid, refs, mpc.substeps)
-        for (p, cost_tasks, qp), lv in zip(mpc.levels, plan.levels):
-            lp = LevelProblem(sysm, cost_tasks, H.tasks, grid, x, mpc.phi, mpc.substeps,
-                              V_bound=terminal_values(sysm, H.tasks, X_prev[-1], grid))
-            rows = first_step_rows(ts, H, p, U_prev[0])
-            nu_w = np.array([tk.nu for tk in soft_tasks(H, p)])
+        X_prev, U_prev = nominal_rollout(sysm, mpc.nominal.kappa, x, grid, refs, mpc.substeps)
+        for level, lv in zip(mpc.levels, plan.levels):
+            lp = LevelNLP(sysm, level.cost_tasks, H.tasks, grid, x, mpc.phi, mpc.substeps,
+                          V_bound=terminal_values(sysm, H.tasks, X_prev[-1], grid))
+            rows = first_step_rows(ts, H, level.p, U_prev[0])
 
-            def slack(u0, rows=rows, nu_w=nu_w):
-                return float(np.sum(nu_w * np.maximum(rows.Gs @ u0 - rows.hs, 0.0) ** 2))
+            def slack(u0, rows=rows, level=level):
+                return level.slack_cost(rows, u0)
 
-            sol = solve_level(qp, mpc.solver, lp, rows, U_prev, slack, mpc.max_iter, mpc.tol)
+            sol = solve_sqp(level.qp, mpc.solver, lp, rows, U_prev, slack, mpc.sqp.max_iter, mpc.sqp.tol)
             assert sol.status in SUCCESS and lp.acceptable(sol.X)
             worst["level U"] = max(worst["level U"], float(np.max(np.abs(sol.U - lv.U))))
             # IPOPT's problem is the SQP's: same bounds, same cost, its point feasible and no worse

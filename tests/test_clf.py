@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from lexmpc.clf import ResClf, min_norm
-from lexmpc.errors import SpecError
+from lexmpc import ResClf, SpecError
+from lexmpc.tasks import min_norm
 
 SQ3 = np.sqrt(3.0)
 

@@ -3,16 +3,14 @@
 import numpy as np
 import pytest
 
-from lexmpc.controllers import make_controller
-from lexmpc.problem import load_problem
-from lexmpc.simulate import simulate
+from lexmpc import load_problem
 
 WEIGHTS = {"cart": 50.0, "ee": 50.0, "theta1": 50.0}
 
 
 def run(name):
     problem = load_problem("cart-arm", {"duration": 10.0})
-    log = simulate(problem, make_controller(name, problem), progress=False)
+    log = problem.simulate(problem.controller(name), progress=False)
     assert not log.diverged and log.fallbacks == 0 and log.failures == 0
     assert len(log.t) == 500 and np.all(np.isfinite(log.u))
     return problem, log

@@ -1,9 +1,9 @@
 """Free motion (u = 0) conserves energy with the library's C; the paper's C gains tens of joules."""
 import numpy as np
-
 from helpers import make_paper_arm
-from lexmpc.discretize import rk4_zoh
-from problems.cart_arm import CartArm
+
+from lexmpc.model.discretization import rk4_zoh
+from lexmpc.problems.cart_arm import CartArm
 
 Q0 = np.array([0.0, np.pi / 6, np.pi / 3])                 # default initial configuration (64)
 DQ0 = np.array([[0.0, 1.0, 1.0], [0.0, 0.0, 2.0], [0.5, 0.5, 0.5]])   # some nonzero velocities

@@ -74,12 +74,13 @@ def test_time_to_halve_only_for_requested_tasks():
 
 
 def test_metrics_through_log_method():
-    from lexmpc.simulate import Log
+    from lexmpc import Fallback, FallbackKind, Log, Status, StepResult
     base = make_log()
+    results = [StepResult(u=u, status=(Status.OK,)) for u in base.u]
+    results[1] = StepResult(u=base.u[1], status=(Status.FAILED,), fallback=Fallback(FallbackKind.GRAVITY), failures=1)
     log = Log(problem="p", controller="c", dt=base.dt, t=base.t, x=np.zeros((4, 2)), u=base.u, y=base.y,
-              yd=base.yd, eta=base.eta, V={}, step_time=np.zeros(4), status=[["ok"]] * 4,
-              fallback=[None, "gravity", None, None], failures=1)
-    assert log.fallbacks == 1
+              yd=base.yd, eta=base.eta, V={}, step_time=np.zeros(4), results=results)
+    assert log.fallbacks == 1 and log.failures == 1
     m = log.metrics(0.0, {"a": 1.0, "b": 0.0})
     assert m["J"] == pytest.approx(0.5 * (1 + 1.25 + 0.0625), rel=1e-15)
     assert m["time_to_halve"] == {}

@@ -2,10 +2,12 @@
 (Mdot - 2C skew), bias = C dq + G, G = grad of the potential energy, power balance dE/dt = dq.u."""
 import numpy as np
 import pytest
-
 from helpers import make_paper_arm, paper_coriolis, random_states
-from lexmpc.derivatives import directional, jacobian
-from problems.cart_arm import CartArm
+
+from lexmpc import SpecError, System
+from lexmpc.model import discretization
+from lexmpc.model.derivatives import directional, jacobian
+from lexmpc.problems.cart_arm import CartArm
 
 K = 200
 
@@ -121,7 +123,6 @@ def test_forward_dynamics_inverts_the_equation_of_motion(arm, rng):
 
 @pytest.mark.parametrize("kw", [dict(m0=0), dict(L1=-1), dict(u_max=[1, 0, 1])])
 def test_bad_physical_parameters_raise(kw):
-    from lexmpc.errors import SpecError
     with pytest.raises(SpecError) as info:
         CartArm(**kw)
     assert info.value.field == next(iter(kw))
@@ -129,7 +130,6 @@ def test_bad_physical_parameters_raise(kw):
 
 def test_closed_form_forward_dynamics_equals_the_generic_solve(arm, rng):
     """The cart-arm's one-state fast path (cofactors, math module) against M^-1 (u - C dq - G)."""
-    from lexmpc.system import System
     for _ in range(200):
         q, dq, u = rng.uniform(-3, 3, 3), rng.uniform(-3, 3, 3), rng.uniform(-20, 20, 3)
         fast = arm.forward_dynamics(q, dq, u)
@@ -146,9 +146,8 @@ def test_closed_form_forward_dynamics_equals_the_generic_solve(arm, rng):
 
 def test_float_rk4_equals_the_numpy_rk4(arm, rng):
     """rk4_zoh's plain-float path (one real state) against the same RK4 through numpy."""
-    from lexmpc import discretize
     for _ in range(50):
         x, u = np.concatenate([rng.uniform(-3, 3, 3), rng.uniform(-3, 3, 3)]), rng.uniform(-20, 20, 3)
-        fast = discretize.rk4_zoh(arm, x, u, 0.02, 3)
-        slow = discretize.rk4_zoh(arm, x[None, :], u[None, :], 0.02, 3)[0]      # batched: numpy path
+        fast = discretization.rk4_zoh(arm, x, u, 0.02, 3)
+        slow = discretization.rk4_zoh(arm, x[None, :], u[None, :], 0.02, 3)[0]      # batched: numpy path
         assert np.max(np.abs(fast - slow)) <= 1e-12 * max(1.0, np.max(np.abs(slow)))

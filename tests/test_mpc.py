@@ -3,19 +3,18 @@ SQP convergence to the reference, fallbacks on injected failures, and a better J
 import numpy as np
 import pytest
 
-from lexmpc.controllers import make_controller
-from lexmpc.errors import SpecError
-from lexmpc.horizon import Grid, nominal_rollout, terminal_values
-from lexmpc.mpc import SUCCESS, LexMPC
-from lexmpc.problem import load_problem
-from lexmpc.qp import REFERENCE_SETTINGS, QPSolver, SolveOutcome
-from lexmpc.rows import first_step_rows
-from lexmpc.simulate import simulate
-from lexmpc.sqp import LevelProblem, solve_level
-from lexmpc.taskspace import TaskSpace
+from lexmpc import FallbackKind, LexMPC, SpecError, Status, TaskSpace, load_problem
+from lexmpc.controllers.mpc.horizon import Grid, nominal_rollout, terminal_values
+from lexmpc.controllers.mpc.level_nlp import LevelNLP
+from lexmpc.controllers.mpc.sqp import solve_sqp
+from lexmpc.controllers.rows import first_step_rows
+from lexmpc.qp import QPSolver, SolveOutcome
+from lexmpc.qp.settings import REFERENCE_SETTINGS
 
 # a short horizon keeps the closed loops of the tests quick; the physics and rows are the same
 FAST = dict(horizon=0.2, intervals=10)
+#: the statuses of a usable MPC level solution
+SUCCESS = {Status.CONVERGED, Status.MAX_ITER, Status.STALLED, Status.PARTIAL, Status.WARM_START, Status.DEADLINE}
 
 
 @pytest.fixture(scope="module")
@@ -27,16 +26,16 @@ def problem():
 def states(problem):
     """States along a nominal closed loop, and its references."""
     short = load_problem("cart-arm", {"duration": 2.0})
-    log = simulate(short, make_controller("nominal", short), progress=False)
-    _, refs = short.scenario.validated(short.system, short.hierarchy)
+    log = short.simulate(short.controller("nominal"), progress=False)
+    refs = short.references()
     return [(log.t[k], log.x[k]) for k in range(0, len(log.t), 20)], refs
 
 
 def test_every_level_is_dpp(problem):
     mpc = LexMPC(problem.system, problem.hierarchy, **FAST)
     assert len(mpc.levels) == 2                      # k - 1 problems for k = 3 levels
-    for _, _, qp in mpc.levels:
-        assert qp.is_dpp()
+    for level in mpc.levels:
+        assert level.qp.is_dpp()
 
 
 def test_nominal_rollout_is_feasible_for_level_1(problem, states):
@@ -46,12 +45,12 @@ def test_nominal_rollout_is_feasible_for_level_1(problem, states):
     pts, refs = states
     for t, x in pts:
         grid = Grid.build(t, mpc.h, mpc.N, refs, problem.hierarchy.names)
-        X, U = nominal_rollout(problem.system, mpc.nominal, x, grid, refs, mpc.substeps)
+        X, U = nominal_rollout(problem.system, mpc.nominal.kappa, x, grid, refs, mpc.substeps)
         ts = TaskSpace(problem.system, problem.hierarchy, t, x, refs.at(t))
         rows = first_step_rows(ts, problem.hierarchy, 1, None)
         assert np.all(rows.Gh @ U[0] <= rows.hh + 1e-9 * (1 + np.abs(rows.hh)))
-        lp = LevelProblem(problem.system, problem.hierarchy.tasks, problem.hierarchy.tasks, grid, x, 0.1,
-                          mpc.substeps, terminal_values(problem.system, problem.hierarchy.tasks, X[-1], grid))
+        lp = LevelNLP(problem.system, problem.hierarchy.tasks, problem.hierarchy.tasks, grid, x, 0.1,
+                      mpc.substeps, terminal_values(problem.system, problem.hierarchy.tasks, X[-1], grid))
         assert np.all(lp.violation(X) == 0.0)
 
 
@@ -62,30 +61,31 @@ def test_no_level_needs_its_fallback_from_these_warm_starts(problem, states):
         r = mpc.step(t, x, refs)
         assert r.fallback is None and r.failures == 0
         assert all(s in SUCCESS for s in r.status) and len(r.status) == 2
-        for lv in r.info["levels"]:
-            assert min(lv["terminal_margin"]) >= -1e-6      # terminal bounds met (within the relaxation)
+        for lv in r.levels:
+            assert min(lv.terminal_margin) >= -1e-6      # terminal bounds met (within the relaxation)
 
 
-def _row_violations(problem, t, x, refs, result):
-    """Largest violation of the first-step CLF rows (level 1, applied input) and of (16) (level 2)."""
+def _row_violations(problem, t, x, refs, u, u1):
+    """Largest violation of the first-step CLF rows (level 1's input u1 and the applied input u) and
+    of (16) (level 2, applied input)."""
     ts = TaskSpace(problem.system, problem.hierarchy, t, x, refs.at(t))
-    u1 = np.array(result.info["levels"][0]["u0"])
+    u1 = np.array(u1)
     r1 = first_step_rows(ts, problem.hierarchy, 1, None)
     r2 = first_step_rows(ts, problem.hierarchy, 2, u1)
     scale1 = 1 + np.abs(r1.hh)
-    return max(np.max((r1.Gh @ result.u - r1.hh) / scale1), np.max((r1.Gh @ u1 - r1.hh) / scale1),
-               np.max((r2.Gh @ result.u - r2.hh) / (1 + np.abs(r2.hh))))
+    return max(np.max((r1.Gh @ u - r1.hh) / scale1), np.max((r1.Gh @ u1 - r1.hh) / scale1),
+               np.max((r2.Gh @ u - r2.hh) / (1 + np.abs(r2.hh))))
 
 
 @pytest.mark.slow
 def test_first_step_rows_hold_at_every_step_of_a_closed_loop(problem):
     short = load_problem("cart-arm", {"duration": 1.0})
     mpc = LexMPC(short.system, short.hierarchy, **FAST)
-    log = simulate(short, mpc, progress=False)
-    _, refs = short.scenario.validated(short.system, short.hierarchy)
+    log = short.simulate(mpc, progress=False)
+    refs = short.references()
     assert log.failures == 0
-    worst = max(_row_violations(short, log.t[k], log.x[k], refs,
-                                type("R", (), {"u": log.u[k], "info": log.info[k]})) for k in range(len(log.t)))
+    worst = max(_row_violations(short, log.t[k], log.x[k], refs, log.u[k], log.results[k].levels[0].u0)
+                for k in range(len(log.t)))
     assert worst <= 1e-7
 
 
@@ -95,24 +95,27 @@ def test_sqp_converges_to_the_reference_from_a_perturbed_start(problem, states):
     t, x = pts[2]
     mpc = LexMPC(problem.system, problem.hierarchy, **FAST)
     grid = Grid.build(t, mpc.h, mpc.N, refs, problem.hierarchy.names)
-    X, U = nominal_rollout(problem.system, mpc.nominal, x, grid, refs, mpc.substeps)
+    X, U = nominal_rollout(problem.system, mpc.nominal.kappa, x, grid, refs, mpc.substeps)
     ts = TaskSpace(problem.system, problem.hierarchy, t, x, refs.at(t))
     rows = first_step_rows(ts, problem.hierarchy, 1, None)
-    p, cost_tasks, qp = mpc.levels[0]
-    lp = LevelProblem(problem.system, cost_tasks, problem.hierarchy.tasks, grid, x, 0.1, mpc.substeps,
-                      terminal_values(problem.system, problem.hierarchy.tasks, X[-1], grid))
-    nu_w = np.array([tk.nu for tk in problem.hierarchy.levels[1]])
+    level = mpc.levels[0]
+    lp = LevelNLP(problem.system, level.cost_tasks, problem.hierarchy.tasks, grid, x, 0.1, mpc.substeps,
+                  terminal_values(problem.system, problem.hierarchy.tasks, X[-1], grid))
 
     def slack(u0):
-        return float(np.sum(nu_w * np.maximum(rows.Gs @ u0 - rows.hs, 0) ** 2))
+        return level.slack_cost(rows, u0)
 
-    ref = solve_level(qp, QPSolver("CLARABEL", REFERENCE_SETTINGS["CLARABEL"]), lp, rows, U, slack, 200, 1e-10)
+    clarabel, osqp = QPSolver("CLARABEL", REFERENCE_SETTINGS["CLARABEL"]), QPSolver("OSQP")
+    ref = solve_sqp(level.qp, clarabel, lp, rows, U, slack, 200, 1e-10)
     # an interior-point QP limits the last steps to about 1e-7: the reference may end "stalled" there
-    assert ref.status in ("converged", "stalled") and ref.step_norms[-1] < 1e-6
+    assert ref.status in (Status.CONVERGED, Status.STALLED) and ref.step_norms[-1] < 1e-6
     rng = np.random.default_rng(3)
     start = U + 0.3 * rng.standard_normal(U.shape)
     start[0] = U[0]                                    # keep the first-step rows satisfied
-    sol = solve_level(qp, QPSolver("OSQP"), lp, rows, start, slack, 100, 1e-9)
+    sol = solve_sqp(level.qp, osqp, lp, rows, start, slack, 100, 1e-9)
+    # one level QP, one backend per solver: the second solve really ran OSQP
+    assert level.qp.backend(osqp).solver == "OSQP" and level.qp.backend(clarabel).solver == "CLARABEL"
+    assert osqp.calls == len(sol.step_norms) and clarabel.calls == len(ref.step_norms)
     assert np.max(np.abs(sol.U - ref.U)) < 1e-5
     assert sol.step_norms[-1] < 1e-6
 
@@ -124,12 +127,12 @@ class FailingSolver(QPSolver):
         super().__init__("OSQP", **kw)
         self.fail_on = set(fail_on)
 
-    def solve(self, problem, variables=(), direct=None):
+    def solve(self, backend):
         if self.calls + 1 in self.fail_on:
             self.calls += 1
             self.failures += 1
             return SolveOutcome(False, "solver_error", 0.0, "injected")
-        return super().solve(problem, variables, direct)
+        return super().solve(backend)
 
 
 def test_injected_solver_failures_trigger_the_documented_fallbacks(problem, states):
@@ -139,16 +142,16 @@ def test_injected_solver_failures_trigger_the_documented_fallbacks(problem, stat
     # first QP of level 1 fails: the nominal input is applied
     mpc.solver = FailingSolver({1})
     r = mpc.step(t, x, refs)
-    assert r.failures == 1 and "nominal" in r.fallback
-    assert np.allclose(r.u, mpc.nominal(t, x, refs.at(t)))
+    assert r.failures == 1 and r.fallback.kind is FallbackKind.NOMINAL_INPUT
+    assert np.allclose(r.u, mpc.nominal.kappa(t, x, refs.at(t)))
     # level 2 fails at its first QP: level 1's input is kept
     mpc.reset()
     ok = LexMPC(problem.system, problem.hierarchy, **FAST).step(t, x, refs)
     n1 = ok.iterations[0]
     mpc.solver = FailingSolver({n1 + 1})
     r = mpc.step(t, x, refs)
-    assert r.failures == 1 and "level 1 input kept" in r.fallback
-    assert np.allclose(r.u, ok.info["levels"][0]["u0"])
+    assert r.failures == 1 and r.fallback.kind is FallbackKind.PREVIOUS_LEVEL and r.fallback.level == 2
+    assert np.allclose(r.u, ok.levels[0].u0)
 
 
 @pytest.mark.slow
@@ -156,7 +159,7 @@ def test_a_closed_loop_goes_on_through_repeated_failures(problem):
     short = load_problem("cart-arm", {"duration": 0.6})
     mpc = LexMPC(short.system, short.hierarchy, **FAST)
     mpc.solver = FailingSolver(set(range(1, 400, 7)))
-    log = simulate(short, mpc, progress=False)
+    log = short.simulate(mpc, progress=False)
     assert len(log.t) == 30 and not log.diverged
     assert log.fallbacks > 0 and log.failures >= log.fallbacks
     assert np.all(np.isfinite(log.u)) and np.max(np.abs(log.u)) < 100
@@ -177,11 +180,11 @@ def test_bad_options_are_rejected_before_solving(problem):
 def test_mpc_beats_the_nominal_law_on_a_shortened_case_study():
     short = load_problem("cart-arm", {"duration": 2.0})
     phi = short.params["phi"]
-    w = {t.name: t.weight for t in short.hierarchy.tasks}
+    w = {t.name: t.cost_weight for t in short.hierarchy.tasks}
     J = {}
-    for name, ctrl in (("nominal", make_controller("nominal", short)),
+    for name, ctrl in (("nominal", short.controller("nominal")),
                        ("mpc", LexMPC(short.system, short.hierarchy, horizon=0.5, intervals=10))):
-        log = simulate(short, ctrl, progress=False)
+        log = short.simulate(ctrl, progress=False)
         assert log.failures == 0
         J[name] = log.metrics(phi, w)["J"]
     assert J["mpc"] < J["nominal"]
@@ -193,9 +196,12 @@ def test_input_bounds_hold_and_an_infeasible_level_falls_back():
     for u_max, expect_fallback in ((12.0, False), (0.01, True)):
         short = load_problem("cart-arm", {"duration": 0.1, "u_max": u_max})
         mpc = LexMPC(short.system, short.hierarchy, **FAST)
-        log = simulate(short, mpc, progress=False)
+        log = short.simulate(mpc, progress=False)
         assert len(log.t) == 5 and np.all(np.abs(log.u) <= u_max + 1e-7)
         if expect_fallback:
-            assert log.fallbacks == 5 and all("level 1 failed" in f for f in log.fallback)
+            # level 1 failed: its QP failed, and the nominal input was used
+            assert log.fallbacks == 5 and all(
+                r.fallback.kind is FallbackKind.NOMINAL_INPUT and r.fallback.level == 1
+                and r.levels[0].status is Status.SOLVER_FAILED for r in log.results)
         else:
             assert log.fallbacks == 0

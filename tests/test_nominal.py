@@ -5,12 +5,11 @@ import warnings
 
 import numpy as np
 import pytest
-
 from helpers import log_uniform_offsets, random_states, singular_states
-from lexmpc.controllers import make_controller
-from lexmpc.derivatives import directional
-from lexmpc.stack import DAMPING_THRESHOLD
-from lexmpc.taskspace import TaskSpace
+
+from lexmpc import Status, TaskSpace, load_problem
+from lexmpc.controllers.stack import DAMPING_THRESHOLD
+from lexmpc.model.derivatives import directional
 
 
 def random_refs(problem, rng, feedforward=True):
@@ -62,7 +61,7 @@ def served_states(problem, law, rng, k):
 def test_min_norm_clf_decrease_on_served_levels(problem, rng):
     """Levels 1 and 2 (away from the singularity): Vdot_i = LfV_i + LgV_i u <= -sigma_i, with
     equality when the CLF constraint is active (psi0 > 0). Level 3 is never served (N_3 = 0)."""
-    law = make_controller("nominal", problem)
+    law = problem.controller("nominal")
     checked, active = 0, 0
     for u, ts, stack in served_states(problem, law, rng, 400):
         checked += 1
@@ -81,10 +80,10 @@ def test_min_norm_clf_decrease_on_served_levels(problem, rng):
 
 def test_pd_commands_are_realized_on_served_levels(problem, rng):
     """(65) with (39): ddy_i = -Kp e_i - Kd de_i + ddy_d,i for levels 1 and 2 away from the singularity."""
-    law = make_controller("pd", problem)
+    law = problem.controller("pd")
     kp, kd = problem.params["kp"], problem.params["kd"]
     checked = 0
-    for u, ts, stack in served_states(problem, law, rng, 200):
+    for u, ts, _stack in served_states(problem, law, rng, 200):
         checked += 1
         for name in ("cart", "ee"):
             r = ts.rows[name]
@@ -97,8 +96,8 @@ def test_pd_commands_are_realized_on_served_levels(problem, rng):
 
 @pytest.mark.parametrize("name", ["nominal", "pd"])
 def test_finite_bounded_torque_at_and_near_singularity(problem, rng, name):
-    law = make_controller(name, problem)
-    refs = problem.scenario.validated(problem.system, problem.hierarchy)[1].at(0.0)
+    law = problem.controller(name)
+    refs = problem.references().at(0.0)
     offsets = np.concatenate([np.zeros(50), log_uniform_offsets(rng, 150)])
     q, dq = singular_states(rng, offsets.size, offsets)
     worst = 0.0
@@ -114,7 +113,7 @@ def test_finite_bounded_torque_at_and_near_singularity(problem, rng, name):
 
 def test_no_nan_when_n3_vanishes(problem, rng):
     """Default case (generic states): N_3 = 0, W_3 = 0, level 3 gets tau = 0 and u stays finite."""
-    law = make_controller("nominal", problem)
+    law = problem.controller("nominal")
     for x in states(rng, 100):
         if abs(np.sin(x[1] - x[2])) < 0.1:
             continue
@@ -125,14 +124,13 @@ def test_no_nan_when_n3_vanishes(problem, rng):
         assert stack.conditioning[2] < 1e-12
         np.testing.assert_array_equal(stack.W_sr[2], 0.0)          # exactly no action on level 3
         assert np.all(np.isfinite(u))
-        res = law.step(0.0, x, problem.scenario.validated(problem.system, problem.hierarchy)[1])
-        assert res.fallback is None and res.status == ["ok"] and np.all(np.isfinite(res.u))
+        res = law.step(0.0, x, problem.references())
+        assert res.fallback is None and res.status == (Status.OK,) and np.all(np.isfinite(res.u))
 
 
 def test_input_bounds_clip(rng):
-    from lexmpc.problem import load_problem
     pb = load_problem("cart-arm", {"u_max": 2.0})
-    law = make_controller("pd", pb)
-    refs = pb.scenario.validated(pb.system, pb.hierarchy)[1].at(0.0)
-    us = np.array([law(0.0, x, refs) for x in states(rng, 50)])
+    law = pb.controller("pd")
+    refs = pb.references().at(0.0)
+    us = np.array([law.kappa(0.0, x, refs) for x in states(rng, 50)])
     assert np.abs(us).max() <= 2.0 and np.isclose(np.abs(us).max(), 2.0)

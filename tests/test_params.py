@@ -4,10 +4,9 @@ import math
 import numpy as np
 import pytest
 
-from lexmpc.errors import SpecError, UnknownNameError
-from lexmpc.params import Parameters, parse_value
-from lexmpc.problem import load_problem
-from problems.cart_arm import DEFAULTS
+from lexmpc import Parameters, SpecError, UnknownNameError, load_problem
+from lexmpc.problem.parameters import parse_value
+from lexmpc.problems.cart_arm import DEFAULTS
 
 
 def params():

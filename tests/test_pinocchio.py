@@ -5,14 +5,25 @@ import pytest
 
 pin = pytest.importorskip("pinocchio", reason="the extra 'pin' is not installed (pip install -e '.[pin]')")
 
-from lexmpc import Hierarchy, Task, load_problem, make_controller, simulate  # noqa: E402
-from lexmpc.derivatives import jacobian  # noqa: E402
-from lexmpc.discretize import rk4_zoh, rk4_zoh_jacobians  # noqa: E402
-from lexmpc.errors import SpecError  # noqa: E402
-from lexmpc.problem import Problem, Scenario  # noqa: E402
-from lexmpc.setpoints import Constant  # noqa: E402
-from problems.cart_arm import CartArm  # noqa: E402
-from problems.cart_arm_urdf import T_ABS_TO_URDF as T, urdf_system  # noqa: E402
+from lexmpc import (  # noqa: E402
+    CentreOfMass,
+    Constant,
+    FrameOrientation,
+    FramePosition,
+    Hierarchy,
+    MissingExtraError,
+    Posture,
+    Problem,
+    Scenario,
+    SpecError,
+    Status,
+    Task,
+    load_problem,
+)
+from lexmpc.model import jacobian, rk4_zoh, rk4_zoh_jacobians  # noqa: E402
+from lexmpc.problems.cart_arm import CartArm  # noqa: E402
+from lexmpc.problems.cart_arm_urdf import T_ABS_TO_URDF as T  # noqa: E402
+from lexmpc.problems.cart_arm_urdf import urdf_system  # noqa: E402
 
 TOL = 1e-9
 
@@ -26,7 +37,11 @@ def pair():
 
 @pytest.fixture(scope="module")
 def panda():
-    pytest.importorskip("example_robot_data", reason="example-robot-data is not installed")
+    from lexmpc.problems.panda import panda_urdf
+    try:
+        panda_urdf()
+    except MissingExtraError as exc:
+        pytest.skip(f"the Panda's URDF is not installed: {exc}")
     return load_problem("panda")
 
 
@@ -55,8 +70,8 @@ def test_urdf_cart_arm_matches_analytic_tasks(pair, rng):
     arm, robot = pair
     q, dq = _states(rng)
     qu, dqu = q @ T.T, dq @ T.T
-    pairs = [(arm.end_effector(), robot.frame_position("ee", "xz")), (arm.cart_position(), robot.posture(["p"])),
-             (arm.joint(1), robot.posture(["theta1"]))]
+    pairs = [(arm.end_effector(), FramePosition(robot, "ee", "xz")), (arm.cart_position(), Posture(robot, ["p"])),
+             (arm.joint(1), Posture(robot, ["theta1"]))]
     for a, b in pairs:
         assert np.abs(a.value(q) - b.value(qu)).max() < TOL
         assert np.abs(a.jacobian(q) - b.jacobian(qu) @ T).max() < TOL             # J = J_urdf T
@@ -102,8 +117,8 @@ def test_panda_task_kinds_against_finite_differences(panda, rng):
     # the orientation target is the start pose: errors stay well below pi, where log3 is well conditioned
     pin.framesForwardKinematics(robot.model, robot.data, panda.scenario.q0)
     R0 = robot.data.oMf[robot.frame_id("panda_hand_tcp")].rotation.copy()
-    outputs = [robot.frame_position("panda_hand_tcp"), robot.frame_orientation("panda_hand_tcp", R0),
-               robot.centre_of_mass(), robot.posture(["panda_joint2", "panda_joint4"])]
+    outputs = [FramePosition(robot, "panda_hand_tcp"), FrameOrientation(robot, "panda_hand_tcp", R0),
+               CentreOfMass(robot), Posture(robot, ["panda_joint2", "panda_joint4"])]
     for _ in range(5):
         q, dq = panda.scenario.q0 + rng.uniform(-0.5, 0.5, 7), rng.uniform(-1, 1, 7)
         for out in outputs:
@@ -117,11 +132,11 @@ def test_orientation_error_is_zero_at_the_target(panda, rng):
     q = panda.scenario.q0 + rng.uniform(-0.5, 0.5, 7)
     pin.framesForwardKinematics(robot.model, robot.data, q)
     R = robot.data.oMf[robot.frame_id("panda_hand_tcp")].rotation.copy()
-    out = robot.frame_orientation("panda_hand_tcp", R)
+    out = FrameOrientation(robot, "panda_hand_tcp", R)
     assert np.abs(out.value(q)).max() < 1e-12
     # a rotation of a about a unit axis w gives the error -a w (log3(R_d^T R) with R_d = R exp(a w))
     w = np.array([1.0, -2.0, 0.5]) / np.linalg.norm([1.0, -2.0, 0.5])
-    far = robot.frame_orientation("panda_hand_tcp", R @ pin.exp3(1.0 * w))
+    far = FrameOrientation(robot, "panda_hand_tcp", R @ pin.exp3(1.0 * w))
     assert np.allclose(far.value(q), -w, atol=1e-12)
 
 
@@ -132,12 +147,12 @@ def test_orientation_closed_loop_from_one_radian_converges(panda):
     pin.framesForwardKinematics(robot.model, robot.data, q0)
     R0 = robot.data.oMf[robot.frame_id("panda_hand_tcp")].rotation.copy()
     axis = np.array([0.0, 1.0, 1.0]) / np.sqrt(2.0)
-    orient = Task("orientation", robot.frame_orientation("panda_hand_tcp", R0 @ pin.exp3(axis)), eps=0.2)
-    posture = Task("posture", robot.posture(), eps=1.0)
+    orient = Task("orientation", FrameOrientation(robot, "panda_hand_tcp", R0 @ pin.exp3(axis)), clf_epsilon=0.2)
+    posture = Task("posture", Posture(robot), clf_epsilon=1.0)
     scenario = Scenario(q0=q0, dq0=np.zeros(7), setpoints={"orientation": Constant(np.zeros(3)),
                                                           "posture": Constant(q0)}, duration=5.0)
     problem = Problem("panda-orientation", robot, Hierarchy([[orient], [posture]]), scenario, panda.params)
-    log = simulate(problem, make_controller("nominal", problem), progress=False)
+    log = problem.simulate(problem.controller("nominal"), progress=False)
     err = np.linalg.norm(log.y["orientation"], axis=1)
     assert abs(err[0] - 1.0) < 1e-12
     assert err[-1] < 1e-2 and log.fallbacks == 0
@@ -154,23 +169,23 @@ def test_panda_scenario_is_reachable_and_bounded(panda):
 def test_bad_urdf_input_is_named(pair):
     _, robot = pair
     with pytest.raises(SpecError, match="frame"):
-        robot.frame_position("no_such_frame")
+        FramePosition(robot, "no_such_frame")
     with pytest.raises(SpecError, match="axes"):
-        robot.frame_position("ee", "xw")
+        FramePosition(robot, "ee", "xw")
     with pytest.raises(SpecError, match="target"):
-        robot.frame_orientation("ee", np.eye(3) * 2)
+        FrameOrientation(robot, "ee", np.eye(3) * 2)
     with pytest.raises(SpecError, match="posture.joints"):
-        robot.posture(["elbow"])
+        Posture(robot, ["elbow"])
 
 
 @pytest.mark.slow
 def test_panda_mpc_runs_five_seconds_without_level_one_fallback(panda):
     """5 s of the Panda scenario under the MPC (realtime mode, CLARABEL, the URDF's joint limits as
     barrier rows): no fallback and no limit conflict at level 1, and the hand closes on its target."""
-    log = simulate(panda, make_controller("mpc", panda, mode="realtime"), duration=5.0, progress=False)
+    log = panda.simulate(panda.controller("mpc", mode="realtime"), duration=5.0, progress=False)
     assert not log.diverged and np.all(np.isfinite(log.u))
-    assert not [f for f in log.fallback if f and f.startswith("level 1")]
-    assert not [s for s in log.status if "barrier_conflict" in s]
+    assert not [f for f in log.fallback if f is not None and f.level == 1]
+    assert not [s for s in log.status if Status.BARRIER_CONFLICT in s]
     e = np.linalg.norm(log.y["position"] - log.yd["position"], axis=1)
     assert e[-1] < 0.6 * e[0]
     q = log.x[:, :7]
@@ -181,22 +196,21 @@ def test_frame_jacobian_time_variation_matches_finite_differences(panda, rng):
     """The matrix Jdot (Pinocchio's Jacobian time variation) against d/ds J(q + s dq); Jdot dq against
     the classical acceleration; for posture both are zero."""
     robot = panda.system
-    pos = robot.frame_position("panda_hand_tcp")
+    pos = FramePosition(robot, "panda_hand_tcp")
     for _ in range(5):
         q, dq = panda.scenario.q0 + rng.uniform(-0.5, 0.5, 7), rng.uniform(-1, 1, 7)
         s = 1e-6
         fd = (pos.jacobian(q + s * dq) - pos.jacobian(q - s * dq)) / (2 * s)
         assert np.abs(pos.jdot(q, dq) - fd).max() < 1e-8
         assert np.abs(pos.jdot(q, dq) @ dq - pos.jdot_dq(q, dq)).max() < 1e-12
-    assert not np.any(robot.posture().jdot(q, dq))
+    assert not np.any(Posture(robot).jdot(q, dq))
 
 
 def test_a_missing_extra_is_a_clear_cli_error(monkeypatch, capsys, tmp_path):
-    import lexmpc.pinocchio_system as ps
-    from lexmpc import cli
+    import sys
 
-    def missing():
-        raise ImportError(f"the Pinocchio plugin needs pinocchio; {ps.INSTALL_HINT}")
-    monkeypatch.setattr(ps, "import_pinocchio", missing)
-    assert cli.main(["run", "cart-arm-urdf", "--controller", "pd", "--duration", "0.1", "--out", str(tmp_path)]) == 2
-    assert "pip install -e '.[pin]'" in capsys.readouterr().err
+    from lexmpc.cli import main
+    monkeypatch.setitem(sys.modules, "pinocchio", None)       # `import pinocchio` now raises ImportError
+    assert main(["run", "cart-arm-urdf", "--controller", "pd", "--duration", "0.1", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "needs pinocchio" in err and "pip install 'lexmpc[pin]'" in err and "-e '.[pin]'" in err

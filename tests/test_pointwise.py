@@ -2,14 +2,9 @@
 import numpy as np
 import pytest
 
-from lexmpc.controllers import make_controller
-from lexmpc.pointwise import PointwiseCLFQP
-from lexmpc.problem import load_problem
-from lexmpc.rows import first_step_rows
-from lexmpc.simulate import simulate
-from lexmpc.taskspace import References, TaskSpace
-from lexmpc.tasks import Hierarchy, Task
-from problems.cart_arm import CartArm
+from lexmpc import FallbackKind, Hierarchy, PointwiseCLFQP, References, Task, TaskSpace, load_problem
+from lexmpc.controllers.rows import first_step_rows
+from lexmpc.problems.cart_arm import CartArm
 
 
 def random_states(rng, k):
@@ -22,7 +17,7 @@ def test_one_level_equals_the_closed_form_min_norm_law(task):
     """min |u|^2 s.t. LfV + LgV u + sigma <= 0 has the solution (6): -psi0 psi1 / |psi1|^2 if psi0 > 0."""
     arm = CartArm()
     out = arm.cart_position() if task == "cart" else arm.end_effector()
-    h = Hierarchy([[Task(task, out, eps=3.0)]])
+    h = Hierarchy([[Task(task, out, clf_epsilon=3.0)]])
     qp = PointwiseCLFQP(arm, h, solver="CLARABEL")
     refs = References(h, {task: np.full(out.dim, 0.3)})
     rng = np.random.default_rng(7)
@@ -41,7 +36,7 @@ def test_one_level_equals_the_closed_form_min_norm_law(task):
 def test_priority_rows_hold_and_level_one_clf_rows_hold():
     problem = load_problem("cart-arm")
     ctrl = PointwiseCLFQP(problem.system, problem.hierarchy, solver="CLARABEL")
-    _, refs = problem.scenario.validated(problem.system, problem.hierarchy)
+    refs = problem.references()
     rng = np.random.default_rng(1)
     for x in random_states(rng, 30):
         r = ctrl.step(0.0, x, refs)
@@ -55,11 +50,11 @@ def test_priority_rows_hold_and_level_one_clf_rows_hold():
 def test_an_infeasible_level_is_reported_and_handled():
     """Bounds far below gravity make level 1 infeasible: the nominal (clipped) input is used and counted."""
     problem = load_problem("cart-arm", {"u_max": 0.01, "duration": 0.2})
-    ctrl = make_controller("pointwise", problem)
-    log = simulate(problem, ctrl, progress=False)
+    ctrl = problem.controller("pointwise")
+    log = problem.simulate(ctrl, progress=False)
     assert log.fallbacks == len(log.t) and log.failures == len(log.t)
     assert np.all(np.abs(log.u) <= 0.01 + 1e-12)
-    assert all("nominal" in f for f in log.fallback)
+    assert all(f.kind is FallbackKind.NOMINAL_INPUT for f in log.fallback)
 
 
 def test_every_level_is_dpp():

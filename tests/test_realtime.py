@@ -5,37 +5,35 @@ import json
 import numpy as np
 import pytest
 
-from lexmpc.bench import row_violations
+from lexmpc import LexMPC, Status, TaskSpace, load_problem
 from lexmpc.cli import main
-from lexmpc.horizon import Grid, nominal_rollout, terminal_values
-from lexmpc.mpc import MODES, LexMPC
-from lexmpc.problem import load_problem
+from lexmpc.controllers.mpc.horizon import Grid, nominal_rollout, terminal_values
+from lexmpc.controllers.mpc.level_nlp import LevelNLP
+from lexmpc.controllers.mpc.modes import MODES
+from lexmpc.controllers.rows import first_step_rows
+from lexmpc.experiments.bench import row_violations
 from lexmpc.qp import QPSolver
-from lexmpc.rows import first_step_rows
-from lexmpc.simulate import simulate
-from lexmpc.sqp import LevelProblem
-from lexmpc.taskspace import TaskSpace
 
 FAST = dict(horizon=0.2, intervals=10)
 
 
 def level_data(problem, mpc, t, x, refs):
     grid = Grid.build(t, mpc.h, mpc.N, refs, problem.hierarchy.names)
-    X, U = nominal_rollout(problem.system, mpc.nominal, x, grid, refs, mpc.substeps)
+    X, U = nominal_rollout(problem.system, mpc.nominal.kappa, x, grid, refs, mpc.substeps)
     ts = TaskSpace(problem.system, problem.hierarchy, t, x, refs.at(t))
-    p, cost_tasks, qp = mpc.levels[0]
-    lp = LevelProblem(problem.system, cost_tasks, problem.hierarchy.tasks, grid, x, 0.1, mpc.substeps,
-                      terminal_values(problem.system, problem.hierarchy.tasks, X[-1], grid))
+    level = mpc.levels[0]
+    lp = LevelNLP(problem.system, level.cost_tasks, problem.hierarchy.tasks, grid, x, 0.1, mpc.substeps,
+                  terminal_values(problem.system, problem.hierarchy.tasks, X[-1], grid))
     rng = np.random.default_rng(0)
     mu = rng.uniform(0, 5, len(problem.hierarchy.tasks))           # exercise the curvature rows too
-    return qp, lp.linearize(X, U, mu), first_step_rows(ts, problem.hierarchy, 1, None)
+    return level.qp, lp.linearize(X, U, mu), first_step_rows(ts, problem.hierarchy, 1, None)
 
 
 def test_direct_path_equals_problem_solve():
     """CVXPY's compiled map applied by lexmpc (and OSQP updated in place) gives the solution, the
     multipliers and the statuses of problem.solve, on two different data sets in a row."""
     problem = load_problem("cart-arm")
-    _, refs = problem.scenario.validated(problem.system, problem.hierarchy)
+    refs = problem.references()
     settings = {"eps_abs": 1e-10, "eps_rel": 1e-10, "polishing": True, "max_iter": 50000}
     checked = LexMPC(problem.system, problem.hierarchy, **FAST)
     direct = LexMPC(problem.system, problem.hierarchy, **FAST)
@@ -45,7 +43,7 @@ def test_direct_path_equals_problem_solve():
         qp_c.set(lin, rows)
         qp_d.set(lin, rows)
         out_c = qp_c.solve(QPSolver("OSQP", settings))
-        out_d = qp_d.solve(QPSolver("OSQP", settings, direct=True))
+        out_d = qp_d.solve(QPSolver("OSQP", settings, path="direct"))
         assert out_c.ok and out_d.ok
         Xc, Uc, mu_c = qp_c.solution()
         Xd, Ud, mu_d = qp_d.solution()
@@ -57,7 +55,7 @@ def test_direct_path_equals_problem_solve():
 def test_modes_keep_the_first_step_rows_exact(mode):
     problem = load_problem("cart-arm", {"duration": 0.4})
     mpc = LexMPC(problem.system, problem.hierarchy, mode=mode, **FAST)
-    log = simulate(problem, mpc, progress=False)
+    log = problem.simulate(mpc, progress=False)
     assert log.failures == 0
     v = row_violations(problem, log)
     assert v["clf_rows"] <= 1e-7 and v["priority_rows"] <= 1e-7
@@ -68,9 +66,10 @@ def test_a_deadline_keeps_the_best_feasible_input_and_is_counted():
     feasible), later levels are skipped, every step counts a deadline hit, and the rows still hold."""
     problem = load_problem("cart-arm", {"duration": 0.2})
     mpc = LexMPC(problem.system, problem.hierarchy, mode="realtime", deadline=1e-6, **FAST)
-    log = simulate(problem, mpc, progress=False)
+    log = problem.simulate(mpc, progress=False)
     assert log.deadline_hits == len(log.t) and log.failures == 0 and log.fallbacks == 0
-    assert all(s[-1] == "deadline" for s in log.status)
+    # the last level ran out of time: inside its SQP (DEADLINE) or before it started (SKIPPED)
+    assert all(s[-1] in (Status.DEADLINE, Status.SKIPPED) for s in log.status)
     v = row_violations(problem, log)
     assert v["clf_rows"] <= 1e-7
 
@@ -101,11 +100,11 @@ def test_codegen_mode_matches_the_direct_path_and_reuses_its_cache(tmp_path, mon
     small = dict(horizon=0.1, intervals=5)
     logs = {}
     for mode in ("codegen", "realtime"):
-        logs[mode] = simulate(problem, LexMPC(problem.system, problem.hierarchy, mode=mode, **small), progress=False)
+        logs[mode] = problem.simulate(LexMPC(problem.system, problem.hierarchy, mode=mode, **small), progress=False)
     assert logs["codegen"].failures == 0
     assert np.max(np.abs(logs["codegen"].u - logs["realtime"].u)) < 1e-4
     assert row_violations(problem, logs["codegen"])["clf_rows"] <= 1e-7
     again = LexMPC(problem.system, problem.hierarchy, mode="codegen", **small)
-    simulate(problem, again, progress=False)
-    fast = [qp._fast["codegen"] for _, _, qp in again.levels]
+    problem.simulate(again, progress=False)
+    fast = [level.qp.backend(again.solver) for level in again.levels]
     assert not any(f.generated for f in fast) and max(f.setup_time for f in fast) < 2.0

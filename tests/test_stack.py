@@ -3,11 +3,10 @@ priority of the level-by-level solve, and agreement with the closed-form A^-1 of
 invertible."""
 import numpy as np
 import pytest
+from helpers import level_data, log_uniform_offsets, random_states, singular_states, task_accelerations
 
-from helpers import (level_data, log_uniform_offsets, random_states, singular_states,
-                     task_accelerations)
-from lexmpc.stack import DAMPING_THRESHOLD, NullSpaceStack, damped_gains
-from lexmpc.tasks import Hierarchy
+from lexmpc import Hierarchy, NullSpaceStack
+from lexmpc.controllers.stack import DAMPING_THRESHOLD, damped_gains
 
 TOL = 1e-9
 

@@ -2,11 +2,10 @@
 and the generic Output fallbacks (no jacobian / jdot given) against the closed forms."""
 import numpy as np
 import pytest
-
 from helpers import random_states, singular_states
-from lexmpc.derivatives import directional, jacobian
-from lexmpc.errors import SpecError
-from lexmpc.tasks import Output
+
+from lexmpc import Output, SpecError
+from lexmpc.model.derivatives import directional, jacobian
 
 K = 200
 OUTPUTS = {"cart": lambda a: a.cart_position(), "ee": lambda a: a.end_effector(),
@@ -31,8 +30,8 @@ def test_jacobian_matches_complex_step_and_finite_differences(arm, rng, name):
     q, _ = random_states(rng, K)
     J = out.jacobian(q)
     assert J.shape == (K, out.dim, 3)
-    assert rel(J, jacobian(out.h, q, complex_step=True)).max() < 1e-7
-    assert rel(J, jacobian(out.h, q, complex_step=False)).max() < 1e-7
+    assert rel(J, jacobian(out.value, q, complex_step=True)).max() < 1e-7
+    assert rel(J, jacobian(out.value, q, complex_step=False)).max() < 1e-7
 
 
 @pytest.mark.parametrize("name", OUTPUTS)
@@ -46,7 +45,8 @@ def test_jdot_dq_matches_derivative_of_j_dq(arm, rng, name):
     # exact first directional derivatives, pointwise
     s = 1e-6
     for k in range(0, K, 20):
-        d2 = (directional(out.h, q[k] + s * dq[k], dq[k]) - directional(out.h, q[k] - s * dq[k], dq[k])) / (2 * s)
+        d2 = (directional(out.value, q[k] + s * dq[k], dq[k])
+              - directional(out.value, q[k] - s * dq[k], dq[k])) / (2 * s)
         np.testing.assert_allclose(jd[k], d2, rtol=1e-7, atol=1e-8 * np.sum(dq[k] ** 2))
 
 

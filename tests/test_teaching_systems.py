@@ -3,13 +3,10 @@ mechanics for other n), their outputs' derivatives, and what each example is mea
 import numpy as np
 import pytest
 
-from lexmpc.controllers import make_controller
-from lexmpc.derivatives import directional, jacobian
-from lexmpc.discretize import rk4_zoh
-from lexmpc.problem import load_problem
-from lexmpc.simulate import simulate
-from problems.cart_arm import CartArm
-from problems.planar_chain import PlanarChain
+from lexmpc import load_problem
+from lexmpc.model import directional, jacobian, rk4_zoh
+from lexmpc.problems.cart_arm import CartArm
+from lexmpc.problems.planar_chain import PlanarChain
 
 
 def states(rng, n, k=20):
@@ -57,18 +54,18 @@ def test_chain_outputs_against_finite_differences(rng, output):
     out = {"point": chain.point(2), "posture": chain.posture(), "com": chain.centre_of_mass()}[output]
     q, dq = states(rng, chain.n, 10)
     J = out.jacobian(q)
-    J_fd = jacobian(out.h, q, complex_step=False)
+    J_fd = jacobian(out.value, q, complex_step=False)
     assert np.max(np.abs(J - J_fd)) < 1e-7 * max(1.0, np.max(np.abs(J)))
     s = 1e-4
     for k in range(len(q)):                           # Jdot dq = d^2/ds^2 h(q + s dq)
-        second = (out.h(q[k] + s * dq[k]) - 2 * out.h(q[k]) + out.h(q[k] - s * dq[k])) / s**2
+        second = (out.value(q[k] + s * dq[k]) - 2 * out.value(q[k]) + out.value(q[k] - s * dq[k])) / s**2
         assert np.max(np.abs(out.jdot_dq(q[k], dq[k]) - second)) < 1e-5 * max(1.0, np.max(np.abs(second)))
 
 
 def test_point_mass_teaches_strict_priority():
     """Level 1 (x) converges; level 2 wants x elsewhere too: it gets y, never x."""
     problem = load_problem("point-mass")
-    log = simulate(problem, make_controller("nominal", problem), progress=False)
+    log = problem.simulate(problem.controller("nominal"), progress=False)
     x_goal, goal = problem.params["x_goal"], np.array(problem.params["position_goal"])
     assert abs(log.y["x"][-1, 0] - x_goal) < 0.2 * abs(x_goal)
     assert abs(log.y["position"][-1, 1] - goal[1]) < 0.2 * abs(goal[1])
@@ -78,7 +75,7 @@ def test_point_mass_teaches_strict_priority():
 @pytest.mark.parametrize("name", ["planar-arm", "cart-chain"])
 def test_the_chain_examples_run_with_the_nominal_law(name):
     problem = load_problem(name, {"duration": 1.0})
-    log = simulate(problem, make_controller("nominal", problem), progress=False)
+    log = problem.simulate(problem.controller("nominal"), progress=False)
     assert log.failures == 0 and not log.diverged
     e0 = np.linalg.norm(log.y["ee"][0] - log.yd["ee"][0])
     assert np.linalg.norm(log.y["ee"][-1] - log.yd["ee"][-1]) < e0            # the end effector moves towards its goal

@@ -4,11 +4,8 @@ reference along the horizon (MPC)."""
 import numpy as np
 import pytest
 
-from lexmpc.controllers import make_controller
-from lexmpc.problem import load_problem
-from lexmpc.setpoints import Trajectory
-from lexmpc.simulate import simulate
-from problems.planar_circle import circle
+from lexmpc import Trajectory, load_problem
+from lexmpc.problems.planar_circle import circle
 
 
 def ee_error(log):
@@ -43,7 +40,7 @@ def test_the_nominal_law_tracks_the_circle():
     """Measured (defaults, 2 periods): RMS 7.3 mm, max 8.8 mm after the first period; bound 20 mm.
     The error left is the sampling's: u is held over dt while ddy_d turns."""
     problem = load_problem("planar-circle")
-    log = simulate(problem, make_controller("nominal", problem), progress=False)
+    log = problem.simulate(problem.controller("nominal"), progress=False)
     e = ee_error(log)[log.t >= problem.params["period"]]
     assert log.failures == 0 and not log.diverged
     assert e.max() < 0.02
@@ -56,7 +53,7 @@ def test_the_feedforward_matters():
     problem = load_problem("planar-circle")
     ref = problem.scenario.setpoints["ee"]
     problem.scenario.setpoints["ee"] = Trajectory(ref.fn, 2, dfn=lambda t: np.zeros(2), ddfn=lambda t: np.zeros(2))
-    log = simulate(problem, make_controller("nominal", problem), progress=False)
+    log = problem.simulate(problem.controller("nominal"), progress=False)
     e = ee_error(log)[log.t >= problem.params["period"]]
     assert e.max() > 0.1
 
@@ -66,6 +63,6 @@ def test_a_short_mpc_run_tracks_the_circle_without_fallback():
     fallback, and the end effector stays within 3 cm (measured max 0.8 cm with the default
     weight.ee = 5000; 2.7 cm with weight.ee = 50)."""
     problem = load_problem("planar-circle", {"duration": 1.0})
-    log = simulate(problem, make_controller("mpc", problem, mode="realtime"), progress=False)
+    log = problem.simulate(problem.controller("mpc", mode="realtime"), progress=False)
     assert log.failures == 0 and log.fallbacks == 0 and not log.diverged
     assert ee_error(log).max() < 0.03

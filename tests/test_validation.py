@@ -4,14 +4,19 @@ import copy
 import numpy as np
 import pytest
 
-from lexmpc.controller import Controller, StepResult
-from lexmpc.controllers import make_controller
-from lexmpc.errors import LexMPCError, SpecError, UnknownNameError
-from lexmpc.problem import load_problem
-from lexmpc.setpoints import Constant, Steps
-from lexmpc.simulate import simulate
-from lexmpc.tasks import Hierarchy, Task
-from lexmpc.taskspace import References
+from lexmpc import (
+    Constant,
+    Controller,
+    Hierarchy,
+    LexMPCError,
+    References,
+    SpecError,
+    StepResult,
+    Steps,
+    Task,
+    UnknownNameError,
+    load_problem,
+)
 
 
 class Spy(Controller):
@@ -34,7 +39,7 @@ def fresh(**overrides):
 def raises_before_solving(problem, field, exc=SpecError):
     spy = Spy()
     with pytest.raises(exc) as info:
-        simulate(problem, spy, progress=False)
+        problem.simulate(spy, progress=False)
     assert spy.calls == 0
     assert info.value.field == field
     return info.value
@@ -88,7 +93,7 @@ def test_fractional_substeps_rejected():
     """substeps must be a whole number: 2.5 must not be silently truncated to 2."""
     with pytest.raises(SpecError) as info:
         problem = load_problem("cart-arm", {"duration": 0.1, "substeps": 2.5})
-        simulate(problem, Spy(), progress=False)
+        problem.simulate(Spy(), progress=False)
     assert info.value.field == "substeps"
 
 
@@ -146,7 +151,7 @@ def test_bad_steps(times, values, field):
 @pytest.mark.parametrize("eps", [0.0, -3.0, np.nan])
 def test_eps_not_positive(arm, eps):
     with pytest.raises(SpecError) as info:
-        Task("cart", arm.cart_position(), eps=eps)
+        Task("cart", arm.cart_position(), clf_epsilon=eps)
     assert info.value.field == "cart.eps"
 
 
@@ -156,8 +161,10 @@ def test_eps_parameter_not_positive():
     assert "eps" in info.value.field and "ee" in info.value.field
 
 
-@pytest.mark.parametrize("kw, field", [(dict(weight=0.0), "cart.weight"), (dict(nu=-1.0), "cart.nu"),
-                                       (dict(Q=np.eye(3)), "cart.Q"), (dict(Q=[[1.0, 2.0], [2.0, 1.0]]), "cart.Q")])
+@pytest.mark.parametrize("kw, field", [(dict(cost_weight=0.0), "cart.cost_weight"),
+                                       (dict(slack_weight=-1.0), "cart.slack_weight"),
+                                       (dict(clf_state_weight=np.eye(3)), "cart.Q"),
+                                       (dict(clf_state_weight=[[1.0, 2.0], [2.0, 1.0]]), "cart.Q")])
 def test_bad_task_fields(arm, kw, field):
     with pytest.raises(SpecError) as info:
         Task("cart", arm.cart_position(), **kw)
@@ -216,7 +223,7 @@ def test_unknown_problem():
 
 def test_unknown_controller(problem):
     with pytest.raises(UnknownNameError) as info:
-        make_controller("lqr", problem)
+        problem.controller("lqr")
     assert info.value.field == "controller" and info.value.name == "lqr"
     assert {"pd", "nominal"} <= set(info.value.valid)
 
@@ -225,15 +232,15 @@ def test_valid_problem_still_runs():
     """The happy path for the checks above: a deep copy of a good problem simulates."""
     p = copy.deepcopy(fresh())
     spy = Spy()
-    log = simulate(p, spy, progress=False)
+    log = p.simulate(spy, progress=False)
     assert spy.calls == 5 and len(log.t) == 5
 
 
 @pytest.mark.parametrize("name", ["pd", "nominal", "pointwise", "mpc"])
 def test_controllers_reject_a_bad_state_before_solving(name):
     problem = load_problem("cart-arm")
-    ctrl = make_controller(name, problem)
-    _, refs = problem.scenario.validated(problem.system, problem.hierarchy)
+    ctrl = problem.controller(name)
+    refs = problem.references()
     for bad in (np.array([0.0, np.nan, 0.0, 0.0, 0.0, 0.0]), np.zeros(5)):
         with pytest.raises(SpecError) as info:
             ctrl.step(0.0, bad, refs)

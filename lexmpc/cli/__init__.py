@@ -1,0 +1,5 @@
+"""The ``lexmpc`` command line (lexmpc/cli/main.py)."""
+
+from .main import main
+
+__all__ = ["main"]

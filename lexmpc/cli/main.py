@@ -1,0 +1,182 @@
+"""The ``lexmpc`` command.
+
+    lexmpc problems [PROBLEM]                      list problems (or one problem's parameters)
+    lexmpc run PROBLEM --controller NAME [--duration S] [--out DIR] [--set KEY=VALUE ...]
+    lexmpc plot DIR [DIR ...] --out FIGDIR         paper-style figures of runs
+    lexmpc paper [--out DIR]                       the paper's case study, every controller, figures
+    lexmpc bench [--duration S] [--modes ...]      MPC modes' compute time against CasADi + IPOPT
+
+Bad names or values print what is allowed and exit with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from ..controllers.registry import CONTROLLERS
+from ..exceptions import LexMPCError, SpecError
+from ..problem.discovery import plugins
+from ..runs import run_and_write, summary_line
+
+USAGE_ERROR = 2
+
+
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="lexmpc",
+                                 description="Strict task-priority control with CLFs and lexicographic MPC.")
+    sub = ap.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+
+    p = sub.add_parser("problems", help="list the problem plugins, or one problem's parameters")
+    p.add_argument("problem", nargs="?", help="show this problem's parameters and defaults")
+
+    r = sub.add_parser("run", help="run one controller on one problem")
+    r.add_argument("problem")
+    r.add_argument("--controller", required=True, metavar="NAME", help=f"one of: {', '.join(CONTROLLERS)}")
+    r.add_argument("--duration", type=float, help="seconds to simulate (default: the scenario's)")
+    r.add_argument("--out", type=Path, help="output directory (default: runs/PROBLEM-CONTROLLER)")
+    r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a parameter, e.g. --set m0=3 --set 'q0=[0, pi/4, pi/2]' (repeatable)")
+    r.add_argument("--quiet", action="store_true", help="no progress display")
+    _controller_options(r)
+
+    pl = sub.add_parser("plot", help="draw paper-style figures of one or more run directories")
+    pl.add_argument("runs", nargs="+", type=Path)
+    pl.add_argument("--out", type=Path, required=True, help="directory for the PNG files")
+
+    pa = sub.add_parser("paper", help="reproduce the paper's case study with every controller, with figures")
+    pa.add_argument("--out", type=Path, default=Path("runs/paper"))
+    pa.add_argument("--duration", type=float, help="seconds to simulate (default 50)")
+    pa.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    pa.add_argument("--quiet", action="store_true")
+    b = sub.add_parser("bench", help="per-step compute time of the MPC modes against a general NLP solver")
+    b.add_argument("--duration", type=float, default=4.0, help="closed-loop seconds per mode (default 4)")
+    b.add_argument("--modes", default="realtime,converged", help="comma-separated MPC modes")
+    b.add_argument("--no-reference", action="store_true", help="skip the CasADi + IPOPT reference")
+    b.add_argument("--no-growth", action="store_true", help="skip the growth table over N and levels")
+    b.add_argument("--growth-duration", type=float, default=1.0, help="closed-loop seconds per growth point")
+    b.add_argument("--every", type=int, default=5, help="reference: every k-th state of the closed loop")
+    b.add_argument("--short", action="store_true", help="a quick run that proves the benchmark works (CI)")
+    b.add_argument("--out", type=Path, default=Path("runs/bench.json"), help="JSON of every figure")
+
+    pa.add_argument("--publish", type=Path, metavar="DIR",
+                    help="also copy the table, results and figures into DIR (the docs use docs/paper)")
+    return ap
+
+
+def _controller_options(ap) -> None:
+    g = ap.add_argument_group("controller options (pointwise, mpc)")
+    g.add_argument("--solver", help="QP solver by name (OSQP, CLARABEL, ...; default OSQP)")
+    g.add_argument("--horizon", type=float, help="MPC prediction horizon T [s] (default 0.5)")
+    g.add_argument("--intervals", type=int, help="MPC intervals N over the horizon (default 25)")
+    g.add_argument("--sqp-iterations", type=int, dest="sqp_iterations", help="SQP iteration cap per level (default 10)")
+    g.add_argument("--mode", help="MPC mode: default, realtime, converged or reference")
+    g.add_argument("--deadline", type=float, help="MPC per-step time budget [s]")
+
+
+def controller_options(args: argparse.Namespace, controller: str) -> dict:
+    """The controller options given on the command line; an option the controller lacks is an error."""
+    given = {k: getattr(args, k) for k in ("solver", "horizon", "intervals", "sqp_iterations", "mode", "deadline")
+             if getattr(args, k, None) is not None}
+    for key in given:
+        if key not in CONTROLLERS[controller].cli_options:
+            allowed = ", ".join("--" + o.replace("_", "-") for o in CONTROLLERS[controller].cli_options) or "none"
+            raise SpecError(f"--{key.replace('_', '-')}",
+                            f"does not apply to controller {controller!r} (its options: {allowed})")
+    return given
+
+
+def _fail(msg: str) -> int:
+    print(f"lexmpc: error: {msg}", file=sys.stderr)
+    return USAGE_ERROR
+
+
+def cmd_problems(args: argparse.Namespace) -> int:
+    """``lexmpc problems [PROBLEM]``: the plugins, or one problem's parameters."""
+    found = plugins()
+    if args.problem is None:
+        width = max(map(len, found), default=0)
+        for name, plugin in sorted(found.items()):
+            print(f"{name:<{width}}  {plugin.summary}")
+        return 0
+    if args.problem not in found:
+        return _fail(f"unknown problem {args.problem!r}; valid problems: {', '.join(sorted(found))}")
+    plugin = found[args.problem]
+    print(f"{plugin.name}: {plugin.summary}\nparameters (override with --set KEY=VALUE):")
+    for key, value in plugin.parameter_defaults().items():
+        doc = plugin.docs.get(key, "")
+        print(f"  {key:<14} {json.dumps(value) if value is not None else 'derived':<28} {doc}")
+    return 0
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    """``lexmpc run PROBLEM --controller NAME``: one closed loop, written to a run directory."""
+    out = args.out or Path("runs") / f"{args.problem}-{args.controller}"
+    options = controller_options(args, args.controller)
+    summary = run_and_write(args.problem, args.controller, args.set, out, args.duration, args.quiet, options)
+    print(summary_line(summary, out))
+    return 0
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    """``lexmpc plot DIR... --out FIGDIR``: paper-style figures of runs."""
+    from ..plotting import save_all
+    for d in args.runs:
+        if not (d / "trajectory.csv").is_file():
+            return _fail(f"{d} is not a run directory (no trajectory.csv); make one with 'lexmpc run'")
+    for path in save_all(args.runs, args.out):
+        print(path)
+    return 0
+
+
+def cmd_paper(args: argparse.Namespace) -> int:
+    """``lexmpc paper``: the paper's case study with every controller."""
+    from ..experiments.paper import publish, reproduce
+    reproduce(args.out, overrides=args.set, duration=args.duration, quiet=args.quiet)
+    if args.publish:
+        for path in publish(args.out, args.publish):
+            print(path)
+    return 0
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    """``lexmpc bench``: the MPC's modes timed against CasADi + IPOPT."""
+    from ..controllers.mpc.modes import MODES
+    from ..experiments.bench import run
+    modes = [m.strip() for m in args.modes.split(",") if m.strip()]
+    for m in modes:
+        if m not in MODES:
+            return _fail(f"unknown mode {m!r}; valid modes: {', '.join(MODES)}")
+    if args.short:
+        args.duration, args.growth_duration, args.every = 0.2, 0.1, 3
+    run(args.duration, modes, not args.no_reference, not args.no_growth, args.growth_duration, args.every, args.out)
+    return 0
+
+
+COMMANDS = {"problems": cmd_problems, "run": cmd_run, "plot": cmd_plot, "paper": cmd_paper, "bench": cmd_bench}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """The ``lexmpc`` command; returns the exit status (2 for bad input)."""
+    args = _parser().parse_args(argv)
+    logging.basicConfig(level=logging.WARNING, format="lexmpc: %(levelname)s: %(message)s")
+    try:
+        if getattr(args, "controller", None) is not None and args.controller not in CONTROLLERS:
+            return _fail(f"unknown controller {args.controller!r}; valid controllers: {', '.join(CONTROLLERS)}")
+        return COMMANDS[args.command](args)
+    except SpecError as exc:
+        return _fail(str(exc))
+    except ImportError as exc:           # an optional extra a problem or mode needs (the message says which)
+        return _fail(str(exc))
+    except LexMPCError as exc:
+        print(f"lexmpc: error: {exc}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,192 @@
+"""What every controller is and returns: the :class:`Controller` interface and its typed results.
+
+At each control step a controller gets the time t, the measured state x(t) and the references, and
+returns a :class:`StepResult`: the input, a :class:`Status` per solved stage, the :class:`Fallback`
+used if any, and (for the QP controllers) one :class:`LevelReport` per priority level. A step never
+raises on a solver failure: it is detected, reported in the result, counted and handled by the
+controller's documented fallback.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import StrEnum
+
+import numpy as np
+
+from ..tasks.references import References
+
+
+class Status(StrEnum):
+    """How one stage of a control step (a priority level, or the whole closed-form law) ended.
+
+    The string values are what ``trajectory.csv`` writes in its ``status`` column.
+    """
+
+    OK = "ok"                                #: solved (closed-form law, or a pointwise level)
+    FILTERED = "filtered"                    #: the law's input was changed by the safety filter
+    CONVERGED = "converged"                  #: the SQP met its step tolerance
+    MAX_ITER = "max_iter"                    #: the SQP used its iterations (iterate feasible, used)
+    STALLED = "stalled"                      #: no step decreased the merit (iterate feasible, used)
+    PARTIAL = "partial"                      #: a later SQP iteration's QP failed (last iterate used)
+    WARM_START = "warm_start"                #: the result broke a terminal bound: the warm start used
+    DEADLINE = "deadline"                    #: the time budget ran out inside the SQP (iterate used)
+    SKIPPED = "skipped"                      #: not solved: the time budget ran out before the level
+    LEAST_VIOLATION = "least_violation"      #: no input of U keeps the joint limits (fallback)
+    BARRIER_CONFLICT = "barrier_conflict"    #: level 1's CLF rows conflict with the joint limits
+    SOLVER_FAILED = "solver_failed"          #: the QP failed (the solver's own status is reported)
+    FAILED = "failed"                        #: the law's computation failed (singular, non-finite)
+    ERROR = "error"                          #: the controller raised (the simulator's guard)
+
+    @property
+    def usable(self) -> bool:
+        """True when the stage's own answer was used."""
+        return self in _USABLE
+
+
+_USABLE = {Status.OK, Status.FILTERED, Status.CONVERGED, Status.MAX_ITER, Status.STALLED, Status.PARTIAL,
+           Status.WARM_START, Status.DEADLINE}
+
+
+class FallbackKind(StrEnum):
+    """The documented fallbacks (docs/mpc.md, docs/nominal.md)."""
+
+    NOMINAL_INPUT = "nominal_input"          #: level 1 failed: the nominal input kappa(x)
+    PREVIOUS_LEVEL = "previous_level"        #: level p >= 2 failed: level p-1's input kept
+    GRAVITY = "gravity"                      #: the law failed: gravity compensation G(q)
+    LEAST_VIOLATION = "least_violation"      #: no input keeps the limits: the least-violating one
+    SIMULATOR_GUARD = "simulator_guard"      #: a non-finite input or an exception: G(q) by the simulator
+
+
+_FALLBACK_TEXT = {
+    FallbackKind.NOMINAL_INPUT: "nominal input",
+    FallbackKind.PREVIOUS_LEVEL: "level {prev} input kept",
+    FallbackKind.GRAVITY: "gravity compensation",
+    FallbackKind.LEAST_VIOLATION: "least violation of the joint limits",
+    FallbackKind.SIMULATOR_GUARD: "gravity compensation by the simulator",
+}
+
+
+@dataclass(frozen=True)
+class Fallback:
+    """The fallback that produced a step's input.
+
+    Attributes:
+        kind: which documented fallback.
+        level: the level (1-based) whose failure caused it, or None.
+        cause: what failed (for example ``"failed (solver_failed: primal_infeasible)"``).
+        filtered: the fallback input was passed through the joint limits' safety filter.
+    """
+
+    kind: FallbackKind
+    level: int | None = None
+    cause: str = ""
+    filtered: bool = False
+
+    def __str__(self) -> str:
+        what = _FALLBACK_TEXT[self.kind].format(prev=(self.level or 1) - 1)
+        if self.filtered:
+            what += ", filtered by the joint limits"
+        where = f"level {self.level} " if self.level is not None else ""
+        return f"{where}{self.cause}: {what}" if self.cause else f"{where}{what}".strip()
+
+
+@dataclass
+class LevelReport:
+    """How one priority level of a step went (pointwise CLF-QP and MPC).
+
+    Attributes:
+        level: the level, 1-based.
+        status: how it ended.
+        iterations: SQP iterations (1 for a pointwise QP, 0 when not solved).
+        solver_status: the QP solver's own status when it failed, else "".
+        u0: the level's first input u*_p(t), when solved.
+        hard_residual: max_i (G_h u0 - h_h)_i over the level's hard rows (<= 0: all met).
+        soft_residuals: G_s u0 - h_s, the next level's CLF rows (> 0: the slack used).
+        terminal_margin: Vbar_l - V_l(x_N) per task (MPC; >= 0: the terminal bounds met).
+        step_norms: the SQP's |u_qp - ubar|_inf per iteration (MPC).
+        merits: the merit at each iteration (MPC).
+        restored_alpha: the step back to the warm start that restored the terminal bounds (MPC),
+            None when not needed.
+        qp_time: the time spent in the level's QP solves [s].
+    """
+
+    level: int
+    status: Status
+    iterations: int = 0
+    solver_status: str = ""
+    u0: np.ndarray | None = None
+    hard_residual: float = float("nan")
+    soft_residuals: np.ndarray | None = None
+    terminal_margin: np.ndarray | None = None
+    step_norms: tuple[float, ...] = ()
+    merits: tuple[float, ...] = ()
+    restored_alpha: float | None = None
+    qp_time: float = 0.0
+
+
+@dataclass
+class StepResult:
+    """One control step: the input, how it was obtained, and what it cost.
+
+    Attributes:
+        u: the input to apply, shape (nu,).
+        status: one :class:`Status` per solved stage (per level for the QP controllers).
+        fallback: the fallback that produced ``u``, or None when the controller's own answer is used.
+        failures: the stages that failed in this step.
+        solve_time: the step's wall time [s].
+        levels: one :class:`LevelReport` per level (QP controllers).
+        deadline_hit: the MPC's time budget ran out in this step.
+        conditioning: per level, the smallest eigenvalue of W_p relative to its largest
+            (closed-form laws; small near a singularity).
+    """
+
+    u: np.ndarray
+    status: tuple[Status, ...] = (Status.OK,)
+    fallback: Fallback | None = None
+    failures: int = 0
+    solve_time: float = 0.0
+    levels: tuple[LevelReport, ...] = field(default_factory=tuple)
+    deadline_hit: bool = False
+    conditioning: tuple[float, ...] = ()
+
+    @property
+    def iterations(self) -> list[int]:
+        """Iterations of each level (SQP iterations of the MPC)."""
+        return [lv.iterations for lv in self.levels]
+
+    @property
+    def qp_time(self) -> float:
+        """Time in the QP solves of all levels [s]."""
+        return float(sum(lv.qp_time for lv in self.levels))
+
+
+class Controller:
+    """The interface the simulator drives: ``step(t, x, references)`` returns a :class:`StepResult`.
+
+    Every controller of lexmpc has this one call convention; calling the controller,
+    ``controller(t, x, references)``, returns the input alone.
+    """
+
+    #: the controller's name in logs, run folders and figures
+    name = "controller"
+
+    def reset(self) -> None:
+        """Forget what earlier steps left (warm starts); called at the start of a run."""
+
+    def step(self, t: float, x: np.ndarray, references: References) -> StepResult:
+        """One control step.
+
+        Args:
+            t: the time [s].
+            x: the measured state x(t), shape (nx,).
+            references: the set-points of every task (horizon controllers look ahead).
+
+        Returns:
+            The :class:`StepResult`.
+        """
+        raise NotImplementedError
+
+    def __call__(self, t: float, x: np.ndarray, references: References) -> np.ndarray:
+        """The input of :meth:`step` alone."""
+        return self.step(t, x, references).u

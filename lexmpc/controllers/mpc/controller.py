@@ -1,0 +1,177 @@
+"""Algorithm 1: hierarchical model predictive task-priority control with CLFs (the paper's method).
+
+At time t with state x(t):
+  1. roll the nominal law kappa out over [t, t+T] with the model's own discretization: X*_0, U*_0,
+     and V*_{l,0} = V_l(x*_0(t+T)) for every task l;
+  2. solve level 1, (17): hard CLF rows of level-1 tasks, slacked CLF rows of level-2 tasks at the
+     first step, V_l(x(t+T)) <= V*_{l,0} for every task; warm start U*_0 (feasible by construction);
+  3. for p = 2..k-1 solve (18): priority rows (16) of every task in levels 1..p against u*_{p-1}(t),
+     slacked rows of level p+1, V_l(x(t+T)) <= V*_{l,p-1}; warm start U*_{p-1} (feasible);
+  4. apply u*_{k-1}(t).
+
+Each level lives in one :class:`lexmpc.controllers.mpc.level.MPCLevel` (its QP, NLP, rows, slack
+cost and warm starts); this module is the loop over them. Fallbacks (reported in the StepResult and
+counted): a failed level p >= 2 keeps u*_{p-1}; a failed level 1 uses the nominal input kappa(x(t)).
+A level whose final iterate violates a terminal bound falls back to its warm start, or to the point
+nearest the SQP's result on the segment between them that meets them. When the time budget
+(``deadline``) runs out, the levels not started are skipped and the last level's input is applied.
+
+Joint limits (``barriers``; docs/mpc.md, section 6): their first-step barrier rows come first among
+the hard rows of every level, and along the horizon S x_k <= b (k = 1..N) enter every level as hard
+rows. The nominal rollout passes each nominal input through the safety filter, and level 1's warm
+start u_0 is projected onto its hard rows (barrier and CLF rows, input bounds); when no input meets
+them all, level 1 conflicts with the limits: the step reports it (status BARRIER_CONFLICT, counted as
+a failure) and applies the filtered nominal input.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ...exceptions import SpecError
+from ...limits.joint_limits import JointLimits
+from ...limits.safety_filter import MEETS_TOL, SafetyFilter
+from ...model.system import System
+from ...qp import resolve
+from ...tasks.hierarchy import Hierarchy
+from ...tasks.references import References
+from ...tasks.taskspace import TaskSpace
+from ...validation import positive, whole_number
+from ..base import Controller, Fallback, FallbackKind, LevelReport, Status, StepResult
+from ..nominal import MinNormLaw
+from ..rows import FirstStepRows
+from .horizon import Grid, nominal_rollout, rollout
+from .level import MPCLevel, Plan
+from .modes import MODES, SQPSettings
+
+
+class LexMPC(Controller):
+    """The lexicographic CLF-MPC of Algorithm 1.
+
+    Args:
+        system: the model (also the MPC's prediction model).
+        hierarchy: the tasks and their priorities.
+        horizon: the prediction horizon T [s].
+        intervals: N, intervals of the horizon (h = T / N).
+        input_weight: phi of the cost (62), the weight of |u|^2.
+        solver: the QP solver by name (default: the mode's).
+        sqp_iterations: the SQP's iteration cap per level (default: the mode's).
+        sqp_tol: the SQP's step tolerance (default: the mode's).
+        model_substeps: RK4 steps per interval of the model and of the nominal rollout.
+        mode: ``"default"``, ``"realtime"``, ``"converged"``, ``"reference"`` or ``"codegen"``
+            (docs/realtime.md).
+        settings: the QP solver's settings, overriding the mode's.
+        shift_warm_start: also try the previous step's solution shifted by one interval.
+        direct: force the direct OSQP path on or off (default: the mode's).
+        deadline: a per-step time budget [s]; when it runs out the best feasible input so far is used.
+        barriers: joint limits, hard at the first step of every level and along the horizon (not in
+            the ``codegen`` mode).
+    """
+
+    name = "mpc"
+
+    def __init__(self, system: System, hierarchy: Hierarchy, horizon: float = 0.5, intervals: int = 25,
+                 input_weight: float = 0.1, solver: str | None = None, sqp_iterations: int | None = None,
+                 sqp_tol: float | None = None, model_substeps: int = 1, mode: str = "default",
+                 settings: dict | None = None, shift_warm_start: bool = True, direct: bool | None = None,
+                 deadline: float | None = None, barriers: JointLimits | None = None):
+        if mode not in MODES:
+            raise SpecError("mode", f"unknown {mode!r}; valid modes: {', '.join(MODES)}")
+        #: joint limits, or None
+        self.barriers = barriers if barriers is not None and barriers.count else None
+        if self.barriers is not None and mode == "codegen":
+            raise SpecError("barriers", "the codegen mode does not take joint limits (its generated solvers "
+                                        "have no barrier rows); use mode 'realtime', the same SQP on the "
+                                        "direct OSQP path")
+        self.system, self.hierarchy = system, hierarchy
+        self.N = whole_number("intervals", intervals)
+        self.substeps = whole_number("model_substeps", model_substeps)
+        self.T = positive("horizon", horizon)
+        self.h = self.T / self.N
+        self.phi = positive("input_weight", input_weight)
+        self.mode = mode
+        self.solver = resolve(mode, solver, settings, direct)
+        base = MODES[mode]
+        max_iter = base.max_iter if sqp_iterations is None else whole_number("sqp_iterations", sqp_iterations)
+        self.sqp = SQPSettings(max_iter=max_iter, tol=base.tol if sqp_tol is None else positive("sqp_tol", sqp_tol),
+                               max_backtracks=base.max_backtracks)
+        self.deadline = None if deadline is None else positive("deadline", deadline)
+        self.shift_warm_start = shift_warm_start
+        self.nominal = MinNormLaw(system, hierarchy)
+        #: the law rolled out for the warm starts: kappa, through the safety filter with joint limits
+        self.warm_law = self.nominal if self.barriers is None else MinNormLaw(system, hierarchy, barriers=self.barriers)
+        self.first_filter: SafetyFilter | None = None
+        if self.barriers is not None:
+            # level 1's warm-start input projected onto all its hard rows (barrier and CLF rows, U),
+            # by the least-violation projection: a conflict is a result that still breaks a row
+            u_min, u_max = system.input_bounds()
+            self.first_filter = SafetyFilter(system.nu, self.barriers.count + len(hierarchy.hard_tasks(1)),
+                                             u_min, u_max)
+        self.levels = [MPCLevel(p, system, hierarchy, self.N, self.h, self.phi, self.substeps, self.warm_law.kappa,
+                                self.barriers, shift_warm_start)
+                       for p in range(1, hierarchy.solved_levels + 1)]
+
+    def reset(self) -> None:
+        """Forget the shifted warm starts and multipliers of earlier steps."""
+        for level in self.levels:
+            level.forget()
+
+    def step(self, t: float, x: np.ndarray, references: References) -> StepResult:
+        """One step of Algorithm 1 (module docstring)."""
+        start = time.perf_counter()
+        x = self.system.check_state(x)
+        until = None if self.deadline is None else start + self.deadline
+        grid = Grid.build(t, self.h, self.N, references, self.hierarchy.names)
+        ts = TaskSpace(self.system, self.hierarchy, t, x, references.at(t))
+        X, U = nominal_rollout(self.system, self.warm_law.kappa, x, grid, references, self.substeps)
+        plan = Plan(U, X)                                                   # 1. the nominal plan
+        reports: list[LevelReport] = []
+        fallback, deadline_hit, stopped = None, False, None
+        for level in self.levels:                                           # 2.-3. the levels in order
+            if until is not None and time.perf_counter() > until:
+                reports += [LevelReport(lv.p, Status.SKIPPED) for lv in self.levels[level.p - 1:]]
+                deadline_hit, stopped = True, level.p
+                break
+            rows = level.rows(ts, plan.U[0])
+            if level.p == 1 and self.first_filter is not None:
+                warm = self._barrier_warm_start(self.first_filter, rows, plan)
+                if warm is None:           # no input meets the barrier rows, level 1's CLF rows and U
+                    reports.append(LevelReport(1, Status.BARRIER_CONFLICT))
+                    fallback = Fallback(FallbackKind.NOMINAL_INPUT, 1, "conflicts with the joint limits",
+                                        filtered=True)
+                    stopped = 1
+                    break
+                plan = warm
+            outcome = level.solve(level.build(ts, grid, x, plan, references, rows), self.solver, self.sqp, t,
+                                  deadline=until)
+            reports.append(outcome.report)
+            deadline_hit |= outcome.report.status is Status.DEADLINE
+            if outcome.plan is None:
+                fallback, stopped = outcome.fallback, level.p
+                break
+            plan = outcome.plan
+        if stopped is not None:
+            for lv in self.levels[stopped - 1:]:
+                lv.forget()                 # levels not solved this step: their memory would be stale
+        return StepResult(u=plan.U[0].copy(), status=tuple(r.status for r in reports), fallback=fallback,
+                          failures=sum(not (r.status.usable or r.status is Status.SKIPPED) for r in reports),
+                          solve_time=time.perf_counter() - start, levels=tuple(reports),
+                          deadline_hit=deadline_hit)                         # 4. apply u*_{k-1}(t)
+
+    def _barrier_warm_start(self, first_filter: SafetyFilter, rows: FirstStepRows, plan: Plan) -> Plan | None:
+        """The filtered nominal plan with u_0 moved to the nearest input meeting level 1's hard rows
+        (barrier and CLF rows) and U, or None when there is none (a conflict).
+
+        The filter keeps the barrier rows at every step of the rollout, but the filtered u_0 may break
+        the CLF rows of level 1; the SQP needs a warm start meeting all first-step rows (its iterates
+        are convex combinations of points that meet them, so they hold at every iterate).
+        """
+        if SafetyFilter.meets(rows.Gh, rows.hh, plan.U[0]):
+            return plan
+        u0 = first_filter.project(rows.Gh, rows.hh, plan.U[0])
+        if u0 is None or not SafetyFilter.meets(rows.Gh, rows.hh, u0, MEETS_TOL):
+            return None
+        U = np.vstack([u0[None, :], plan.U[1:]])
+        return Plan(U, rollout(self.system, plan.X[0], U, self.h, self.substeps))

@@ -1,0 +1,104 @@
+"""The prediction horizon: the grid t_k = t + k h (k = 0..N), rollouts, and the task quantities along it.
+
+Everything except the rollout (sequential by nature) is vectorized over the stages:
+
+    eta_i(x_k) = (h_i(q_k) - y_d(t_k),  J_i(q_k) dq_k - dy_d(t_k))
+    E_i(x_k)   = d eta_i / d x = [[J_i, 0], [Jdot_i, J_i]]          (Jdot_i = d/dq (J_i dq))
+    V_i(x_k)   = eta^T P_eps eta,   grad V_i = 2 E_i^T P_eps eta
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+
+import numpy as np
+
+from ...model.discretization import rk4_zoh
+from ...model.system import System
+from ...tasks.references import References, Setpoint
+from ...tasks.task import Task
+
+#: a law evaluated along a rollout: (t, x, setpoints at t) -> u
+Law = Callable[[float, np.ndarray, dict[str, Setpoint]], np.ndarray]
+
+
+@dataclass
+class Grid:
+    """Times and references of a horizon: ``yd[name]``, ``dyd[name]`` have shape (N+1, m)."""
+
+    t: np.ndarray
+    h: float
+    yd: dict
+    dyd: dict
+
+    @classmethod
+    def build(cls, t0: float, h: float, N: int, refs: References, names: Iterable[str]) -> Grid:
+        """The grid t_k = t0 + k h, k = 0..N, with the references of the tasks ``names``."""
+        times = t0 + h * np.arange(N + 1)
+        at = [refs.at(tk) for tk in times]
+        yd = {n: np.array([a[n][0] for a in at]) for n in names}
+        dyd = {n: np.array([a[n][1] for a in at]) for n in names}
+        return cls(times, h, yd, dyd)
+
+    @property
+    def N(self) -> int:
+        """The number of intervals."""
+        return len(self.t) - 1
+
+
+def rollout(system: System, x0: np.ndarray, U: np.ndarray, h: float, substeps: int) -> np.ndarray:
+    """X (..., N+1, nx) of the model x_{k+1} = Phi(x_k, u_k) under input sequences U (..., N, nu).
+
+    Several sequences (leading dimensions of U) are rolled out together, one batched step at a time,
+    or one after the other with plain floats when the system offers that path (faster for a few).
+    """
+    if U.ndim == 3 and system.has_float_dynamics and U.shape[0] <= 16:
+        return np.stack([rollout(system, x0, Uk, h, substeps) for Uk in U])
+    N = U.shape[-2]
+    X = np.empty(U.shape[:-2] + (N + 1, x0.size))
+    X[..., 0, :] = x0
+    for k in range(N):
+        X[..., k + 1, :] = rk4_zoh(system, X[..., k, :], U[..., k, :], h, substeps)
+    return X
+
+
+def nominal_rollout(system: System, law: Law, x0: np.ndarray, grid: Grid, refs: References,
+                    substeps: int) -> tuple[np.ndarray, np.ndarray]:
+    """(X, U) of the closed loop of the nominal law kappa over the horizon (Algorithm 1, first line)."""
+    N = grid.N
+    X = np.empty((N + 1, x0.size))
+    U = np.empty((N, system.nu))
+    X[0] = x0
+    for k in range(N):
+        U[k] = law(grid.t[k], X[k], refs.at(grid.t[k]))
+        X[k + 1] = rk4_zoh(system, X[k], U[k], grid.h, substeps)
+    return X, U
+
+
+def task_eta(system: System, task: Task, X: np.ndarray, yd: np.ndarray, dyd: np.ndarray) -> np.ndarray:
+    """Eta of one task at every row of X, shape (K, 2m)."""
+    n = system.n
+    q, dq = X[..., :n], X[..., n:]
+    J = task.output.jacobian(q)
+    return np.concatenate([task.output.value(q) - yd, np.einsum("...ij,...j->...i", J, dq) - dyd], axis=-1)
+
+
+def task_eta_jacobian(system: System, task: Task, X: np.ndarray, yd: np.ndarray,
+                      dyd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(eta, E) of one task at every row of X: shapes (K, 2m) and (K, 2m, nx)."""
+    n = system.n
+    q, dq = X[..., :n], X[..., n:]
+    out = task.output
+    J = out.jacobian(q)
+    Jd = out.jdot(q, dq)
+    eta = np.concatenate([out.value(q) - yd, np.einsum("...ij,...j->...i", J, dq) - dyd], axis=-1)
+    Z = np.zeros_like(J)
+    E = np.concatenate([np.concatenate([J, Z], axis=-1), np.concatenate([Jd, J], axis=-1)], axis=-2)
+    return eta, E
+
+
+def terminal_values(system: System, tasks: list[Task], x_N: np.ndarray, grid: Grid) -> np.ndarray:
+    """V_l(x_N) at the end of the horizon (t + T) for every task l; x_N (..., nx) -> (..., n_tasks)."""
+    return np.stack([t.clf.V(task_eta(system, t, x_N, grid.yd[t.name][-1], grid.dyd[t.name][-1]))
+                     for t in tasks], axis=-1)

@@ -1,0 +1,238 @@
+"""One level of Algorithm 1 in one place: its QP, its NLP, its first-step rows, its slack cost and its
+warm-start memory.
+
+Level p (1-based) of a step at time t with state x(t), given the plan (U*, X*) of the level above
+(the nominal rollout for p = 1):
+
+    rows      first-step rows of p (lexmpc/controllers/rows.py): CLF rows (p = 1) or priority rows (16)
+              against u*_{p-1}(t) (p >= 2), hard; the next level's CLF rows, slacked
+    NLP       (17) / (18) on the horizon with the terminal bounds V_l(x_N) <= V_l(x*_N) of the plan
+    warm      the plan itself (feasible by construction), or the previous step's solution of this
+              level shifted by one interval when it is feasible and cheaper
+    solve     the SQP (lexmpc/controllers/mpc/sqp.py); a result that breaks a terminal bound goes back
+              towards the warm start (restore_feasibility)
+
+:meth:`MPCLevel.build` returns the level's data for one step (:class:`LevelData`) so that a test can
+inspect it; :meth:`MPCLevel.solve` returns a typed :class:`LevelOutcome`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ...limits.joint_limits import JointLimits
+from ...model.discretization import rk4_zoh
+from ...model.system import System
+from ...qp import QPSolver
+from ...tasks.hierarchy import Hierarchy
+from ...tasks.references import References
+from ...tasks.taskspace import TaskSpace
+from ..base import Fallback, FallbackKind, LevelReport, Status
+from ..rows import FirstStepRows, first_step_rows
+from .horizon import Grid, Law, rollout, terminal_values
+from .level_nlp import LevelNLP, restore_feasibility
+from .level_qp import LevelQP
+from .modes import SQPSettings
+from .sqp import LevelSolution, solve_sqp
+
+
+@dataclass
+class Plan:
+    """An input sequence and its model rollout: U (N, nu) and X (N+1, nx)."""
+
+    U: np.ndarray
+    X: np.ndarray
+
+
+@dataclass
+class LevelData:
+    """What level p solves at one step: its rows, its NLP, and the warm start chosen.
+
+    Attributes:
+        rows: the first-step rows at x(t).
+        nlp: the nonlinear problem on this step's horizon.
+        warm: the warm start (feasible for every constraint).
+        shifted: the warm start is the previous step's solution shifted by one interval.
+    """
+
+    rows: FirstStepRows
+    nlp: LevelNLP
+    warm: Plan
+    shifted: bool = False
+
+
+@dataclass
+class LevelOutcome:
+    """The result of one level at one step.
+
+    Attributes:
+        report: how it went.
+        plan: the level's plan (U*_p, X*_p), None when it failed.
+        fallback: the fallback the failure calls for, None when the level succeeded.
+    """
+
+    report: LevelReport
+    plan: Plan | None = None
+    fallback: Fallback | None = None
+
+
+@dataclass
+class _Memory:
+    """What the level keeps from its last solve: U, the terminal multipliers, and when."""
+
+    U: np.ndarray
+    multipliers: np.ndarray | None
+    t: float
+
+
+class MPCLevel:
+    """Level p of the lexicographic MPC: (17) for p = 1, (18) for p >= 2.
+
+    Args:
+        p: the level, 1-based.
+        system: the model.
+        hierarchy: the tasks.
+        N: intervals of the horizon.
+        h: the interval [s].
+        phi: the input weight phi of (62).
+        substeps: RK4 steps per interval of the model.
+        warm_law: the law whose rollout completes a shifted warm start (the nominal law, filtered
+            with joint limits).
+        barriers: joint limits (their rows first among the hard rows), or None.
+        shift_warm_start: try the previous step's solution shifted by one interval.
+    """
+
+    def __init__(self, p: int, system: System, hierarchy: Hierarchy, N: int, h: float, phi: float,
+                 substeps: int, warm_law: Law, barriers: JointLimits | None = None,
+                 shift_warm_start: bool = True):
+        self.p, self.system, self.hierarchy = p, system, hierarchy
+        self.N, self.h, self.phi, self.substeps = N, h, phi, substeps
+        self.warm_law, self.barriers, self.shift_warm_start = warm_law, barriers, shift_warm_start
+        self.cost_tasks = hierarchy.cost_tasks(p)
+        self.tasks = hierarchy.tasks
+        #: nu_j of the soft rows (the next level's tasks)
+        self.slack_weights = np.array([t.slack_weight for t in hierarchy.soft_tasks(p)])
+        self.u_min, self.u_max = system.input_bounds()
+        n_bar = barriers.count if barriers is not None else 0
+        #: (S, b) of the joint limits along the horizon, or None
+        self.limits = barriers.state_rows(system.nx) if barriers is not None else None
+        self.qp = LevelQP(system.nx, system.nu, N, sum(2 * t.dim for t in self.cost_tasks), len(self.tasks),
+                          sum(2 * t.dim for t in self.tasks), n_bar + len(hierarchy.hard_tasks(p)),
+                          self.slack_weights, phi * h, self.u_min, self.u_max,
+                          limits=None if self.limits is None else self.limits[0])
+        self._memory: _Memory | None = None
+
+    # ----- the pieces --------------------------------------------------------------------------
+    def rows(self, ts: TaskSpace, u_above: np.ndarray) -> FirstStepRows:
+        """The level's first-step rows at the task space ``ts``; ``u_above`` = u*_{p-1}(t)."""
+        return first_step_rows(ts, self.hierarchy, self.p, u_above, self.barriers)
+
+    def slack_cost(self, rows: FirstStepRows, u0: np.ndarray) -> float:
+        """sum_j nu_j max(0, G_s u0 - h_s)_j^2: the price of the slacked rows at u0."""
+        return float(np.sum(self.slack_weights * np.maximum(rows.Gs @ u0 - rows.hs, 0.0) ** 2))
+
+    def nlp(self, grid: Grid, x0: np.ndarray, above: Plan) -> LevelNLP:
+        """The level's NLP, with the terminal bounds of the plan ``above``."""
+        return LevelNLP(self.system, self.cost_tasks, self.tasks, grid, x0, self.phi, self.substeps,
+                        V_bound=terminal_values(self.system, self.tasks, above.X[-1], grid), limits=self.limits)
+
+    # ----- one step -----------------------------------------------------------------------------
+    def build(self, ts: TaskSpace, grid: Grid, x0: np.ndarray, above: Plan, references: References,
+              rows: FirstStepRows | None = None) -> LevelData:
+        """The level's data at this step: rows, NLP and the warm start.
+
+        Args:
+            ts: the task space at (t, x(t)).
+            grid: the horizon.
+            x0: x(t).
+            above: the plan of the level above (the nominal rollout for level 1), feasible here.
+            references: the set-points (for the shifted warm start's last input).
+            rows: the rows, when the caller has them already.
+
+        Returns:
+            The :class:`LevelData`.
+        """
+        rows = self.rows(ts, above.U[0]) if rows is None else rows
+        nlp = self.nlp(grid, x0, above)
+        warm, shifted = self._pick_warm_start(above, nlp, rows, x0, grid, references)
+        return LevelData(rows, nlp, warm, shifted)
+
+    def solve(self, data: LevelData, solver: QPSolver, sqp: SQPSettings, t: float,
+              deadline: float | None = None) -> LevelOutcome:
+        """The SQP from the warm start; on failure the fallback it calls for (the memory is dropped).
+
+        Args:
+            data: from :meth:`build`.
+            solver: the QP solver.
+            sqp: the SQP settings of the mode.
+            t: the step's time (remembered with the solution for the next shifted warm start).
+            deadline: a ``time.perf_counter()`` instant after which no new SQP iteration starts.
+
+        Returns:
+            The :class:`LevelOutcome`.
+        """
+        rows, nlp, warm = data.rows, data.nlp, data.warm
+        sol = solve_sqp(self.qp, solver, nlp, rows, warm.U, lambda u0: self.slack_cost(rows, u0), sqp.max_iter,
+                        sqp.tol, X0=warm.X, multipliers0=None if self._memory is None else self._memory.multipliers,
+                        max_backtracks=sqp.max_backtracks, deadline=deadline)
+        if not sol.status.usable:
+            self.forget()
+            cause = f"failed ({sol.status.value}: {sol.solver_status})" if sol.solver_status else "failed"
+            kind = FallbackKind.NOMINAL_INPUT if self.p == 1 else FallbackKind.PREVIOUS_LEVEL
+            report = LevelReport(self.p, sol.status, sol.iterations, sol.solver_status,
+                                 step_norms=tuple(sol.step_norms), merits=tuple(sol.merits), qp_time=sol.qp_time)
+            filtered = self.p == 1 and self.barriers is not None      # the nominal input is the filtered one
+            return LevelOutcome(report, fallback=Fallback(kind, self.p, cause, filtered))
+        alpha = None
+        if not nlp.acceptable(sol.X):
+            # back along the segment to the feasible warm start until the terminal bounds hold
+            sol.U, sol.X, alpha = restore_feasibility(nlp, warm.U, sol.U, X0=warm.X)
+            if alpha == 0.0:
+                sol.status = Status.WARM_START
+        report = self._report(sol, rows, nlp, alpha)
+        self._memory = _Memory(sol.U, sol.multipliers, t)
+        return LevelOutcome(report, plan=Plan(sol.U, sol.X))
+
+    def forget(self) -> None:
+        """Drop the memory of the last solve (a step that did not solve this level leaves it stale)."""
+        self._memory = None
+
+    # ----- helpers ------------------------------------------------------------------------------
+    def _report(self, sol: LevelSolution, rows: FirstStepRows, nlp: LevelNLP, alpha: float | None) -> LevelReport:
+        u0 = sol.U[0]
+        return LevelReport(self.p, sol.status, sol.iterations, u0=u0.copy(), hard_residual=rows.hard_residual(u0),
+                           soft_residuals=rows.soft_residuals(u0),
+                           terminal_margin=nlp.V_bound - nlp.terminal_values(sol.X),
+                           step_norms=tuple(sol.step_norms), merits=tuple(sol.merits), restored_alpha=alpha,
+                           qp_time=sol.qp_time)
+
+    def _shifted(self, x0: np.ndarray, grid: Grid, references: References) -> Plan | None:
+        """The previous step's U of this level shifted by one interval, the nominal input appended, and
+        its rollout (when exactly one interval has passed since that step).
+        """
+        memory = self._memory
+        if memory is None or not self.shift_warm_start or abs(grid.t[0] - memory.t - self.h) > 1e-9:
+            return None
+        X = rollout(self.system, x0, memory.U[1:], self.h, self.substeps)          # x_0 .. x_{N-1}
+        tail = self.warm_law(grid.t[-2], X[-1], references.at(grid.t[-2]))
+        x_N = rk4_zoh(self.system, X[-1], tail, self.h, self.substeps)
+        return Plan(np.vstack([memory.U[1:], tail[None, :]]), np.vstack([X, x_N[None, :]]))
+
+    def _pick_warm_start(self, feasible: Plan, nlp: LevelNLP, rows: FirstStepRows, x0: np.ndarray, grid: Grid,
+                         references: References) -> tuple[Plan, bool]:
+        """The feasible plan, or the shifted previous solution if it is feasible and cheaper."""
+        shifted = self._shifted(x0, grid, references)
+        if shifted is None:
+            return feasible, False
+        u0 = shifted.U[0]
+        if np.any(rows.Gh @ u0 > rows.hh) or np.any(u0 < self.u_min) or np.any(u0 > self.u_max):
+            return feasible, False
+        if np.max(nlp.violation(shifted.X), initial=0.0) > 0.0:
+            return feasible, False
+        if nlp.limit_violation(shifted.X) > nlp.limit_violation(feasible.X) + 1e-12:
+            return feasible, False
+        cost_shift = nlp.stage_cost(shifted.X, shifted.U) + self.slack_cost(rows, u0)
+        cost_feas = nlp.stage_cost(feasible.X, feasible.U) + self.slack_cost(rows, feasible.U[0])
+        return (shifted, True) if cost_shift < cost_feas else (feasible, False)

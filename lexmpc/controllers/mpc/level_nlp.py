@@ -1,0 +1,187 @@
+"""The nonlinear problem of one MPC level, (17) for p = 1 and (18) for p >= 2, on one horizon.
+
+With the grid t_k = t + k h (k = 0..N), x_0 = x(t) measured and X the model rollout of U:
+
+    cost(U)  = h phi sum_{k=0}^{N-1} |u_k|^2 + h sum_{k=1}^{N} sum_{i in I_p u J_p} lambda_i |eta_i(x_k)|^2   (62)
+    terminal V_l(x_N) <= Vbar_l for every task l, Vbar_l = V*_l + TERMINAL_TOL_ABS + TERMINAL_TOL_REL V*_l
+    limits   S x_k <= b, k = 1..N (joint limits along the horizon, if any)
+
+:class:`LevelNLP` evaluates these (for one trajectory or a batch) and linearizes them around an iterate
+for the level's QP (:class:`lexmpc.controllers.mpc.level_qp.LevelQP`): the ZOH-RK4 dynamics, the
+Gauss-Newton cost, the terminal bounds and the curvature of the terminal bounds weighted by their
+multipliers.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ...model.discretization import rk4_zoh_jacobians
+from ...model.system import System
+from ...tasks.task import Task
+from .horizon import Grid, rollout, task_eta, task_eta_jacobian, terminal_values
+
+#: the terminal bounds V_l(x_N) <= V*_l are relaxed to V*_l + TERMINAL_TOL_ABS + TERMINAL_TOL_REL V*_l:
+#: they become degenerate as V*_l -> 0 (paper-errata, "facts"); the relaxation keeps them well posed
+TERMINAL_TOL_ABS = 1e-7
+TERMINAL_TOL_REL = 1e-4
+
+
+@dataclass
+class Linearization:
+    """The level's QP data at an iterate (xbar, ubar) (lexmpc/controllers/mpc/level_qp.py).
+
+    Attributes:
+        A: dPhi/dx at every stage, (N, nx, nx).
+        B: dPhi/du at every stage, (N, nx, nu).
+        c: the affine terms of x_{k+1} = A_k x_k + B_k u_k + c_k, stacked (A_0 x_0 included).
+        E: the weighted Jacobians of the cost tasks' eta at x_1..x_N, (N, n_eta, nx).
+        e: E xbar - eta, stacked: E x - e = eta + E (x - xbar).
+        R: the terminal curvature sqrt(mu_l) L_l^T E_l, stacked over tasks.
+        r: R xbar_N.
+        Gt: the terminal bounds' gradients, one row per task.
+        ht: their bounds, Gt x_N <= ht.
+        bl: the joint-limit bounds b_k along the horizon, or None.
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    c: np.ndarray
+    E: np.ndarray
+    e: np.ndarray
+    R: np.ndarray
+    r: np.ndarray
+    Gt: np.ndarray
+    ht: np.ndarray
+    bl: np.ndarray | None = None      # joint-limit bounds along the horizon (with limits)
+
+
+class LevelNLP:
+    """The nonlinear level problem (17)/(18) on one horizon: cost, terminal values, linearization.
+
+    Args:
+        system: the model.
+        cost_tasks: the tasks of the cost, I_p u J_p.
+        terminal_tasks: the tasks with terminal bounds (every task).
+        grid: the horizon's times and references.
+        x0: the measured state x(t).
+        phi: the input weight phi of (62).
+        substeps: RK4 steps per interval of the model.
+        V_bound: V*_l, the terminal values to stay below (relaxed, see the module docstring).
+        limits: (S, b) of the joint limits along the horizon, or None.
+    """
+
+    def __init__(self, system: System, cost_tasks: list[Task], terminal_tasks: list[Task], grid: Grid,
+                 x0: np.ndarray, phi: float, substeps: int, V_bound: np.ndarray,
+                 limits: tuple[np.ndarray, np.ndarray] | None = None):
+        self.system, self.grid, self.x0, self.substeps = system, grid, x0, substeps
+        #: (S, b): joint limits S x_k <= b along the horizon (k = 1..N), or None
+        self.limits = limits
+        self.cost_tasks, self.terminal_tasks = cost_tasks, terminal_tasks
+        self.phi_h = phi * grid.h
+        self.sqrt_w = np.concatenate([np.full(2 * t.dim, np.sqrt(t.cost_weight * grid.h)) for t in cost_tasks])
+        self.tol = TERMINAL_TOL_ABS + TERMINAL_TOL_REL * V_bound
+        self.V_bound = V_bound + self.tol
+        self.chol = [t.clf.L_eps for t in terminal_tasks]
+
+    # ----- nonlinear evaluations -------------------------------------------------------------
+    def rollout(self, U: np.ndarray) -> np.ndarray:
+        """X (..., N+1, nx): the model's rollout of U (..., N, nu) from x0."""
+        return rollout(self.system, self.x0, U, self.grid.h, self.substeps)
+
+    def stage_cost(self, X: np.ndarray, U: np.ndarray) -> np.ndarray | float:
+        """H sum_k phi |u_k|^2 + h sum_{k>=1} sum_i lambda_i |eta_i(x_k)|^2 over the cost tasks.
+
+        X (..., N+1, nx) and U (..., N, nu): one cost per leading index (a float for one trajectory).
+        """
+        g = self.grid
+        c = self.phi_h * np.sum(U**2, axis=(-2, -1))
+        for t in self.cost_tasks:
+            eta = task_eta(self.system, t, X[..., 1:, :], g.yd[t.name][1:], g.dyd[t.name][1:])
+            c = c + t.cost_weight * g.h * np.sum(eta**2, axis=(-2, -1))
+        return c if np.ndim(c) else float(c)
+
+    def limit_violation(self, X: np.ndarray) -> np.ndarray | float:
+        """sum_k 1^T max(0, S x_k - b) over k = 1..N: one total per trajectory (0 without limits)."""
+        if self.limits is None:
+            return np.zeros(X.shape[:-2]) if X.ndim > 2 else 0.0
+        S, b = self.limits
+        v = np.sum(np.maximum(X[..., 1:, :] @ S.T - b, 0.0), axis=(-2, -1))
+        return v if np.ndim(v) else float(v)
+
+    def limit_bounds(self, X: np.ndarray) -> np.ndarray:
+        """b_k = max(b, S xbar_k), k = 1..N, stacked: the QP's limit bounds around the iterate X."""
+        if self.limits is None:
+            raise ValueError("limit_bounds: this level has no joint limits")
+        S, b = self.limits
+        return np.maximum(X[1:] @ S.T, b).reshape(-1)
+
+    def terminal_values(self, X: np.ndarray) -> np.ndarray:
+        """V_l(x_N) of every task, (..., n_tasks)."""
+        return terminal_values(self.system, self.terminal_tasks, X[..., -1, :], self.grid)
+
+    def violation(self, X: np.ndarray) -> np.ndarray:
+        """max(0, V_l(x_N) - Vbar_l) of every task."""
+        return np.maximum(self.terminal_values(X) - self.V_bound, 0.0)
+
+    def acceptable(self, X: np.ndarray) -> bool | np.ndarray:
+        """The result of a level must meet its terminal bounds within twice the relaxation: the SQP
+        aims at V* + tol and converges to it from either side. One answer per trajectory of X.
+        """
+        ok = np.all(self.violation(X) <= self.tol, axis=-1)
+        return bool(ok) if np.ndim(ok) == 0 else ok
+
+    # ----- linearization around (X, U) -------------------------------------------------------
+    def linearize(self, X: np.ndarray, U: np.ndarray, multipliers: np.ndarray) -> Linearization:
+        """The QP data around the iterate (X, U); ``multipliers``: the terminal bounds' mu_l >= 0."""
+        sysm, g = self.system, self.grid
+        Phi, A, B = rk4_zoh_jacobians(sysm, X[:-1], U, g.h, self.substeps)
+        c = Phi - np.einsum("kij,kj->ki", A, X[:-1]) - np.einsum("kij,kj->ki", B, U)
+        c[0] += A[0] @ X[0]                     # x_0 is data: A_0 x_0 moves into c_0
+        etas, Es = [], []
+        for t in self.cost_tasks:
+            eta, E = task_eta_jacobian(sysm, t, X[1:], g.yd[t.name][1:], g.dyd[t.name][1:])
+            etas.append(eta)
+            Es.append(E)
+        eta = np.concatenate(etas, axis=1) * self.sqrt_w            # (N, n_eta)
+        E = np.concatenate(Es, axis=1) * self.sqrt_w[None, :, None]  # (N, n_eta, nx)
+        e = np.einsum("kij,kj->ki", E, X[1:]) - eta                 # E x - e = eta + E (x - xbar)
+        xN = X[-1]
+        Gt, ht, Rs = [], [], []
+        for t, L, m, bound in zip(self.terminal_tasks, self.chol, multipliers, self.V_bound):
+            eta_N, E_N = task_eta_jacobian(sysm, t, xN, g.yd[t.name][-1], g.dyd[t.name][-1])
+            V = float(t.clf.V(eta_N))
+            grad = 2.0 * E_N.T @ (t.clf.P_eps @ eta_N)
+            Gt.append(grad)
+            ht.append(bound - V + grad @ xN)
+            Rs.append(np.sqrt(m) * (L.T @ E_N))                      # mu (x-xbar)^T E^T P E (x-xbar)
+        R = np.vstack(Rs)
+        return Linearization(A=A, B=B, c=c.reshape(-1), E=E, e=e.reshape(-1), R=R, r=R @ xN,
+                             Gt=np.array(Gt), ht=np.array(ht),
+                             bl=None if self.limits is None else self.limit_bounds(X))
+
+
+def restore_feasibility(problem: LevelNLP, U0: np.ndarray, U: np.ndarray,
+                        alphas: tuple[float, ...] = (0.9, 0.75, 0.5, 0.25, 0.1, 0.03),
+                        X0: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, float]:
+    """The point U0 + alpha (U - U0) with the largest listed alpha that meets the terminal bounds.
+
+    U0 meets every constraint, U meets the linear ones; so does every point between them, and only the
+    (nonlinear) terminal bounds need checking.
+
+    Returns:
+        ``(U, X, alpha)``; alpha = 0 gives U0 back.
+    """
+    U_first = U0 + alphas[0] * (U - U0)             # usually enough: try it alone first
+    X_first = problem.rollout(U_first)
+    if problem.acceptable(X_first):
+        return U_first, X_first, float(alphas[0])
+    a = np.asarray(alphas[1:])[:, None, None]
+    U_try = U0 + a * (U - U0)                       # the other candidates at once, one batched rollout
+    X_try = problem.rollout(U_try)
+    ok = np.nonzero(np.asarray(problem.acceptable(X_try)))[0]
+    if ok.size:
+        return U_try[ok[0]], X_try[ok[0]], float(alphas[1 + ok[0]])
+    return U0, (problem.rollout(U0) if X0 is None else X0), 0.0

@@ -1,0 +1,166 @@
+"""The QP of one MPC level, (17) for p = 1 and (18) for p >= 2 linearized, as one DPP CVXPY problem.
+
+The SQP (lexmpc/controllers/mpc/sqp.py) linearizes around an iterate (xbar, ubar) and only changes
+Parameter values. Decision variables: x = (x_1..x_N) stacked, u = (u_0..u_{N-1}) stacked, slacks
+delta (next level's tasks, first step only). With h = T / N:
+
+    min   || E x - e ||^2 + phi h ||u||^2 + || R x_N - r ||^2 + sum_j nu_j delta_j^2
+    s.t.  x_{k+1} = A_k x_k + B_k u_k + c_k              (linearized ZOH-RK4 model, x_0 measured)
+          G_t x_N <= h_t                                   (linearized terminal bounds, every task)
+          G_h u_0 <= h_h                                   (hard first-step rows, lexmpc/controllers/rows.py)
+          G_s u_0 - delta <= h_s                           (slacked first-step rows)
+          u_min <= u_k <= u_max
+          S x_k <= b_k,  k = 1..N                         (joint limits along the horizon, if any)
+
+with ``limits=S`` from :meth:`lexmpc.limits.JointLimits.state_rows` and the Parameter b_k =
+max(b, S xbar_k) (:meth:`lexmpc.controllers.mpc.level_nlp.LevelNLP.limit_bounds`); their first-step
+barrier rows are among G_h.
+
+``E``, ``e`` hold sqrt(lambda_i h) times the Gauss-Newton linearization of eta_i along the horizon for
+the level's cost tasks I_p u J_p (62); ``R``, ``r`` the curvature of the terminal bounds weighted by
+their multipliers, sum_l mu_l (x_N - xbar_N)^T E_l^T P_l E_l (x_N - xbar_N) (without it the SQP
+cycles). The stage matrices are stacked into few block-sparse Parameters
+(:class:`lexmpc.qp.BlockParameter`).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import cvxpy as cp
+import numpy as np
+import scipy.sparse as sp
+
+from ...qp import BlockParameter, QPBackend, QPSolver, SolveOutcome
+from ..rows import FirstStepRows
+from .level_nlp import Linearization
+
+
+class LevelQP:
+    """The DPP QP of one level with its Parameters (see the module docstring).
+
+    Args:
+        nx: state dimension.
+        nu: input dimension.
+        N: intervals of the horizon.
+        n_eta: the stacked dimension of the cost tasks' eta.
+        n_terminal: the number of terminal bounds (every task).
+        n_curv: rows of the terminal curvature R (sum of the tasks' eta dimensions).
+        n_hard: hard first-step rows.
+        slack_weights: nu_j of the soft rows (one each; empty below the last level).
+        phi_h: phi h, the weight of |u|^2.
+        u_min: lower input bounds.
+        u_max: upper input bounds.
+        limits: S of the joint limits along the horizon, or None.
+    """
+
+    def __init__(self, nx: int, nu: int, N: int, n_eta: int, n_terminal: int, n_curv: int,
+                 n_hard: int, slack_weights: np.ndarray, phi_h: float, u_min: np.ndarray, u_max: np.ndarray,
+                 limits: np.ndarray | None = None):
+        self.nx, self.nu, self.N = nx, nu, N
+        self.x = cp.Variable(N * nx, name="x")
+        self.u = cp.Variable(N * nu, name="u")
+        self.B = BlockParameter(N, nx, nu, name="B")
+        self.c = cp.Parameter(N * nx, name="c")
+        self.E = BlockParameter(N, n_eta, nx, name="E")
+        self.e = cp.Parameter(N * n_eta, name="e")
+        self.R = cp.Parameter((n_curv, nx), name="R")
+        self.r = cp.Parameter(n_curv, name="r")
+        self.Gt = cp.Parameter((n_terminal, nx), name="Gt")
+        self.ht = cp.Parameter(n_terminal, name="ht")
+        self.Gh = cp.Parameter((n_hard, nu), name="Gh")
+        self.hh = cp.Parameter(n_hard, name="hh")
+        xN, u0 = self.x[(N - 1) * nx:], self.u[:nu]
+        dyn = self.B.param @ self.u + self.c
+        self.A: BlockParameter | None = None
+        if N > 1:
+            self.A = BlockParameter(N, nx, nx, offset=1, name="A")   # A_k x_k for k >= 1 (A_0 x_0 is in c)
+            dyn = self.A.param @ self.x + dyn
+        cost = (cp.sum_squares(self.E.param @ self.x - self.e) + phi_h * cp.sum_squares(self.u)
+                + cp.sum_squares(self.R @ xN - self.r))
+        self.constraints = {"dynamics": self.x == dyn, "terminal": self.Gt @ xN <= self.ht,
+                            "hard": self.Gh @ u0 <= self.hh}
+        self.delta = None
+        if len(slack_weights):
+            self.delta = cp.Variable(len(slack_weights), name="delta")
+            self.Gs = cp.Parameter((len(slack_weights), nu), name="Gs")
+            self.hs = cp.Parameter(len(slack_weights), name="hs")
+            self.constraints["soft"] = self.Gs @ u0 - self.delta <= self.hs
+            cost = cost + cp.sum_squares(cp.multiply(np.sqrt(np.asarray(slack_weights, float)), self.delta))
+        self.bl: cp.Parameter | None = None
+        if limits is not None:
+            self._limit_rows(limits)
+        lo, hi = np.tile(u_min, N), np.tile(u_max, N)
+        if np.isfinite(lo).any():
+            self.constraints["u_min"] = self.u[np.nonzero(np.isfinite(lo))[0]] >= lo[np.isfinite(lo)]
+        if np.isfinite(hi).any():
+            self.constraints["u_max"] = self.u[np.nonzero(np.isfinite(hi))[0]] <= hi[np.isfinite(hi)]
+        self.problem = cp.Problem(cp.Minimize(cost), list(self.constraints.values()))
+        self._values: list[tuple[Any, Any, bool]] = []
+        self._backends: dict[tuple, QPBackend] = {}    # one per solver (path, name, settings), built on first use
+        self._used: QPBackend | None = None
+
+    def _limit_rows(self, S: np.ndarray) -> None:
+        """S x_k <= b_k at k = 1..N, hard, with the bounds b_k a Parameter.
+
+        The joint limits are linear in the state, so S is a constant: only the predicted x_k (through
+        the linearized dynamics) depends on the iterate. The SQP sets b_k = max(b, S xbar_k): the
+        limits themselves wherever the iterate meets them, the iterate's own value where it does not,
+        so the iterate is a feasible point of every QP (hard limits b alone could make it infeasible
+        where the first-step rows and U cannot stop a joint in time on the model) and no QP step makes
+        a violation of the linearized prediction worse.
+        """
+        self.bl = cp.Parameter(self.N * S.shape[0], name="bl")
+        S_all = sp.kron(sp.eye(self.N), sp.csr_array(S), format="csr")
+        self.constraints["limits"] = S_all @ self.x <= self.bl
+
+    def is_dpp(self) -> bool:
+        """True when the problem follows CVXPY's DPP rules (it is built once, then re-parameterized)."""
+        return self.problem.is_dpp()
+
+    def set(self, lin: Linearization, rows: FirstStepRows) -> None:
+        """Take a linearization and the first-step rows for the next solve."""
+        out: list[tuple[Any, Any, bool]] = [
+            (self.B, lin.B, True), (self.c, lin.c, False), (self.E, lin.E, True), (self.e, lin.e, False),
+            (self.R, lin.R, False), (self.r, lin.r, False), (self.Gt, lin.Gt, False), (self.ht, lin.ht, False),
+            (self.Gh, rows.Gh, False), (self.hh, rows.hh, False)]
+        if self.A is not None:
+            out.append((self.A, lin.A, True))
+        if self.delta is not None:
+            out += [(self.Gs, rows.Gs, False), (self.hs, rows.hs, False)]
+        if self.bl is not None:
+            out.append((self.bl, lin.bl, False))
+        self._values = out
+
+    def backend(self, solver: QPSolver) -> QPBackend:
+        """The backend of this QP for ``solver`` (built on first use, then kept, one per solver)."""
+        backend = self._backends.get(solver.key)
+        if backend is None:
+            for target, value, block in self._values:     # CVXPY compiles its map from valued Parameters
+                if block:
+                    target.set(value)
+                else:
+                    target.value = value
+            backend = solver.make_backend(self.problem, [self.u, self.x], list(self.constraints.values()))
+            self._backends[solver.key] = backend
+        return backend
+
+    def solve(self, solver: QPSolver) -> SolveOutcome:
+        """Solve with the values set, on ``solver``'s path (CVXPY, direct OSQP or generated code)."""
+        backend = self.backend(solver)
+        for target, value, block in self._values:
+            if block:
+                backend.set_block(target, value)
+            else:
+                backend.set(target, value)
+        self._used = backend
+        return solver.solve(backend)
+
+    def solution(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The last solve's X (N, nx) of x_1..x_N, U (N, nu), and terminal multipliers mu >= 0."""
+        if self._used is None:
+            raise RuntimeError("LevelQP.solution: nothing solved yet")
+        x, u = self._used.value(self.x), self._used.value(self.u)
+        mu = self._used.dual(self.constraints["terminal"])
+        mu = np.zeros(self.Gt.shape[0]) if mu is None else np.maximum(np.asarray(mu, float), 0.0)
+        return x.reshape(self.N, self.nx), u.reshape(self.N, self.nu), mu

@@ -1,0 +1,27 @@
+"""The MPC's modes: what each sets of the SQP (docs/realtime.md says what each guarantees).
+
+The QP side of a mode (its solver, settings and path) is resolved by :func:`lexmpc.qp.resolve`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class SQPSettings:
+    """The SQP of one level: iteration cap, step tolerance and backtracking steps of the line search."""
+
+    max_iter: int
+    tol: float
+    max_backtracks: int
+
+
+#: mode -> its SQP settings; the same names as lexmpc.qp.MODE_SOLVERS
+MODES = {
+    "default": SQPSettings(max_iter=10, tol=1e-4, max_backtracks=8),
+    "realtime": SQPSettings(max_iter=2, tol=1e-3, max_backtracks=4),
+    "converged": SQPSettings(max_iter=100, tol=1e-6, max_backtracks=8),
+    "reference": SQPSettings(max_iter=100, tol=1e-9, max_backtracks=8),
+    "codegen": SQPSettings(max_iter=2, tol=1e-3, max_backtracks=4),
+}

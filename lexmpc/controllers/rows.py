@@ -1,0 +1,82 @@
+"""The first-step rows of every level, linear in u (x(t) is measured), shared by the pointwise CLF-QP
+(14)-(15) and the MPC levels (17)-(18).
+
+For level p (1-based) of a hierarchy with levels L_1..L_k:
+
+    p = 1:   L_f V_i + L_g V_i u + sigma_i <= 0             for i in I_1 = L_1          (hard)
+    p >= 2:  L_g V_i u <= L_g V_i u*_{p-1} + tol            for i in I_p = L_1..L_p     (16) (hard)
+    all p:   L_f V_j + L_g V_j u + sigma_j <= delta_j       for j in J_p = L_{p+1}      (soft)
+
+(the paper's (15) and (18) carry index typos here; see docs/paper-errata.md). ``tol`` is
+:data:`PRIORITY_TOL`, a small relaxation that keeps (16) well posed when L_g V_i -> 0. Joint limits
+add their barrier rows first among the hard rows, at every level.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..limits.joint_limits import JointLimits
+from ..tasks.hierarchy import Hierarchy
+from ..tasks.taskspace import TaskSpace
+
+PRIORITY_TOL = 1e-9
+
+
+@dataclass
+class FirstStepRows:
+    """The rows of one level at one state, on the first input u = u(t).
+
+    Attributes:
+        Gh: hard rows, G_h u <= h_h (barrier rows first, then the tasks I_p), shape (n_hard, nu).
+        hh: their bounds, shape (n_hard,).
+        Gs: soft rows of the next level, G_s u - delta <= h_s, shape (n_soft, nu).
+        hs: their bounds, shape (n_soft,).
+    """
+
+    Gh: np.ndarray
+    hh: np.ndarray
+    Gs: np.ndarray
+    hs: np.ndarray
+
+    def hard_residual(self, u: np.ndarray) -> float:
+        """max_i (G_h u - h_h)_i: <= 0 when every hard row holds (-inf without hard rows)."""
+        return float(np.max(self.Gh @ u - self.hh, initial=-np.inf))
+
+    def soft_residuals(self, u: np.ndarray) -> np.ndarray:
+        """G_s u - h_s: the slack each soft row needs (> 0) or its margin (<= 0)."""
+        return self.Gs @ u - self.hs
+
+
+def first_step_rows(ts: TaskSpace, hierarchy: Hierarchy, p: int, u_prev: np.ndarray | None,
+                    barriers: JointLimits | None = None) -> FirstStepRows:
+    """The rows of level p at the task space ``ts``.
+
+    Args:
+        ts: the task space at (t, x(t)), with its CLF rows.
+        hierarchy: the tasks.
+        p: the level, 1-based.
+        u_prev: u*_{p-1}(t), the previous level's first input (p >= 2; ignored for p = 1).
+        barriers: joint limits whose barrier rows come first, hard, at every level.
+
+    Returns:
+        The :class:`FirstStepRows`.
+    """
+    hard = hierarchy.hard_tasks(p)
+    R = [ts.rows[t.name] for t in hard]
+    Gh = np.array([r.LgV for r in R]).reshape(len(R), -1)
+    if p == 1:
+        hh = np.array([-(r.LfV + r.sigma) for r in R])
+    else:
+        if u_prev is None:
+            raise ValueError("first_step_rows: level p >= 2 needs u_prev, the previous level's input")
+        hh = Gh @ u_prev + PRIORITY_TOL * (1.0 + np.abs(Gh @ u_prev))
+    S = [ts.rows[t.name] for t in hierarchy.soft_tasks(p)]
+    Gs = np.array([r.LgV for r in S]).reshape(len(S), Gh.shape[1])
+    hs = np.array([-(r.LfV + r.sigma) for r in S])
+    if barriers is not None and barriers.count:
+        Gb, hb = barriers.rows(ts)
+        Gh, hh = np.vstack([Gb, Gh]), np.concatenate([hb, hh])
+    return FirstStepRows(Gh, hh, Gs, hs)

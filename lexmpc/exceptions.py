@@ -1,0 +1,55 @@
+"""The library's own exceptions: one base class; messages name the field and what is allowed."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+
+class LexMPCError(Exception):
+    """Base class of every error lexmpc raises on purpose."""
+
+
+class SpecError(LexMPCError, ValueError):
+    """Bad input: a field of a task, hierarchy, state, set-point, option or parameter is invalid.
+
+    Raised before any solver runs.
+
+    Attributes:
+        field: the offending field, as the user wrote it (``"eps.cart"``, ``"q0"``, ``"horizon"``).
+    """
+
+    def __init__(self, field: str, message: str):
+        self.field = field
+        super().__init__(f"{field}: {message}")
+
+
+class UnknownNameError(SpecError):
+    """A name (problem, controller, solver, task, parameter) that is not one of the valid ones.
+
+    Attributes:
+        name: the name given.
+        valid: the valid names, sorted.
+    """
+
+    def __init__(self, field: str, name: str, valid: Iterable[str]):
+        self.name = name
+        self.valid = sorted(valid)
+        super().__init__(field, f"unknown {name!r}; valid choices: {', '.join(self.valid) or '(none)'}")
+
+
+class SolverError(LexMPCError, RuntimeError):
+    """A solver failed, hit its iteration limit or returned non-finite values."""
+
+
+class MissingExtraError(LexMPCError, ImportError):
+    """An optional dependency is not installed; the message names the extra that installs it.
+
+    Attributes:
+        package: the missing package (``"pinocchio"``).
+        extra: the lexmpc extra that installs it (``"pin"``).
+    """
+
+    def __init__(self, package: str, extra: str, needed_for: str):
+        self.package, self.extra = package, extra
+        super().__init__(f"{needed_for} needs {package}; install the extra: "
+                         f"python3 -m pip install 'lexmpc[{extra}]' (or -e '.[{extra}]' in a checkout)")

@@ -1,0 +1,190 @@
+"""``lexmpc bench``: per-step compute time of the MPC modes on the case study, against a general NLP solver.
+
+What it measures, in one process (timings exclude the first call, which builds and compiles):
+- for each mode (default: realtime, converged): a closed loop of the cart-arm case study; per-step
+  median, p95, p99 and max; J and IAE per task; the largest violation of the first-step CLF rows (level
+  1) and of the priority rows (16) (level 2) recomputed from the log; the largest input-bound
+  violation; fallbacks and deadline hits;
+- the reference: CasADi + IPOPT solving the same Algorithm 1 level problems (lexmpc/ipopt_reference.py,
+  optional extra ``bench``) on states of the converged mode's closed loop, against the converged mode
+  on the same states, each step cold (no shifted warm start, like IPOPT) and in the closed loop; the
+  speed ratio and the largest difference of the inputs;
+- growth: the realtime mode's per-step median over N in {10, 25, 50, 100} intervals (h = 0.02 s
+  fixed, so T = N h) and over 2, 3 and 4 priority levels (the fourth: theta2).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..controllers.mpc.controller import LexMPC
+from ..controllers.rows import first_step_rows
+from ..exceptions import MissingExtraError
+from ..problem.discovery import load_problem
+from ..problem.problem import Problem
+from ..simulation import Log
+from ..tasks.hierarchy import Hierarchy
+from ..tasks.kinds import Coordinate
+from ..tasks.references import Constant
+from ..tasks.task import Task
+from ..tasks.taskspace import TaskSpace
+
+
+def stats(times: Sequence[float] | np.ndarray) -> dict:
+    """Median, p95, p99 and max of step times [s], in milliseconds."""
+    s = np.asarray(times, dtype=float)
+    return {"median_ms": 1e3 * float(np.median(s)), "p95_ms": 1e3 * float(np.percentile(s, 95)),
+            "p99_ms": 1e3 * float(np.percentile(s, 99)), "max_ms": 1e3 * float(np.max(s)), "steps": int(s.size)}
+
+
+def row_violations(problem: Problem, log: Log) -> dict:
+    """Largest violation, relative to 1 + |rhs|, of the level-1 CLF rows by the applied input and of
+    the priority rows (16) of level 2 against level 1's input, over every step of ``log``.
+    """
+    _, refs = problem.scenario.validated(problem.system, problem.hierarchy)
+    clf, prio = 0.0, 0.0
+    for k in range(len(log.t)):
+        levels = log.results[k].levels
+        if not levels or levels[0].u0 is None:
+            continue
+        ts = TaskSpace(problem.system, problem.hierarchy, log.t[k], log.x[k], refs.at(log.t[k]))
+        r1 = first_step_rows(ts, problem.hierarchy, 1, None)
+        clf = max(clf, float(np.max((r1.Gh @ log.u[k] - r1.hh) / (1 + np.abs(r1.hh)))))
+        if len(problem.hierarchy.levels) > 2 and len(levels) > 1 and levels[1].u0 is not None:
+            r2 = first_step_rows(ts, problem.hierarchy, 2, levels[0].u0)
+            prio = max(prio, float(np.max((r2.Gh @ log.u[k] - r2.hh) / (1 + np.abs(r2.hh)))))
+    return {"clf_rows": max(clf, 0.0), "priority_rows": max(prio, 0.0)}
+
+
+def closed_loop(problem: Problem, mode: str, **options: Any) -> tuple[dict, Log, LexMPC]:
+    """A closed loop of the MPC in ``mode`` on ``problem``, and its figures."""
+    mpc = LexMPC(problem.system, problem.hierarchy, input_weight=problem.params["phi"], mode=mode, **options)
+    log = problem.simulate(mpc, progress=False)
+    w = {t.name: t.cost_weight for t in problem.hierarchy.tasks}
+    m = log.metrics(problem.params["phi"], w)
+    lo, hi = problem.system.input_bounds()
+    inst = log.dt * (problem.params["phi"] * np.sum(log.u**2, axis=1)
+                     + sum(w[n] * np.sum(e**2, axis=1) for n, e in log.eta.items()))
+    marks = [s for s in (1.0, 2.0, 4.0, 6.0, 8.0, 10.0) if s <= log.t[-1] + log.dt + 1e-9]
+    J_at = {f"{s:g}": float(np.sum(inst[:int(round(s / log.dt))])) for s in marks}
+    out = {"mode": mode, "timing": stats(log.step_time[1:]), "J": m["J"], "J_at_s": J_at, "iae": m["iae"],
+           "violations": {**row_violations(problem, log),
+                          "input_bounds": float(max(np.max(log.u - hi), np.max(lo - log.u), 0.0))},
+           "fallbacks": int(log.fallbacks), "failures": int(log.failures),
+           "deadline_hits": int(log.deadline_hits),
+           "sqp_iterations_median": [float(np.median([it[p] for it in log.iterations if len(it) > p]))
+                                     for p in range(len(mpc.levels))]}
+    return out, log, mpc
+
+
+def reference(problem: Problem, log: Log, every: int) -> dict:
+    """IPOPT against the converged mode on the same states (every ``every``-th of the closed loop)."""
+    from .ipopt_reference import IpoptLexMPC
+    try:
+        ipopt = IpoptLexMPC(problem.system, problem.hierarchy, input_weight=problem.params["phi"])
+    except MissingExtraError as exc:
+        return {"skipped": str(exc)}
+    refs = problem.references()
+    cold = LexMPC(problem.system, problem.hierarchy, input_weight=problem.params["phi"], mode="converged",
+                  shift_warm_start=False)
+    idx = list(range(1, len(log.t), every))
+    t_ip, t_cold, du = [], [], []
+    ipopt.plan(log.t[0], log.x[0], refs)                       # first calls build and compile
+    cold.step(log.t[0], log.x[0], refs)
+    for k in idx:
+        t0 = time.perf_counter()
+        plan = ipopt.plan(log.t[k], log.x[k], refs)
+        t_ip.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        res = cold.step(log.t[k], log.x[k], refs)
+        t_cold.append(time.perf_counter() - t0)
+        du.append(float(np.max(np.abs(plan.u - res.u))))
+    warm = np.asarray(log.step_time)[idx]
+    return {"states": len(idx), "ipopt": stats(t_ip), "converged_cold": stats(t_cold),
+            "converged_closed_loop": stats(warm),
+            "ratio_ipopt_over_converged_cold": float(np.median(t_ip) / np.median(t_cold)),
+            "ratio_ipopt_over_converged_closed_loop": float(np.median(t_ip) / np.median(warm)),
+            "max_abs_u_difference_cold": float(np.max(du))}
+
+
+def hierarchy_with_levels(problem: Problem, k: int) -> Hierarchy:
+    """The case study's hierarchy cut to k levels (2 or 3), or with theta2 as a fourth level."""
+    h = problem.hierarchy
+    levels = [list(lv) for lv in h.levels[:k]]
+    if k == 4:
+        levels.append([Task("theta2", Coordinate(problem.system, 2), clf_epsilon=4.0, cost_weight=50.0,
+                            slack_weight=1e3)])
+    return Hierarchy(levels)
+
+
+def growth(duration: float) -> dict:
+    """The realtime mode's median step over N and over the number of levels."""
+    out: dict[str, Any] = {"intervals": [], "levels": []}
+    for N in (10, 25, 50, 100):
+        problem = load_problem("cart-arm", {"duration": duration})
+        res, _, _ = closed_loop(problem, "realtime", horizon=0.02 * N, intervals=N)
+        out["intervals"].append({"N": N, "median_ms": res["timing"]["median_ms"], "p99_ms": res["timing"]["p99_ms"]})
+    for k in (2, 3, 4):
+        problem = load_problem("cart-arm", {"duration": duration})
+        problem.hierarchy = hierarchy_with_levels(problem, k)
+        if k == 4:
+            q0 = problem.scenario.q0
+            problem.scenario.setpoints = {**problem.scenario.setpoints, "theta2": Constant([q0[2]])}
+        if k == 2:
+            problem.scenario.setpoints = {n: s for n, s in problem.scenario.setpoints.items() if n != "theta1"}
+        res, _, mpc = closed_loop(problem, "realtime")
+        out["levels"].append({"levels": k, "mpc_levels": len(mpc.levels), "median_ms": res["timing"]["median_ms"],
+                              "p99_ms": res["timing"]["p99_ms"]})
+    base = {r["N"]: r["median_ms"] for r in out["intervals"]}
+    out["ratio_N100_over_N25"] = base[100] / base[25]
+    return out
+
+
+def run(duration: float = 4.0, modes: Sequence[str] = ("realtime", "converged"), with_reference: bool = True,
+        with_growth: bool = True, growth_duration: float = 1.0, every: int = 5, out: Path | None = None,
+        echo: Callable[[str], None] = print) -> dict:
+    """The benchmark (module docstring); writes its figures as JSON to ``out`` and returns them."""
+    results: dict[str, Any] = {"problem": "cart-arm", "duration_s": duration, "modes": {}}
+    logs = {}
+    for mode in modes:
+        problem = load_problem("cart-arm", {"duration": duration})
+        res, log, _ = closed_loop(problem, mode)
+        results["modes"][mode] = res
+        logs[mode] = (problem, log)
+        t = res["timing"]
+        echo(f"{mode:>10}: median {t['median_ms']:7.2f} ms, p95 {t['p95_ms']:7.2f}, p99 {t['p99_ms']:7.2f}, "
+             f"max {t['max_ms']:7.2f}; J {res['J']:.3f}; rows {res['violations']['clf_rows']:.1e}/"
+             f"{res['violations']['priority_rows']:.1e}; fallbacks {res['fallbacks']}, deadline hits "
+             f"{res['deadline_hits']}")
+    if "converged" in results["modes"]:
+        Jc = results["modes"]["converged"]["J"]
+        for res in results["modes"].values():
+            res["J_relative_to_converged"] = res["J"] / Jc - 1.0
+    if with_reference and "converged" in logs:
+        problem, log = logs["converged"]
+        results["reference"] = ref = reference(problem, log, every)
+        if "skipped" in ref:
+            echo(f"reference: skipped: {ref['skipped']}")
+        else:
+            echo(f"reference (IPOPT, {ref['states']} states): median {ref['ipopt']['median_ms']:.2f} ms; converged "
+                 f"mode cold {ref['converged_cold']['median_ms']:.2f} ms (IPOPT / converged = "
+                 f"{ref['ratio_ipopt_over_converged_cold']:.2f}x), in the closed loop "
+                 f"{ref['converged_closed_loop']['median_ms']:.2f} ms "
+                 f"({ref['ratio_ipopt_over_converged_closed_loop']:.2f}x); max |u difference| "
+                 f"{ref['max_abs_u_difference_cold']:.1e}")
+    if with_growth:
+        results["growth"] = g = growth(growth_duration)
+        echo("growth (realtime): " + ", ".join(f"N={r['N']}: {r['median_ms']:.2f} ms" for r in g["intervals"])
+             + f"; N=100 / N=25 = {g['ratio_N100_over_N25']:.2f}")
+        echo("growth (realtime): " + ", ".join(f"{r['levels']} levels: {r['median_ms']:.2f} ms" for r in g["levels"]))
+    if out is not None:
+        Path(out).parent.mkdir(parents=True, exist_ok=True)
+        Path(out).write_text(json.dumps(results, indent=2) + "\n")
+        echo(f"wrote {out}")
+    return results

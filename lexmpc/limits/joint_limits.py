@@ -1,0 +1,107 @@
+"""Joint position and velocity limits as control-barrier-function rows, linear in u at the current state.
+
+Position limit q_i <= q_max,i with h = q_max,i - margin - q_i (relative degree two), exponential CBF:
+
+    hdd + k1 hd + k0 h >= 0   <=>   e_i^T M^-1 u <= e_i^T M^-1 (C dq + G) - k1 dq_i + k0 (q_max,i - margin - q_i)
+
+and likewise for q_i >= q_min,i; velocity limit |dq_i| <= dq_max,i with h = dq_max,i - dq_i (relative
+degree one): hd + kv h >= 0. The rows enter every level of the pointwise CLF-QP as hard rows above
+all tasks (the highest priority). The conditions hold in continuous time; the control is held over a
+period, so a small ``margin`` (default 1e-3 rad) keeps the sampled closed loop inside the true limit.
+
+Along an MPC horizon the same limits are linear in the predicted states x_k = (q_k, dq_k):
+``state_rows`` gives S x_k <= b (q_k <= q_max - margin, -q_k <= -(q_min + margin), |dq_k| <= dq_max),
+in the same order as ``rows``. The safety filter that keeps these rows for a law's input is
+:class:`lexmpc.limits.safety_filter.SafetyFilter`.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from ..exceptions import SpecError
+from ..validation import positive
+
+if TYPE_CHECKING:
+    from ..tasks.taskspace import TaskSpace
+
+
+class JointLimits:
+    """q_min <= q <= q_max and |dq| <= dq_max (infinite entries: no limit), as barrier rows.
+
+    Args:
+        n: the number of joints (coordinates).
+        q_min: lower position limits, a number or n (default none).
+        q_max: upper position limits.
+        dq_max: velocity limits |dq_i| <= dq_max,i (> 0).
+        k0: the position gain of the exponential CBF hdd + k1 hd + k0 h >= 0.
+        k1: the velocity gain of that CBF.
+        kv: the gain of the velocity CBF hd + kv h >= 0.
+        margin: kept inside the position limits [rad or m] (the sampled loop overshoots slightly).
+    """
+
+    def __init__(self, n: int, q_min: Any = None, q_max: Any = None, dq_max: Any = None, k0: float = 25.0,
+                 k1: float = 10.0, kv: float = 10.0, margin: float = 1e-3):
+        def full(v: Any, fill: float) -> np.ndarray:
+            return np.full(n, fill) if v is None else np.broadcast_to(np.asarray(v, float), (n,)).copy()
+        self.q_min, self.q_max, self.dq_max = full(q_min, -np.inf), full(q_max, np.inf), full(dq_max, np.inf)
+        if np.any(self.q_min >= self.q_max):
+            raise SpecError("q_min, q_max", "every lower joint limit must be below its upper one")
+        if np.any(self.dq_max <= 0):
+            raise SpecError("dq_max", "velocity limits must be > 0 (inf for none)")
+        self.k0, self.k1, self.kv = positive("k0", k0), positive("k1", k1), positive("kv", kv)
+        self.margin = positive("margin", margin, allow_zero=True)
+        self._lo = np.nonzero(np.isfinite(self.q_min))[0]
+        self._hi = np.nonzero(np.isfinite(self.q_max))[0]
+        self._v = np.nonzero(np.isfinite(self.dq_max))[0]
+
+    @property
+    def count(self) -> int:
+        """The number of barrier rows (one per finite position limit, two per velocity limit)."""
+        return len(self._lo) + len(self._hi) + 2 * len(self._v)
+
+    def rows(self, ts: TaskSpace) -> tuple[np.ndarray, np.ndarray]:
+        """The barrier rows G u <= h at one state.
+
+        Args:
+            ts: the task space of the state (its M^-1, bias, q, dq).
+
+        Returns:
+            ``(G, h)`` of shapes (count, n) and (count,).
+        """
+        Minv, bias, q, dq = ts.Minv, ts.bias, ts.q, ts.dq
+        drift = Minv @ bias                                  # ddq = M^-1 u - M^-1 (C dq + G)
+        G, h = [], []
+        for i in self._hi:
+            G.append(Minv[i])
+            h.append(drift[i] - self.k1 * dq[i] + self.k0 * (self.q_max[i] - self.margin - q[i]))
+        for i in self._lo:
+            G.append(-Minv[i])
+            h.append(-drift[i] + self.k1 * dq[i] + self.k0 * (q[i] - self.q_min[i] - self.margin))
+        for i in self._v:
+            G += [Minv[i], -Minv[i]]
+            h += [drift[i] + self.kv * (self.dq_max[i] - dq[i]), -drift[i] + self.kv * (self.dq_max[i] + dq[i])]
+        return np.array(G).reshape(len(G), len(q)), np.array(h)
+
+    def state_rows(self, nx: int) -> tuple[np.ndarray, np.ndarray]:
+        """The same limits as rows S x <= b on a state x = (q, dq) of size ``nx``, one per barrier row:
+
+            q_i <= q_max,i - margin,   -q_i <= -(q_min,i + margin),   dq_i <= dq_max,i,   -dq_i <= dq_max,i
+
+        Returns:
+            ``(S, b)`` of shapes (count, nx) and (count,).
+        """
+        n = nx // 2
+        S, b = [], []
+        for i in self._hi:
+            S.append(np.eye(nx)[i])
+            b.append(self.q_max[i] - self.margin)
+        for i in self._lo:
+            S.append(-np.eye(nx)[i])
+            b.append(-(self.q_min[i] + self.margin))
+        for i in self._v:
+            S += [np.eye(nx)[n + i], -np.eye(nx)[n + i]]
+            b += [self.dq_max[i], self.dq_max[i]]
+        return np.array(S).reshape(len(S), nx), np.array(b)

@@ -1,0 +1,128 @@
+"""The safety filter of every controller: a law's input moved to the nearest input that keeps the rows.
+
+    u_f = argmin |u - u_ref|^2 + w 1^T s   s.t.   D G u <= D h + s,  s >= 0,  u in U
+
+(D = diag(1 / |G_i|): every row scaled to a unit normal). One QP, always feasible: with w
+(:data:`LEAST_VIOLATION_WEIGHT`) above the multipliers of the rows it is the nearest input meeting
+them (s = 0) whenever one exists within U, and otherwise the input of U that violates them least
+(the rows cannot be kept within the input bounds). Solving a hard projection first would need OSQP to
+certify infeasibility, slow and fragile with the strict certificates lexmpc uses.
+
+The rows are the joint limits' barrier rows (:meth:`lexmpc.limits.JointLimits.rows`) for the PD and
+nominal laws and for the fallbacks of the QP controllers, or, in the MPC, level 1's hard rows
+(barrier and CLF rows) for its warm start.
+"""
+
+from __future__ import annotations
+
+from enum import StrEnum
+
+import cvxpy as cp
+import numpy as np
+
+from ..qp import QPBackend, QPSolver, filter_solver
+
+#: an input that meets the rows within FILTER_TOL (1 + |h|) passes the filter unchanged
+FILTER_TOL = 1e-9
+#: a filtered input counts as meeting the rows within MEETS_TOL (1 + |h|)
+MEETS_TOL = 1e-7
+#: the weight w, per unit of violation of a row scaled to |G_i| = 1 (then its multiplier in the hard
+#: projection is at most 2 |u - u_ref|: w covers input changes up to 5e3)
+LEAST_VIOLATION_WEIGHT = 1e4
+
+
+class FilterOutcome(StrEnum):
+    """What the filter did to an input."""
+
+    PASSED = "passed"                        #: the input met the rows: returned as it is, no solve
+    FILTERED = "filtered"                    #: moved to the nearest input meeting the rows
+    LEAST_VIOLATION = "least_violation"      #: no input of U meets them: the least-violating one
+    FAILED = "failed"                        #: the filter's QP failed: the input returned unchanged
+
+
+class SafetyFilter:
+    """The least-violation projection of inputs onto rows G u <= h and the box U.
+
+    Args:
+        nu: the number of inputs.
+        n_rows: the number of rows G u <= h it takes.
+        u_min: lower input bounds (-inf: none).
+        u_max: upper input bounds (inf: none).
+        solver: its QP solver (default: :func:`lexmpc.qp.filter_solver`, its own, so that the counts
+            of the controller's level solvers stay theirs).
+
+    Attributes:
+        counts: how many inputs were filtered, least-violating, or failed.
+    """
+
+    def __init__(self, nu: int, n_rows: int, u_min: np.ndarray, u_max: np.ndarray, solver: QPSolver | None = None):
+        self.u = cp.Variable(nu, name="u")
+        self.G = cp.Parameter((n_rows, nu), name="Gb")
+        self.h = cp.Parameter(n_rows, name="hb")
+        self.u_ref = cp.Parameter(nu, name="u_ref")
+        self.s = cp.Variable(n_rows, name="s")
+        cost = cp.sum_squares(self.u - self.u_ref) + LEAST_VIOLATION_WEIGHT * cp.sum(self.s)
+        cons = [self.G @ self.u - self.s <= self.h, self.s >= 0]
+        lo, hi = np.isfinite(u_min), np.isfinite(u_max)
+        if lo.any():
+            cons.append(self.u[np.nonzero(lo)[0]] >= u_min[lo])
+        if hi.any():
+            cons.append(self.u[np.nonzero(hi)[0]] <= u_max[hi])
+        self.problem = cp.Problem(cp.Minimize(cost), cons)
+        self.solver = solver or filter_solver()
+        self._backend: QPBackend | None = None
+        self.counts = {o: 0 for o in (FilterOutcome.FILTERED, FilterOutcome.LEAST_VIOLATION, FilterOutcome.FAILED)}
+
+    @staticmethod
+    def meets(G: np.ndarray, h: np.ndarray, u: np.ndarray, tol: float = FILTER_TOL) -> bool:
+        """True when G u <= h + tol (1 + |h|)."""
+        return bool(np.all(G @ u <= h + tol * (1.0 + np.abs(h))))
+
+    def project(self, G: np.ndarray, h: np.ndarray, u_ref: np.ndarray) -> np.ndarray | None:
+        """The filtered input u_f, or None when the QP fails.
+
+        Every row is scaled to a unit normal first, D = diag(1 / |G_i|) (rows G_i = 0 as they are), so
+        that the multipliers are at most 2 |u - u_ref| and w is an exact penalty.
+
+        Args:
+            G: rows, shape (n_rows, nu).
+            h: bounds, shape (n_rows,).
+            u_ref: the input to filter.
+
+        Returns:
+            u_f, shape (nu,), or None.
+        """
+        norm = np.linalg.norm(G, axis=1)
+        scale = np.where(norm > 1e-12, 1.0 / np.where(norm > 1e-12, norm, 1.0), 1.0)
+        G, h = G * scale[:, None], h * scale
+        values = ((self.G, G), (self.h, h), (self.u_ref, u_ref))
+        if self._backend is None:
+            for param, value in values:          # CVXPY compiles its map from valued Parameters
+                param.value = value
+            self._backend = self.solver.make_backend(self.problem, [self.u])
+        for param, value in values:
+            self._backend.set(param, value)
+        if not self.solver.solve(self._backend).ok:
+            return None
+        return self._backend.value(self.u).copy()
+
+    def apply(self, G: np.ndarray, h: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, FilterOutcome]:
+        """``u`` made safe: unchanged when it meets the rows, else projected.
+
+        Args:
+            G: rows, shape (n_rows, nu).
+            h: bounds, shape (n_rows,).
+            u: the input.
+
+        Returns:
+            ``(u_f, outcome)``; u itself when the outcome is PASSED or FAILED.
+        """
+        if self.meets(G, h, u):
+            return u, FilterOutcome.PASSED
+        u_f = self.project(G, h, u)
+        if u_f is None:
+            outcome = FilterOutcome.FAILED
+        else:
+            outcome = FilterOutcome.FILTERED if self.meets(G, h, u_f, MEETS_TOL) else FilterOutcome.LEAST_VIOLATION
+        self.counts[outcome] += 1
+        return (u, outcome) if u_f is None else (u_f, outcome)

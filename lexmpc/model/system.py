@@ -1,0 +1,228 @@
+"""What a plugin system provides, and the control-affine form (52)-(53) derived from it.
+
+A system is a fully actuated mechanical system (19) with F(x1) = I:
+
+    M(q) ddq + C(q, dq) dq + G(q) = u,        x = (q, dq),  u in U = {u_min <= u <= u_max}.
+
+A plugin subclasses :class:`System` and writes only the maths: :meth:`~System.mass_matrix`,
+:meth:`~System.bias` (= C dq + G) and :meth:`~System.gravity`; optionally
+:meth:`~System.coriolis_matrix` and :meth:`~System.energy` (used by the tests). Every function is
+*batched*: ``q`` and ``dq`` have shape ``(..., n)`` and results carry the same leading dimensions, so
+the MPC evaluates a whole horizon in one call. They should also accept complex arrays (plain numpy
+maths does), which gives exact complex-step derivatives; a system that cannot (a C++ library, say)
+sets ``complex_step = False`` and the layer falls back to central differences.
+
+Optional fast paths, declared here with working defaults, which a system overrides when it can do
+better (the layer checks whether they are overridden, never probes for attributes):
+
+* :meth:`~System.forward_dynamics_floats`: ddq for one state on plain Python floats (the RK4 of one
+  state then skips numpy's per-call cost);
+* :meth:`~System.xdot_jacobians`: analytic d xdot / dx and d xdot / du, chained through the RK4
+  stages for the SQP's linearization (the default differentiates the whole integrator instead);
+* :meth:`~System.casadi_xdot`: a CasADi symbolic twin of the state equation (the IPOPT reference).
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from ..exceptions import SpecError
+from ..validation import finite_vector
+from .derivatives import jacobian
+
+
+def _overrides(obj: object, method: str) -> bool:
+    """True when ``type(obj)`` overrides :class:`System`'s ``method``."""
+    return getattr(type(obj), method) is not getattr(System, method)
+
+
+class System(ABC):
+    """A fully actuated mechanical system ``M(q) ddq + C(q,dq) dq + G(q) = u`` (19).
+
+    Attributes:
+        name: short name, shown in logs and figures.
+        coordinate_names: names of the generalized coordinates q (length n).
+        input_names: names of the inputs u (length n: fully actuated).
+        complex_step: True when every function accepts complex arrays (exact derivatives).
+    """
+
+    name: str = "system"
+    coordinate_names: tuple[str, ...] = ()
+    input_names: tuple[str, ...] = ()
+    complex_step: bool = True
+    _u_min: np.ndarray | None = None
+    _u_max: np.ndarray | None = None
+
+    @property
+    def n(self) -> int:
+        """Number of degrees of freedom (= number of inputs, fully actuated)."""
+        return len(self.coordinate_names)
+
+    @property
+    def nx(self) -> int:
+        """State dimension 2n."""
+        return 2 * self.n
+
+    @property
+    def nu(self) -> int:
+        """Input dimension n."""
+        return self.n
+
+    # ----- what a plugin writes -------------------------------------------------------------
+    @abstractmethod
+    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        """M(q), shape (..., n, n), symmetric positive definite."""
+
+    @abstractmethod
+    def bias(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        """C(q, dq) dq + G(q), shape (..., n)."""
+
+    @abstractmethod
+    def gravity(self, q: np.ndarray) -> np.ndarray:
+        """G(q), shape (..., n)."""
+
+    def coriolis_matrix(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        """C(q, dq) with Mdot - 2C skew-symmetric, shape (..., n, n). Optional (tests use it)."""
+        raise NotImplementedError(f"{type(self).__name__} does not provide C(q, dq)")
+
+    def energy(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        """Total mechanical energy, shape (...). Optional (tests use it)."""
+        raise NotImplementedError(f"{type(self).__name__} does not provide its energy")
+
+    # ----- input bounds -----------------------------------------------------------------------
+    def set_input_bounds(self, u_max: Any = None, u_min: Any = None, field: str = "u_max") -> None:
+        """Set the box U = {u_min <= u <= u_max}.
+
+        Args:
+            u_max: upper bounds, a number or one per input (``inf`` or None: unbounded); > 0.
+            u_min: lower bounds (default ``-u_max``); < 0.
+            field: the name of ``u_max`` in error messages.
+        """
+        hi = self._bound(field, u_max)
+        if np.any(~(hi > 0)):
+            raise SpecError(field, f"must be > 0 (inf for unbounded), got {hi.tolist()}")
+        lo = -hi if u_min is None else self._bound("u_min", u_min)
+        if np.any(~(lo < 0)):
+            raise SpecError("u_min", f"must be < 0 (-inf for unbounded), got {lo.tolist()}")
+        self._u_min, self._u_max = lo, hi
+
+    def _bound(self, field: str, value: Any) -> np.ndarray:
+        if value is None:
+            return np.full(self.nu, np.inf)
+        try:
+            return np.broadcast_to(np.asarray(value, dtype=float), (self.nu,)).copy()
+        except (TypeError, ValueError):
+            raise SpecError(field, f"expected a number or {self.nu} numbers, got {value!r}") from None
+
+    @property
+    def u_max(self) -> np.ndarray:
+        """Upper input bounds (inf: unbounded)."""
+        return np.full(self.nu, np.inf) if self._u_max is None else self._u_max
+
+    @property
+    def u_min(self) -> np.ndarray:
+        """Lower input bounds (-inf: unbounded)."""
+        return np.full(self.nu, -np.inf) if self._u_min is None else self._u_min
+
+    def input_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """The box U as ``(u_min, u_max)``; infinite entries mean unbounded.
+
+        Returns:
+            Two arrays of shape (nu,), copies.
+        """
+        return self.u_min.copy(), self.u_max.copy()
+
+    # ----- what the layer derives -------------------------------------------------------------
+    def forward_dynamics(self, q: np.ndarray, dq: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Ddq = M^-1 (u - C dq - G), batched."""
+        M = self.mass_matrix(q)
+        rhs = u - self.bias(q, dq)
+        return np.linalg.solve(M, rhs[..., None])[..., 0]
+
+    def xdot(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """The state equation xdot = f(x) + g(x) u (52)-(53), batched over leading dimensions."""
+        n = self.n
+        q, dq = x[..., :n], x[..., n:]
+        return np.concatenate([dq, self.forward_dynamics(q, dq, u)], axis=-1)
+
+    def f_g(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """f(x) (52) and g(x) (53) of the control-affine form, for one state.
+
+        Returns:
+            ``(f, g)`` of shapes (nx,) and (nx, nu).
+        """
+        n = self.n
+        q, dq = x[:n], x[n:]
+        Minv = np.linalg.inv(self.mass_matrix(q))
+        f = np.concatenate([dq, -Minv @ self.bias(q, dq)])
+        g = np.vstack([np.zeros((n, n)), Minv])
+        return f, g
+
+    def state(self, q: Any, dq: Any = None) -> np.ndarray:
+        """The state x = (q, dq) (dq = 0 by default), checked.
+
+        Args:
+            q: generalized coordinates, n numbers.
+            dq: generalized velocities, n numbers (default zeros).
+
+        Returns:
+            x of shape (2n,).
+        """
+        q = finite_vector("q", q, self.n)
+        dq = np.zeros(self.n) if dq is None else finite_vector("dq", dq, self.n)
+        return np.concatenate([q, dq])
+
+    def check_state(self, x: Any, field: str = "x") -> np.ndarray:
+        """Validate a state vector (finite, length 2n) and return it as floats."""
+        return finite_vector(field, x, self.nx)
+
+    # ----- optional fast paths (override when the system can do better) ------------------------
+    def forward_dynamics_floats(self, q: Sequence[float], dq: Sequence[float],
+                                u: Sequence[float]) -> Sequence[float]:
+        """Ddq for one real state on plain Python floats (lists in, a sequence of n floats out).
+
+        Override it (and keep :attr:`has_float_dynamics` true) when ddq has a closed form: the RK4
+        of a single state then runs on floats, without numpy's per-call cost.
+        """
+        return self.forward_dynamics(np.asarray(q), np.asarray(dq), np.asarray(u)).tolist()
+
+    @property
+    def has_float_dynamics(self) -> bool:
+        """True when :meth:`forward_dynamics_floats` is this system's own (overridden)."""
+        return _overrides(self, "forward_dynamics_floats")
+
+    def xdot_jacobians(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """xdot, d xdot / dx and d xdot / du, batched over leading dimensions.
+
+        The default differentiates :meth:`xdot` (complex step, else central differences); override
+        with analytic derivatives (the discretization then chains them through the RK4 stages).
+
+        Returns:
+            ``(xdot, Fx, Fu)`` of shapes (..., nx), (..., nx, nx), (..., nx, nu).
+        """
+        nx = self.nx
+        xu = np.concatenate([x, u], axis=-1)
+        D = jacobian(lambda z: self.xdot(z[..., :nx], z[..., nx:]), xu, self.complex_step)
+        return self.xdot(x, u), D[..., :nx], D[..., nx:]
+
+    @property
+    def has_analytic_jacobians(self) -> bool:
+        """True when :meth:`xdot_jacobians` is overridden with analytic derivatives."""
+        return _overrides(self, "xdot_jacobians")
+
+    def casadi_xdot(self, x: Any, u: Any) -> Any:
+        """The state equation on CasADi symbols x (nx) and u (nu): the twin of :meth:`xdot`.
+
+        Optional: only the CasADi + IPOPT reference of ``lexmpc bench`` needs it
+        (:func:`lexmpc.model.symbolic.mechanical_xdot` builds it from a symbolic M and bias).
+        """
+        raise NotImplementedError(f"{type(self).__name__} has no CasADi state equation casadi_xdot(x, u)")
+
+    @property
+    def has_casadi_model(self) -> bool:
+        """True when :meth:`casadi_xdot` is implemented."""
+        return _overrides(self, "casadi_xdot")

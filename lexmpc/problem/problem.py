@@ -1,0 +1,180 @@
+"""Problems: a system, a task hierarchy and a scenario, built by a plugin from named parameters.
+
+A plugin defines ``PLUGIN = ProblemPlugin(name, summary, defaults, build, docs)``; ``build`` turns
+:class:`lexmpc.Parameters` into a :class:`Problem`. The plugins shipped with lexmpc are the modules
+of ``lexmpc.problems``; third-party plugins register under the entry-point group
+``lexmpc.problems`` (lexmpc/plugins/discovery.py).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..controllers.base import Controller
+from ..controllers.registry import CONTROLLERS, make_controller
+from ..exceptions import UnknownNameError
+from ..limits.joint_limits import JointLimits
+from ..model.system import System
+from ..simulation import Log, simulate
+from ..tasks.hierarchy import Hierarchy
+from ..tasks.references import References, Schedule
+from ..validation import finite_vector, positive, whole_number
+from .parameters import Parameters
+
+
+@dataclass
+class Scenario:
+    """Initial state, set-point schedules (task name -> Schedule), duration and sampling of a run.
+
+    Attributes:
+        q0: initial coordinates.
+        dq0: initial velocities.
+        setpoints: {task name: :class:`lexmpc.Schedule` or a constant vector}.
+        duration: run length [s].
+        dt: control period [s] (zero-order hold).
+        substeps: RK4 steps of the plant per period.
+    """
+
+    q0: np.ndarray
+    dq0: np.ndarray
+    setpoints: dict[str, Schedule]
+    duration: float
+    dt: float = 0.02
+    substeps: int = 10
+
+    def validated(self, system: System, hierarchy: Hierarchy) -> tuple[np.ndarray, References]:
+        """Check every field against the system and hierarchy.
+
+        Returns:
+            ``(x0, references)``.
+        """
+        q0 = finite_vector("q0", self.q0, system.n)
+        dq0 = finite_vector("dq0", self.dq0, system.n)
+        positive("duration", self.duration)
+        positive("dt", self.dt)
+        self.substeps = whole_number("substeps", self.substeps)
+        return np.concatenate([q0, dq0]), References(hierarchy, self.setpoints)
+
+
+#: controller options a problem's parameters supply when they declare them: (controller, option, key)
+PARAMETER_OPTIONS = (("pd", "kp", "kp"), ("pd", "kd", "kd"), ("mpc", "input_weight", "phi"))
+
+
+@dataclass
+class Problem:
+    """Everything a run needs; ``params`` records the values used (defaults and overrides).
+
+    Attributes:
+        name: the plugin's name.
+        system: the plant and model.
+        hierarchy: the tasks.
+        scenario: initial state, set-points, duration, sampling.
+        params: the parameters it was built from.
+        labels: figure labels: {"tasks": {task: [label per component]}, "titles": {task: title},
+            "inputs": [label per input]}.
+        barriers: joint limits, or None.
+        controller_defaults: the problem's own defaults of controller options, {controller name:
+            {option: value}}; what the caller gives wins (the Panda's MPC uses CLARABEL: OSQP hits its
+            iteration limit there).
+    """
+
+    name: str
+    system: System
+    hierarchy: Hierarchy
+    scenario: Scenario
+    params: Parameters
+    labels: dict = field(default_factory=dict)
+    barriers: JointLimits | None = None
+    controller_defaults: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+    def controller_options(self, name: str, **options: Any) -> dict[str, Any]:
+        """The options of controller ``name`` on this problem: the caller's, then the problem's own
+        defaults, then the parameters it declares (kp, kd, phi), then its joint limits.
+        """
+        if name not in CONTROLLERS:
+            raise UnknownNameError("controller", name, CONTROLLERS)
+        merged = dict(options)
+        for key, value in self.controller_defaults.get(name, {}).items():
+            merged.setdefault(key, value)
+        for controller, option, key in PARAMETER_OPTIONS:
+            if controller == name and key in self.params:
+                merged.setdefault(option, self.params[key])
+        merged.setdefault("barriers", self.barriers)
+        return merged
+
+    def controller(self, name: str, **options: Any) -> Controller:
+        """Build controller ``name`` (``"pd"``, ``"nominal"``, ``"pointwise"``, ``"mpc"``) for this problem.
+
+        Args:
+            name: the controller.
+            **options: its options; what is not given comes from :meth:`controller_options`.
+
+        Returns:
+            The controller.
+        """
+        return make_controller(name, self.system, self.hierarchy, **self.controller_options(name, **options))
+
+    def references(self) -> References:
+        """The scenario's set-points, checked against the hierarchy."""
+        return self.scenario.validated(self.system, self.hierarchy)[1]
+
+    def simulate(self, controller: Controller, duration: float | None = None, progress: bool | None = None) -> Log:
+        """The scenario's closed loop with ``controller``.
+
+        Args:
+            controller: the controller.
+            duration: seconds (default: the scenario's).
+            progress: show a progress line (default: on a terminal).
+
+        Returns:
+            The :class:`lexmpc.Log`.
+        """
+        sc = self.scenario
+        x0, refs = sc.validated(self.system, self.hierarchy)
+        return simulate(self.system, controller, x0, refs, sc.duration if duration is None else duration,
+                        dt=sc.dt, substeps=sc.substeps, progress=progress, name=self.name)
+
+
+@dataclass
+class ProblemPlugin:
+    """A named problem: its one-line summary, its parameters and how to build it from them.
+
+    Attributes:
+        name: the problem's name (``lexmpc run NAME``).
+        summary: one line for ``lexmpc problems``.
+        defaults: {key: default}, or a function returning them (called once, when first needed: a
+            plugin whose defaults need an optional extra stays cheap to list).
+        build: Parameters -> Problem.
+        docs: {key: description}.
+    """
+
+    name: str
+    summary: str
+    defaults: dict | Callable[[], dict]
+    build: Callable[[Parameters], Problem]
+    docs: dict = field(default_factory=dict)
+
+    def parameter_defaults(self) -> dict:
+        """The defaults (evaluated on first use when given as a function)."""
+        if callable(self.defaults):
+            self.defaults = dict(self.defaults())
+        return self.defaults
+
+    def make(self, overrides: dict | list[str] | None = None) -> Problem:
+        """Build the problem with parameter overrides (a dict or ``KEY=VALUE`` strings).
+
+        Joint limits follow from the parameters ``q_min``, ``q_max`` and ``dq_max`` when the problem
+        declares them and its build did not set any.
+        """
+        params = Parameters(self.parameter_defaults(), self.docs)
+        if overrides:
+            params.update(overrides)
+        problem = self.build(params)
+        if problem.barriers is None and all(k in params for k in ("q_min", "q_max", "dq_max")):
+            lim = JointLimits(problem.system.n, params["q_min"], params["q_max"], params["dq_max"])
+            problem.barriers = lim if lim.count else None
+        return problem

@@ -1,0 +1,112 @@
+"""One protocol for every way lexmpc solves a DPP problem, and the plain CVXPY way.
+
+A :class:`QPBackend` takes Parameter values, solves, and reads variables and multipliers back. Three
+implement it: :class:`CvxpyBackend` (``problem.solve``: every value checked by CVXPY, any CVXPY QP
+solver), :class:`lexmpc.qp.direct_osqp.DirectOSQP` (CVXPY's compiled map applied by lexmpc, OSQP
+updated in place) and :class:`lexmpc.qp.codegen.CodegenQP` (a CVXPYgen-generated C solver). A solve
+never raises on a solver failure: every way it can fail ends in a :class:`SolveOutcome` with
+``ok = False`` and a reason.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import cvxpy as cp
+import numpy as np
+
+from .block_parameter import BlockParameter
+
+
+@dataclass
+class SolveOutcome:
+    """How one solve went.
+
+    Attributes:
+        ok: the solution can be used (optimal and finite).
+        status: the solver's status (``"optimal"`` when ok).
+        time: wall time of the solve [s].
+        reason: why it failed (empty when ok).
+    """
+
+    ok: bool
+    status: str
+    time: float
+    reason: str = ""
+
+
+class QPBackend(Protocol):
+    """What a solver path offers: write Parameter values, solve, read the solution back."""
+
+    def set(self, param: cp.Parameter, value: Any) -> None:
+        """Give a (dense) Parameter its value for the next solve."""
+
+    def set_block(self, block: BlockParameter, blocks: np.ndarray) -> None:
+        """Give a block-sparse Parameter its blocks (count, a, b) for the next solve."""
+
+    def solve(self) -> SolveOutcome:
+        """Solve with the values set; never raises on a solver failure."""
+
+    def value(self, var: cp.Variable) -> np.ndarray:
+        """The value of a variable at the last successful solve."""
+
+    def dual(self, constraint: cp.Constraint) -> np.ndarray | None:
+        """The multiplier of a constraint at the last successful solve (>= 0 for <= rows)."""
+
+
+class CvxpyBackend:
+    """``problem.solve`` with a named solver and its settings; values checked by CVXPY.
+
+    Args:
+        problem: the DPP problem.
+        solver: the CVXPY solver name.
+        settings: the solver's keyword settings.
+        variables: the variables checked finite after a solve.
+        warm_start: pass CVXPY's warm start on.
+    """
+
+    def __init__(self, problem: cp.Problem, solver: str, settings: dict, variables: list[cp.Variable],
+                 warm_start: bool = True):
+        self.problem, self.solver, self.settings = problem, solver, settings
+        self.variables, self.warm_start = variables, warm_start
+
+    def set(self, param: cp.Parameter, value: Any) -> None:
+        """``param.value = value`` (CVXPY checks shape and sign)."""
+        param.value = value
+
+    def set_block(self, block: BlockParameter, blocks: np.ndarray) -> None:
+        """The block-sparse value, through ``value_sparse``."""
+        block.set(blocks)
+
+    def solve(self) -> SolveOutcome:
+        """``problem.solve``; an exception, a status other than optimal or a non-finite value fails."""
+        t0 = time.perf_counter()
+        try:
+            with warnings.catch_warnings():
+                # CVXPY itself reads sparse Parameters through .value when it checks them; harmless
+                warnings.filterwarnings("ignore", message="Reading from a sparse CVXPY", category=RuntimeWarning)
+                # an inaccurate solve is reported through the status below, and counted
+                warnings.filterwarnings("ignore", message="Solution may be inaccurate", category=UserWarning)
+                self.problem.solve(solver=self.solver, warm_start=self.warm_start, **self.settings)
+            status = self.problem.status
+        except (cp.error.SolverError, ValueError, ArithmeticError) as exc:
+            return SolveOutcome(False, "solver_error", time.perf_counter() - t0, str(exc))
+        elapsed = time.perf_counter() - t0
+        if status != cp.OPTIMAL:
+            # optimal_inaccurate counts as a failure: the rows would not hold to tolerance
+            return SolveOutcome(False, str(status), time.perf_counter() - t0, f"status {status}")
+        for v in self.variables:
+            if v.value is None or not np.all(np.isfinite(v.value)):
+                return SolveOutcome(False, "non_finite", time.perf_counter() - t0, "non-finite solution")
+        return SolveOutcome(True, str(status), elapsed)
+
+    def value(self, var: cp.Variable) -> np.ndarray:
+        """``var.value``."""
+        return np.asarray(var.value)
+
+    def dual(self, constraint: cp.Constraint) -> np.ndarray | None:
+        """``constraint.dual_value``."""
+        return None if constraint.dual_value is None else np.asarray(constraint.dual_value)

@@ -1,0 +1,33 @@
+"""Every QP solver settings table of lexmpc, in one place.
+
+Every QP of lexmpc has a known feasible point (its warm start), so OSQP's infeasibility certificates
+are made strict: with its defaults it wrongly reported degenerate but feasible levels as infeasible.
+OSQP polishes its solution to an exact active set, so the first-step rows hold to about 1e-7 even
+with loose ADMM tolerances (lexmpc/qp/direct_osqp.py re-solves tightly when polishing fails).
+"""
+
+from __future__ import annotations
+
+#: the settings of a solver used without a mode (pointwise CLF-QP, safety filters, the default mode)
+DEFAULT_SETTINGS: dict[str, dict] = {
+    "OSQP": {"eps_abs": 1e-7, "eps_rel": 1e-7, "max_iter": 20000, "polishing": True,
+             "eps_prim_inf": 1e-10, "eps_dual_inf": 1e-10},
+    "CLARABEL": {"tol_gap_abs": 1e-9, "tol_gap_rel": 1e-9, "tol_feas": 1e-9},
+}
+#: the realtime mode's OSQP: looser ADMM tolerances, the exact active set recovered by polishing
+REALTIME_OSQP = {"eps_abs": 1e-5, "eps_rel": 1e-5, "max_iter": 20000, "polishing": True,
+                 "eps_prim_inf": 1e-10, "eps_dual_inf": 1e-10}
+#: the converged mode's OSQP: polishing recovers the exact active-set solution, so the ADMM tolerance
+#: only has to be good enough for polishing to succeed (else a tight re-solve follows)
+CONVERGED_OSQP = {"eps_abs": 1e-6, "eps_rel": 1e-6, "max_iter": 50000, "polishing": True,
+                  "eps_prim_inf": 1e-12, "eps_dual_inf": 1e-12}
+#: tight settings of the reference mode (and of CLARABEL in the converged mode)
+REFERENCE_SETTINGS: dict[str, dict] = {
+    "OSQP": {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iter": 100000, "polishing": True,
+             "eps_prim_inf": 1e-12, "eps_dual_inf": 1e-12},
+    "CLARABEL": {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10},
+}
+#: embedded OSQP (the codegen mode) has no polishing: its tolerance bounds the accuracy of the
+#: first-step rows (measured on the case study: 1e-7 gives rows to about 1e-9; 1e-8 costs 30 % more
+#: iterations)
+CODEGEN_OSQP = {"eps_abs": 1e-7, "eps_rel": 1e-7, "max_iter": 20000}

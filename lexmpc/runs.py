@@ -1,0 +1,295 @@
+"""Run files: a run written to a directory and read back (the command line's output contract).
+
+    trajectory.csv   t, q0..q{n-1}, dq0..dq{n-1}, u0..u{n-1}, then per task y.TASK.K and yd.TASK.K
+                     (K = 0..m-1), then V.TASK per task, then step_time, then the extension columns
+                     status (the statuses of the step's stages, joined by |) and fallback (the
+                     fallback used, empty when none)
+    summary.json     problem, controller, parameters, overridden, controller_options, labels,
+                     metrics {J, iae, effort, max_abs_u, time_to_halve}, timing {median_s, p95_s,
+                     p99_s, max_s, first_s}, failures, fallbacks, deadline_hits, diverged, steps,
+                     iterations
+
+:func:`write_run` writes both; :func:`load_run` reads them into a :class:`Run` (any other column
+is kept in ``Run.extra``); :meth:`Run.from_log` gives the same view of a run in memory.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .exceptions import LexMPCError
+from .problem.discovery import load_problem
+from .problem.problem import Problem
+from .simulation import Log
+
+_INDEXED = re.compile(r"^(q|dq|u)(\d+)$")
+_TASK_COL = re.compile(r"^(y|yd)\.(.+)\.(\d+)$")
+
+
+@dataclass
+class Run:
+    """One closed-loop run read back from its directory; arrays are indexed by control step k.
+
+    ``q``, ``dq``, ``u`` have shape (N, n); ``y[task]`` and ``yd[task]`` (N, m_task); ``V[task]`` and
+    ``step_time`` (N,) (``None`` when the column is absent). ``tasks`` keeps the order of the CSV
+    header (the priority order). ``extra`` holds the unknown columns (floats where they parse,
+    strings otherwise); ``summary`` is the parsed ``summary.json`` (empty if the file is missing).
+    """
+
+    path: Path
+    t: np.ndarray
+    q: np.ndarray
+    dq: np.ndarray
+    u: np.ndarray
+    y: dict[str, np.ndarray]
+    yd: dict[str, np.ndarray]
+    V: dict[str, np.ndarray]
+    step_time: np.ndarray | None
+    summary: dict = field(default_factory=dict)
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def tasks(self) -> list[str]:
+        """Task names in the order of the header (the priority order)."""
+        return list(self.y)
+
+    @property
+    def controller(self) -> str:
+        """The controller's name from summary.json, else the directory name."""
+        return str(self.summary.get("controller") or self.path.name)
+
+    @property
+    def problem(self) -> str | None:
+        """The problem's name from summary.json."""
+        return self.summary.get("problem")
+
+    def dim(self, task: str) -> int:
+        """The dimension of ``task``."""
+        return self.y[task].shape[1]
+
+    @classmethod
+    def from_log(cls, log: Log, summary: dict | None = None, path: Path | str | None = None) -> Run:
+        """An in-memory run of a :class:`lexmpc.Log` (figures of a run not written to disk).
+
+        Args:
+            log: the log.
+            summary: what summary.json would hold (labels, parameters), if known.
+            path: a name for the run (default: the controller's name).
+
+        Returns:
+            The :class:`Run`.
+        """
+        n = log.nq
+        return cls(path=Path(path or log.controller), t=log.t, q=log.x[:, :n], dq=log.x[:, n:], u=log.u,
+                   y=dict(log.y), yd=dict(log.yd), V=dict(log.V), step_time=log.step_time,
+                   summary={"problem": log.problem, "controller": log.controller, **(summary or {})})
+
+
+def _column_matrix(cols: dict, prefix: str, where: Path) -> np.ndarray:
+    """Stack the columns prefix0, prefix1, ... (checked to be contiguous) into an (N, n) array."""
+    idx = sorted(int(m.group(2)) for name in cols if (m := _INDEXED.match(name)) and m.group(1) == prefix)
+    if idx != list(range(len(idx))):
+        raise LexMPCError(f"{where}: columns {prefix}0..{prefix}{len(idx) - 1} expected, found indices {idx}")
+    n_rows = len(cols["t"])
+    return np.column_stack([cols[f"{prefix}{k}"] for k in idx]) if idx else np.empty((n_rows, 0))
+
+
+def _as_float(values: list[str]) -> np.ndarray | None:
+    """A float array if every cell parses (empty cells are NaN), else None."""
+    try:
+        return np.array([float(v) if v.strip() else np.nan for v in values])
+    except ValueError:
+        return None
+
+
+def load_run(directory: str | os.PathLike) -> Run:
+    """Read ``directory/trajectory.csv`` and ``directory/summary.json`` into a :class:`Run`.
+
+    The CSV is required; a missing summary.json gives an empty ``summary`` (the legend then uses the
+    directory name). Raises :class:`LexMPCError` naming the file for anything unreadable.
+
+    Args:
+        directory: a run directory written by :func:`write_run` (``lexmpc run``).
+
+    Returns:
+        The :class:`Run`.
+    """
+    path = Path(directory)
+    csv_path = path / "trajectory.csv"
+    if not csv_path.is_file():
+        raise LexMPCError(f"{path}: not a run directory (no trajectory.csv)")
+    with open(csv_path, newline="") as fh:
+        rows = list(csv.reader(fh))
+    if not rows:
+        raise LexMPCError(f"{csv_path}: empty file (a header row is expected)")
+    header, body = [h.strip() for h in rows[0]], [r for r in rows[1:] if r]
+    if len(set(header)) != len(header):
+        raise LexMPCError(f"{csv_path}: duplicate column names in the header")
+    if "t" not in header:
+        raise LexMPCError(f"{csv_path}: no column 't' in the header {header[:6]}...")
+    bad = [i + 2 for i, r in enumerate(body) if len(r) != len(header)]
+    if bad:
+        raise LexMPCError(f"{csv_path}: row(s) {bad[:5]} do not have {len(header)} cells")
+    raw = {name: [r[i] for r in body] for i, name in enumerate(header)}
+
+    numeric: dict[str, np.ndarray] = {}
+    extra: dict = {}
+    for name, values in raw.items():
+        arr = _as_float(values)
+        known = name in ("t", "step_time") or _INDEXED.match(name) or _TASK_COL.match(name) or name.startswith("V.")
+        if arr is None:
+            if known:
+                raise LexMPCError(f"{csv_path}: column {name!r} holds non-numeric values")
+            extra[name] = values
+        elif known:
+            numeric[name] = arr
+        else:
+            extra[name] = arr
+
+    # tasks and their dimensions, in the order of the header
+    comps: dict[str, dict[str, list[int]]] = {}
+    for name in header:
+        m = _TASK_COL.match(name)
+        if m:
+            comps.setdefault(m.group(2), {"y": [], "yd": []})[m.group(1)].append(int(m.group(3)))
+    y: dict[str, np.ndarray] = {}
+    yd: dict[str, np.ndarray] = {}
+    V: dict[str, np.ndarray] = {}
+    for task, kinds in comps.items():
+        for kind in ("y", "yd"):
+            if sorted(kinds[kind]) != list(range(len(kinds[kind]))) or not kinds[kind]:
+                raise LexMPCError(f"{csv_path}: task {task!r}: columns {kind}.{task}.0.. are missing or not contiguous")
+        if len(kinds["y"]) != len(kinds["yd"]):
+            raise LexMPCError(f"{csv_path}: task {task!r} has {len(kinds['y'])} y columns but "
+                              f"{len(kinds['yd'])} yd columns")
+        dim = len(kinds["y"])
+        y[task] = np.column_stack([numeric[f"y.{task}.{k}"] for k in range(dim)])
+        yd[task] = np.column_stack([numeric[f"yd.{task}.{k}"] for k in range(dim)])
+        if f"V.{task}" in numeric:
+            V[task] = numeric[f"V.{task}"]
+
+    summary: dict = {}
+    js = path / "summary.json"
+    if js.is_file():
+        try:
+            summary = json.loads(js.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise LexMPCError(f"{js}: not valid JSON ({exc})") from None
+        if not isinstance(summary, dict):
+            raise LexMPCError(f"{js}: expected a JSON object at the top level")
+    return Run(path=path, t=numeric["t"], q=_column_matrix(numeric, "q", csv_path),
+               dq=_column_matrix(numeric, "dq", csv_path), u=_column_matrix(numeric, "u", csv_path),
+               y=y, yd=yd, V=V, step_time=numeric.get("step_time"), summary=summary, extra=extra)
+
+
+def timing(step_time: np.ndarray) -> dict:
+    """Median and tails of the per-step wall time, excluding the first call (set-up, compilation)."""
+    s = np.asarray(step_time[1:] if len(step_time) > 1 else step_time, dtype=float)
+    if s.size == 0:
+        return {"median_s": None, "p95_s": None, "p99_s": None, "max_s": None, "first_s": None}
+    return {"median_s": float(np.median(s)), "p95_s": float(np.percentile(s, 95)),
+            "p99_s": float(np.percentile(s, 99)), "max_s": float(np.max(s)),
+            "first_s": float(step_time[0])}
+
+
+def iteration_stats(iterations: list[list[int]]) -> dict:
+    """Median and max of the iterations of each solved stage (SQP iterations per MPC level)."""
+    out = {}
+    depth = max((len(it) for it in iterations), default=0)
+    for p in range(depth):
+        vals = [it[p] for it in iterations if len(it) > p]
+        out[f"level{p + 1}"] = {"median": float(np.median(vals)), "max": int(np.max(vals)), "steps": len(vals)}
+    return out
+
+
+def summarize(problem: Problem, log: Log, controller_options: dict | None = None) -> dict:
+    """The summary of a run: what was run, with which parameters, and what it achieved."""
+    p = problem.params
+    return {"problem": problem.name, "controller": log.controller,
+            "parameters": _json_safe(p.as_dict()), "overridden": list(p.overridden),
+            "controller_options": dict(controller_options or {}), "labels": problem.labels,
+            "metrics": log.metrics(p["phi"]), "timing": timing(log.step_time),
+            "failures": int(log.failures), "fallbacks": int(log.fallbacks),
+            "deadline_hits": int(log.deadline_hits),
+            "diverged": bool(log.diverged), "steps": int(len(log.t)),
+            "iterations": iteration_stats(log.iterations)}
+
+
+def _json_safe(obj: object) -> object:
+    if isinstance(obj, dict):
+        return {k: _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_json_safe(v) for v in obj]
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return str(obj)           # JSON has no inf/nan: "inf" keeps the meaning readable
+    return obj
+
+
+def write_run(problem: Problem, log: Log, out: str | os.PathLike, controller_options: dict | None = None) -> dict:
+    """Write ``out/trajectory.csv`` and ``out/summary.json``.
+
+    Args:
+        problem: the problem the run was of (its parameters and labels go into the summary).
+        log: the run.
+        out: the run directory (created).
+        controller_options: the options the controller was built with (recorded).
+
+    Returns:
+        The summary.
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    header, data = log.columns()
+    with open(out / "trajectory.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(header + ["status", "fallback"])
+        for row, st, fb in zip(data, log.status, log.fallback):
+            w.writerow([f"{v:.10g}" for v in row] + ["|".join(s.value for s in st), "" if fb is None else str(fb)])
+    summary = summarize(problem, log, controller_options)
+    (out / "summary.json").write_text(json.dumps(_json_safe(summary), indent=2) + "\n")
+    return summary
+
+
+def run_and_write(problem_name: str, controller: str, overrides: Sequence[str] | None, out: str | os.PathLike,
+                  duration: float | None = None, quiet: bool = False, options: dict | None = None) -> dict:
+    """Build a problem and a controller, simulate, and write the run (what ``lexmpc run`` does).
+
+    Args:
+        problem_name: the plugin.
+        controller: the controller's name.
+        overrides: ``KEY=VALUE`` parameter overrides.
+        out: the run directory.
+        duration: seconds (recorded as the parameter ``duration``).
+        quiet: no progress line.
+        options: controller options.
+
+    Returns:
+        The run's summary.
+    """
+    overrides = list(overrides or [])
+    if duration is not None:
+        overrides.append(f"duration={duration!r}")      # recorded in summary.json with the rest
+    problem = load_problem(problem_name, overrides)
+    options = {**problem.controller_defaults.get(controller, {}), **(options or {})}
+    ctrl = problem.controller(controller, **options)
+    log = problem.simulate(ctrl, progress=False if quiet else None)
+    return write_run(problem, log, out, controller_options=options)
+
+
+def summary_line(summary: dict, out: str | os.PathLike) -> str:
+    """One line about a run: J, IAE per task, effort, peak input, step time, failures, fallbacks."""
+    m, tm = summary["metrics"], summary["timing"]
+    iae = ", ".join(f"{k} {v:.3f}" for k, v in m["iae"].items())
+    return (f"{summary['problem']} / {summary['controller']}: J = {m['J']:.2f}, IAE: {iae}, "
+            f"effort = {m['effort']:.1f}, max|u| = {max(m['max_abs_u']):.2f}, "
+            f"step median {1e3 * tm['median_s']:.3f} ms, failures {summary['failures']}, "
+            f"fallbacks {summary['fallbacks']} -> {out}")

@@ -1,0 +1,228 @@
+"""Closed-loop simulation: zero-order hold at the control period, a finer RK4 plant, one Log per run.
+
+At t_k = k dt the controller sees x(t_k) and returns u_k, held over [t_k, t_k + dt); the plant is
+integrated by ``substeps`` RK4 steps per period (10 by default), more finely than the MPC's model.
+A run never dies on NaN: a non-finite input, or an error raised by the controller, is replaced by
+gravity compensation (counted as the fallback SIMULATOR_GUARD); a non-finite plant state ends the
+run early with ``diverged=True``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .controllers.base import Controller, Fallback, FallbackKind, Status, StepResult
+from .exceptions import LexMPCError, SpecError
+from .metrics import compute_metrics
+from .model.discretization import rk4_zoh
+from .model.system import System
+from .progress import Progress
+from .tasks.references import References
+from .validation import positive, whole_number
+
+log = logging.getLogger("lexmpc")
+
+
+@dataclass
+class Log:
+    """Everything recorded at the control instants t_k of one run (arrays indexed by k).
+
+    Attributes:
+        problem: the run's name (the problem's, or the system's).
+        controller: the controller's name.
+        dt: the control period [s].
+        t: times, (K,).
+        x: states, (K, nx).
+        u: applied inputs, (K, nu).
+        y: {task: y_i(t_k)}, (K, m_i).
+        yd: {task: y_d,i(t_k)}, (K, m_i).
+        eta: {task: eta_i(t_k)}, (K, 2 m_i).
+        V: {task: V_i(t_k)}, (K,).
+        step_time: wall time of each control step [s], (K,).
+        results: the controller's :class:`StepResult` of every step (the simulator's guard applied).
+        diverged: the plant state became non-finite (the run ended early).
+        nq: the number of coordinates n.
+        weights: {task: lambda_i}, the cost weights of (62), for :meth:`metrics`.
+        step_times: {task: the times its set-point jumps}, for :meth:`metrics`.
+    """
+
+    problem: str
+    controller: str
+    dt: float
+    t: np.ndarray
+    x: np.ndarray
+    u: np.ndarray
+    y: dict[str, np.ndarray]
+    yd: dict[str, np.ndarray]
+    eta: dict[str, np.ndarray]
+    V: dict[str, np.ndarray]
+    step_time: np.ndarray
+    results: list[StepResult] = field(default_factory=list)
+    diverged: bool = False
+    nq: int = 0
+    weights: dict[str, float] = field(default_factory=dict)
+    step_times: dict[str, list[float]] = field(default_factory=dict)
+
+    @property
+    def status(self) -> list[tuple[Status, ...]]:
+        """The statuses of every step."""
+        return [r.status for r in self.results]
+
+    @property
+    def fallback(self) -> list[Fallback | None]:
+        """The fallback of every step (None: the controller's own input)."""
+        return [r.fallback for r in self.results]
+
+    @property
+    def iterations(self) -> list[list[int]]:
+        """The iterations of every level of every step."""
+        return [r.iterations for r in self.results]
+
+    @property
+    def failures(self) -> int:
+        """Stages that failed, over the run."""
+        return sum(r.failures for r in self.results)
+
+    @property
+    def fallbacks(self) -> int:
+        """Steps whose input came from a fallback."""
+        return sum(r.fallback is not None for r in self.results)
+
+    @property
+    def deadline_hits(self) -> int:
+        """Steps whose time budget ran out (the MPC's ``deadline``): the best feasible input was used."""
+        return sum(r.deadline_hit for r in self.results)
+
+    def metrics(self, input_weight: float = 0.1, weights: dict[str, float] | None = None,
+                step_times: dict[str, list[float]] | None = None) -> dict:
+        """J (62), IAE per task, effort, peak inputs and the time to halve each set-point step.
+
+        Args:
+            input_weight: phi of J (the paper's 0.1 by default).
+            weights: lambda_i of J (default: the tasks' cost weights).
+            step_times: the set-point jumps per task (default: the references').
+
+        Returns:
+            ``{"J", "iae", "effort", "max_abs_u", "time_to_halve"}`` (lexmpc/metrics.py).
+        """
+        return compute_metrics(self, input_weight, self.weights if weights is None else weights,
+                               self.step_times if step_times is None else step_times)
+
+    def columns(self) -> tuple[list[str], np.ndarray]:
+        """The numeric columns of ``trajectory.csv``: t, q0.., dq0.., u0.., y.TASK.K, yd.TASK.K (every
+        task), V.TASK, step_time.
+
+        Returns:
+            ``(header, data)`` with data of shape (K, len(header)).
+        """
+        n = self.nq
+        header = ["t"] + [f"q{i}" for i in range(n)] + [f"dq{i}" for i in range(n)]
+        header += [f"u{i}" for i in range(self.u.shape[1])]
+        cols = [self.t[:, None], self.x, self.u]
+        for name in self.y:
+            m = self.y[name].shape[1]
+            header += [f"y.{name}.{k}" for k in range(m)] + [f"yd.{name}.{k}" for k in range(m)]
+            cols += [self.y[name], self.yd[name]]
+        header += [f"V.{name}" for name in self.V] + ["step_time"]
+        cols += [self.V[name][:, None] for name in self.V] + [self.step_time[:, None]]
+        return header, np.hstack(cols)
+
+    def to_dataframe(self) -> Any:
+        """The log as a pandas DataFrame with the columns of ``trajectory.csv`` (needs pandas)."""
+        try:
+            import pandas as pd
+        except ImportError:
+            raise LexMPCError("Log.to_dataframe needs pandas: python3 -m pip install pandas") from None
+        header, data = self.columns()
+        frame = pd.DataFrame(data, columns=header)
+        frame["status"] = ["|".join(s.value for s in st) for st in self.status]
+        frame["fallback"] = [str(f) if f is not None else "" for f in self.fallback]
+        return frame
+
+
+def simulate(system: System, controller: Controller, x0: Any, references: References, duration: float,
+             dt: float = 0.02, substeps: int = 10, progress: bool | None = None, name: str | None = None) -> Log:
+    """Run ``controller`` on ``system`` from ``x0`` for ``duration`` seconds.
+
+    Args:
+        system: the plant (integrated by RK4 with ``substeps`` steps per period).
+        controller: any :class:`lexmpc.Controller`.
+        x0: the initial state (2n,).
+        references: the set-points of the tasks (their hierarchy is what the log records).
+        duration: the run length [s].
+        dt: the control period [s] (zero-order hold).
+        substeps: RK4 steps of the plant per period.
+        progress: show a progress line (default: when stderr is a terminal).
+        name: the run's name in the log (default: the system's).
+
+    Returns:
+        The :class:`Log`.
+    """
+    if not isinstance(references, References):
+        raise SpecError("references", f"expected lexmpc.References, got {type(references).__name__}")
+    x = system.check_state(x0, "x0")
+    duration, dt = positive("duration", duration), positive("dt", dt)
+    substeps = whole_number("substeps", substeps)
+    tasks = references.hierarchy.tasks
+    steps = int(round(duration / dt))
+    n = system.n
+    T = np.arange(steps) * dt
+    X = np.full((steps, system.nx), np.nan)
+    U = np.full((steps, system.nu), np.nan)
+    Y = {t.name: np.full((steps, t.dim), np.nan) for t in tasks}
+    YD = {t.name: np.full((steps, t.dim), np.nan) for t in tasks}
+    ETA = {t.name: np.full((steps, 2 * t.dim), np.nan) for t in tasks}
+    V = {t.name: np.full(steps, np.nan) for t in tasks}
+    wall = np.zeros(steps)
+    results: list[StepResult] = []
+    diverged = False
+    controller.reset()
+    label = name or system.name
+    bar = Progress(steps, f"{label} / {controller.name}", enabled=progress)
+    for k in range(steps):
+        t = T[k]
+        X[k] = x
+        t0 = time.perf_counter()
+        try:
+            res = controller.step(t, x, references)
+        except LexMPCError as exc:       # a controller bug or failure must not kill the run
+            log.warning("t=%.2f: %s raised %s; gravity compensation used", t, controller.name, exc)
+            res = StepResult(u=np.full(system.nu, np.nan), status=(Status.ERROR,), failures=1)
+        wall[k] = time.perf_counter() - t0
+        u = np.asarray(res.u, dtype=float)
+        if not np.all(np.isfinite(u)):
+            lo, hi = system.input_bounds()
+            u = np.clip(system.gravity(x[:n]), lo, hi)
+            res = dataclasses.replace(res, u=u, failures=max(res.failures, 1),
+                                      fallback=Fallback(FallbackKind.SIMULATOR_GUARD, cause="non-finite input"))
+            log.warning("t=%.2f: non-finite input from %s; gravity compensation used", t, controller.name)
+        U[k] = u
+        results.append(res)
+        setpoints = references.at(t)
+        q, dq = x[:n], x[n:]
+        for task in tasks:
+            yd, dyd, _ = setpoints[task.name]
+            y = task.output.value(q)
+            eta = np.concatenate([y - yd, task.output.jacobian(q) @ dq - dyd])
+            Y[task.name][k], YD[task.name][k], ETA[task.name][k] = y, yd, eta
+            V[task.name][k] = task.clf.V(eta)
+        x = rk4_zoh(system, x, u, dt, substeps)
+        if not np.all(np.isfinite(x)):
+            log.error("t=%.2f: the plant state became non-finite; run stopped", t + dt)
+            diverged = True
+            steps = k + 1
+            break
+        bar.update(k + 1)
+    bar.close()
+    cut = slice(0, steps)
+    return Log(problem=label, controller=controller.name, dt=dt, t=T[cut], x=X[cut], u=U[cut],
+               y={k: v[cut] for k, v in Y.items()}, yd={k: v[cut] for k, v in YD.items()},
+               eta={k: v[cut] for k, v in ETA.items()}, V={k: v[cut] for k, v in V.items()},
+               step_time=wall[cut], results=results, diverged=diverged, nq=n,
+               weights={t.name: t.cost_weight for t in tasks}, step_times=references.step_times)

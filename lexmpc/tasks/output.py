@@ -1,0 +1,109 @@
+"""Task outputs y = h(q) (20) with their Jacobians (23) and the drift term of (24).
+
+    y_i = h_i(q),   J_i = dh_i/dq (23),   ddy_i = J_i ddq + Jdot_i dq (24)
+
+An :class:`Output` is batched over leading dimensions like the system functions. Give it functions,
+or subclass it and override the methods (the reusable task kinds of :mod:`lexmpc.tasks.kinds` and
+:mod:`lexmpc.tasks.frames` do): a subclass writes only the maths.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from ..exceptions import SpecError
+from ..model.derivatives import directional, jacobian
+
+#: relative step of the central difference of complex-step directional derivatives (Jdot dq)
+JDOT_STEP = 1e-5
+#: relative step of the plain second difference of h (Jdot dq, when h cannot take complex input)
+JDOT_FD_STEP = 1e-3
+
+
+class Output:
+    """A task output y = h(q) of dimension ``dim`` with J(q) and Jdot(q, dq) dq.
+
+    Give ``jacobian``, ``jdot_dq`` (and the matrix ``jdot``) when known in closed form; otherwise J
+    comes from complex-step differentiation of ``h`` and Jdot dq = d^2/ds^2 h(q + s dq) from a central
+    difference of exact complex-step directional derivatives (relative error about 1e-10).
+
+    Args:
+        h: y = h(q), batched: (..., n) -> (..., dim). None only in a subclass that overrides
+            :meth:`value`.
+        dim: the dimension m of y.
+        jacobian: J(q), (..., n) -> (..., dim, n), when known in closed form.
+        jdot_dq: Jdot(q, dq) dq, -> (..., dim), when known in closed form.
+        complex_step: False for an ``h`` that cannot take complex input (central differences are then
+            used throughout).
+        name: a name for messages.
+        jdot: the matrix Jdot(q, dq), -> (..., dim, n), when known in closed form.
+        casadi_h: the CasADi twin of ``h`` on a symbolic q (only the IPOPT reference needs it).
+    """
+
+    def __init__(self, h: Callable | None, dim: int, jacobian: Callable | None = None,
+                 jdot_dq: Callable | None = None, complex_step: bool = True, name: str = "output",
+                 jdot: Callable | None = None, casadi_h: Callable | None = None):
+        if h is None and type(self).value is Output.value:
+            raise SpecError(f"{name}.h", "must be a callable h(q) -> y")
+        if h is not None and not callable(h):
+            raise SpecError(f"{name}.h", "must be a callable h(q) -> y")
+        self.h, self.dim, self.name = h, int(dim), name
+        if self.dim < 1:
+            raise SpecError(f"{name}.dim", f"must be >= 1, got {dim}")
+        self._jac, self._jdot, self.complex_step = jacobian, jdot_dq, complex_step
+        self._jdot_matrix = jdot
+        self._casadi_h = casadi_h
+
+    def value(self, q: np.ndarray) -> np.ndarray:
+        """Y = h(q), shape (..., dim)."""
+        if self.h is None:                     # a subclass without h must override value
+            raise NotImplementedError(f"{type(self).__name__} must override value(q)")
+        return self.h(q)
+
+    def jacobian(self, q: np.ndarray) -> np.ndarray:
+        """J(q), shape (..., dim, n)."""
+        if self._jac is not None:
+            return self._jac(q)
+        return jacobian(self.value, q, self.complex_step)
+
+    def jdot(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        """The matrix Jdot(q, dq) = sum_k dJ/dq_k dq_k = d/dq (J(q) dq), shape (..., dim, n).
+
+        Given in closed form (``jdot``), else complex step on J when J is given in closed form (and
+        complex-safe), else central differences.
+        """
+        if self._jdot_matrix is not None:
+            return self._jdot_matrix(q, dq)
+        exact = self.complex_step and (self._jac is not None or type(self).jacobian is not Output.jacobian)
+        return directional(self.jacobian, q, dq, exact)
+
+    def jdot_dq(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        """Jdot(q, dq) dq = d^2/ds^2 h(q + s dq) at s = 0, shape (..., dim)."""
+        if self._jdot is not None:
+            return self._jdot(q, dq)
+        q, dq = np.asarray(q, float), np.asarray(dq, float)
+        size = max(1.0, float(np.max(np.abs(dq))))
+        if self.complex_step:
+            # central difference of exact complex-step first derivatives (error ~1e-10 relative)
+            s = JDOT_STEP / size
+            d_plus = directional(self.value, q + s * dq, dq, True)
+            d_minus = directional(self.value, q - s * dq, dq, True)
+            return (d_plus - d_minus) / (2.0 * s)
+        # plain second difference of h (error ~1e-7 relative)
+        s = JDOT_FD_STEP / size
+        return (np.asarray(self.value(q + s * dq)) - 2.0 * np.asarray(self.value(q)) + self.value(q - s * dq)) / s**2
+
+    # ----- the CasADi twin (optional) -----------------------------------------------------------
+    def casadi_value(self, q: Any) -> Any:
+        """Y = h(q) on a CasADi symbol q (n): the twin of :meth:`value` for the IPOPT reference."""
+        if self._casadi_h is None:
+            raise NotImplementedError(f"output {self.name!r} has no CasADi twin (casadi_h)")
+        return self._casadi_h(q)
+
+    @property
+    def has_casadi(self) -> bool:
+        """True when :meth:`casadi_value` is available."""
+        return self._casadi_h is not None or type(self).casadi_value is not Output.casadi_value

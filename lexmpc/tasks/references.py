@@ -1,0 +1,162 @@
+"""Set-point schedules y_d(t) with their first and second time derivatives, and the references of a
+hierarchy (one schedule per task).
+
+Every schedule is called as ``schedule(t) -> (y_d, dy_d, ddy_d)``, each of shape (m,). Steps and
+constants have zero derivatives; a :class:`Trajectory` supplies its own (used as feed-forward
+ddy_d in (51) and in eta = (y - y_d, J dq - dy_d)).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from ..exceptions import SpecError
+from ..validation import finite_vector
+from .hierarchy import Hierarchy
+
+#: (y_d, dy_d, ddy_d) at one instant
+Setpoint = tuple[np.ndarray, np.ndarray, np.ndarray]
+
+
+class Schedule:
+    """Base class: a set-point of dimension ``dim`` as a function of time."""
+
+    dim: int
+
+    def __call__(self, t: float) -> Setpoint:
+        """(y_d, dy_d, ddy_d) at time t."""
+        raise NotImplementedError
+
+    def value(self, t: float) -> np.ndarray:
+        """y_d(t)."""
+        return self(t)[0]
+
+    @property
+    def step_times(self) -> list[float]:
+        """Times at which the set-point jumps (the metrics measure the time to halve each step)."""
+        return []
+
+
+class Constant(Schedule):
+    """y_d(t) = value.
+
+    Args:
+        value: the set-point, a vector.
+        field: its name in error messages.
+    """
+
+    def __init__(self, value: Any, field: str = "setpoint"):
+        self._value = finite_vector(field, value)
+        self.dim = self._value.size
+        self._zero = np.zeros(self.dim)
+
+    def __call__(self, t: float) -> Setpoint:
+        """(value, 0, 0)."""
+        return self._value, self._zero, self._zero
+
+    @property
+    def step_times(self) -> list[float]:
+        """[0]: the set-point is a step at t = 0."""
+        return [0.0]
+
+
+class Steps(Schedule):
+    """Piecewise-constant set-points: ``values[k]`` holds from ``times[k]`` until ``times[k+1]``.
+
+    Args:
+        times: increasing times starting at 0.
+        values: one row of set-points per time, shape (len(times), m).
+        field: the name in error messages.
+    """
+
+    def __init__(self, times: Any, values: Any, field: str = "setpoint"):
+        self.times = finite_vector(f"{field}.times", times)
+        if self.times.size == 0 or self.times[0] != 0.0 or np.any(np.diff(self.times) <= 0):
+            raise SpecError(f"{field}.times", "must start at 0 and increase strictly")
+        vals = np.atleast_2d(np.asarray(values, dtype=float))
+        if vals.shape[0] != self.times.size:
+            raise SpecError(f"{field}.values", f"expected {self.times.size} rows (one per time), got {vals.shape[0]}")
+        if not np.all(np.isfinite(vals)):
+            raise SpecError(f"{field}.values", "entries must be finite")
+        self.values = vals
+        self.dim = vals.shape[1]
+        self._zero = np.zeros(self.dim)
+
+    def __call__(self, t: float) -> Setpoint:
+        """(the row in force at t, 0, 0)."""
+        k = int(np.searchsorted(self.times, t, side="right")) - 1
+        return self.values[max(k, 0)], self._zero, self._zero
+
+    @property
+    def step_times(self) -> list[float]:
+        """The times of the rows."""
+        return self.times.tolist()
+
+
+class Trajectory(Schedule):
+    """A smooth reference y_d(t) = fn(t); derivatives from ``dfn``, ``ddfn`` or central differences.
+
+    Args:
+        fn: y_d(t), returning ``dim`` numbers.
+        dim: the dimension m.
+        dfn: dy_d(t) (default: a central difference of fn).
+        ddfn: ddy_d(t) (default: a second difference of fn).
+        h: the step of the differences [s].
+    """
+
+    def __init__(self, fn: Callable, dim: int, dfn: Callable | None = None, ddfn: Callable | None = None,
+                 h: float = 1e-4):
+        self.fn, self.dfn, self.ddfn, self.dim, self.h = fn, dfn, ddfn, int(dim), h
+
+    def __call__(self, t: float) -> Setpoint:
+        """(y_d, dy_d, ddy_d) at t."""
+        h = self.h
+        y = np.asarray(self.fn(t), dtype=float).reshape(self.dim)
+        dy = (np.asarray(self.dfn(t), float) if self.dfn else (np.asarray(self.fn(t + h)) - self.fn(t - h)) / (2 * h))
+        if self.ddfn:
+            ddy = np.asarray(self.ddfn(t), float)
+        else:
+            ddy = (np.asarray(self.fn(t + h)) - 2 * y + self.fn(t - h)) / h**2
+        return y, np.reshape(dy, self.dim), np.reshape(ddy, self.dim)
+
+
+def as_schedule(value: Any, field: str) -> Schedule:
+    """Accept a Schedule, or a constant vector."""
+    if isinstance(value, Schedule):
+        return value
+    return Constant(value, field=field)
+
+
+class References:
+    """Set-point schedules keyed by task name, checked against a hierarchy (names and dimensions).
+
+    Args:
+        hierarchy: the tasks the references are for.
+        schedules: {task name: :class:`Schedule` or a constant vector}, one per task.
+    """
+
+    def __init__(self, hierarchy: Hierarchy, schedules: dict):
+        if not isinstance(schedules, dict):
+            raise SpecError("setpoints", "expected a dict {task name: schedule}")
+        hierarchy.check_names(schedules, "setpoints")
+        self.hierarchy = hierarchy
+        self.schedules: dict[str, Schedule] = {}
+        for task in hierarchy.tasks:
+            if task.name not in schedules:
+                raise SpecError(f"setpoints.{task.name}", "missing: every task needs a set-point")
+            s = as_schedule(schedules[task.name], f"setpoints.{task.name}")
+            if s.dim != task.dim:
+                raise SpecError(f"setpoints.{task.name}", f"has dimension {s.dim}, task has dimension {task.dim}")
+            self.schedules[task.name] = s
+
+    def at(self, t: float) -> dict[str, Setpoint]:
+        """{task name: (y_d, dy_d, ddy_d)} at time t."""
+        return {name: s(t) for name, s in self.schedules.items()}
+
+    @property
+    def step_times(self) -> dict[str, list[float]]:
+        """{task name: the times its set-point jumps}."""
+        return {name: s.step_times for name, s in self.schedules.items()}

@@ -1,0 +1,57 @@
+"""Closed loops against trajectories recorded before the package was regrouped into layers (commit
+eadbe4e): the same states and inputs to 1e-12, for every controller and MPC mode on the case study,
+and for joint limits, a moving reference, a URDF robot and the Panda.
+
+The recordings (tests/data/closed_loops_before_restructure.npz) hold x and u at every control step;
+runs are deterministic (the same command twice gives the same numbers bit for bit)."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import lexmpc as lm
+
+RECORDED = np.load(Path(__file__).parent / "data" / "closed_loops_before_restructure.npz")
+LIMITS = ["q_min=[-inf, pi/6-0.05, -inf]"]
+
+#: name: (problem, overrides, controller, options, duration [s])
+CASES = {
+    "cart-arm/pd": ("cart-arm", [], "pd", {}, 20.0),
+    "cart-arm/nominal": ("cart-arm", [], "nominal", {}, 20.0),
+    "cart-arm/pointwise": ("cart-arm", [], "pointwise", {}, 10.0),
+    "cart-arm/mpc-default": ("cart-arm", [], "mpc", {}, 1.0),
+    "cart-arm/mpc-realtime": ("cart-arm", [], "mpc", {"mode": "realtime"}, 1.0),
+    "cart-arm/mpc-converged": ("cart-arm", [], "mpc", {"mode": "converged"}, 0.4),
+    "cart-arm/mpc-reference": ("cart-arm", [], "mpc", {"mode": "reference"}, 0.4),
+    "cart-arm-limits/nominal": ("cart-arm", LIMITS, "nominal", {}, 3.0),
+    "cart-arm-limits/pointwise": ("cart-arm", LIMITS, "pointwise", {}, 3.0),
+    "point-mass-limits/mpc-realtime": ("point-mass", ["q_max=[0.5, inf]"], "mpc", {"mode": "realtime"}, 2.0),
+    "planar-circle/nominal": ("planar-circle", [], "nominal", {}, 4.0),
+    "cart-arm-urdf/mpc-realtime": ("cart-arm-urdf", [], "mpc", {"mode": "realtime"}, 0.4),
+    "panda/nominal": ("panda", [], "nominal", {}, 1.0),
+}
+SLOW = {"cart-arm/mpc-default", "cart-arm/mpc-reference", "point-mass-limits/mpc-realtime"}
+
+
+def _needs(problem: str) -> None:
+    if problem in ("cart-arm-urdf", "panda"):
+        pytest.importorskip("pinocchio", reason="the extra 'pin' is not installed")
+    if problem == "panda":
+        from lexmpc.problems.panda import panda_urdf
+        try:
+            panda_urdf()
+        except lm.MissingExtraError as exc:
+            pytest.skip(str(exc))
+
+
+@pytest.mark.parametrize("case", [pytest.param(c, marks=pytest.mark.slow) if c in SLOW else c for c in CASES])
+def test_closed_loop_equals_the_recording(case):
+    name, overrides, controller, options, duration = CASES[case]
+    _needs(name)
+    problem = lm.load_problem(name, overrides)
+    log = problem.simulate(problem.controller(controller, **options), duration=duration, progress=False)
+    x, u = RECORDED[case + "/x"], RECORDED[case + "/u"]
+    assert log.x.shape == x.shape and log.fallbacks == 0
+    assert np.max(np.abs(log.x - x)) <= 1e-12
+    assert np.max(np.abs(log.u - u)) <= 1e-12
