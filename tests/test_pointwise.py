@@ -60,4 +60,4 @@ def test_an_infeasible_level_is_reported_and_handled():
 def test_every_level_is_dpp():
     problem = load_problem("cart-arm")
     ctrl = PointwiseCLFQP(problem.system, problem.hierarchy)
-    assert all(level.problem.is_dpp() for level in ctrl.levels)
+    assert all(level.cvxpy_problem.is_dpp() for level in ctrl.levels)

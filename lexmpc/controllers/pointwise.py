@@ -64,7 +64,7 @@ class PointwiseLevel:
             cons.append(self.u[np.nonzero(lo)[0]] >= u_min[lo])
         if hi.any():
             cons.append(self.u[np.nonzero(hi)[0]] <= u_max[hi])
-        self.problem = cp.Problem(cp.Minimize(cost), cons)
+        self.cvxpy_problem = cp.Problem(cp.Minimize(cost), cons)
         self._backends: dict[tuple, QPBackend] = {}    # one per solver (path, name, settings)
 
     def solve(self, rows: FirstStepRows, solver: QPSolver) -> tuple[SolveOutcome, np.ndarray | None]:
@@ -80,7 +80,7 @@ class PointwiseLevel:
         if backend is None:
             for param, value in values:          # CVXPY compiles its map from valued Parameters
                 param.value = value
-            backend = self._backends[solver.key] = solver.make_backend(self.problem, [self.u])
+            backend = self._backends[solver.key] = solver.make_backend(self.cvxpy_problem, [self.u])
         for param, value in values:
             backend.set(param, value)
         out = solver.solve(backend)

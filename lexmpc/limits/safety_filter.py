@@ -68,7 +68,7 @@ class SafetyFilter:
             cons.append(self.u[np.nonzero(lo)[0]] >= u_min[lo])
         if hi.any():
             cons.append(self.u[np.nonzero(hi)[0]] <= u_max[hi])
-        self.problem = cp.Problem(cp.Minimize(cost), cons)
+        self.cvxpy_problem = cp.Problem(cp.Minimize(cost), cons)
         self.solver = solver or filter_solver()
         self._backend: QPBackend | None = None
         self.counts = {o: 0 for o in (FilterOutcome.FILTERED, FilterOutcome.LEAST_VIOLATION, FilterOutcome.FAILED)}
@@ -99,7 +99,7 @@ class SafetyFilter:
         if self._backend is None:
             for param, value in values:          # CVXPY compiles its map from valued Parameters
                 param.value = value
-            self._backend = self.solver.make_backend(self.problem, [self.u])
+            self._backend = self.solver.make_backend(self.cvxpy_problem, [self.u])
         for param, value in values:
             self._backend.set(param, value)
         if not self.solver.solve(self._backend).ok:

@@ -32,17 +32,16 @@ import numpy as np
 
 from ...exceptions import SpecError
 from ...limits.joint_limits import JointLimits
-from ...limits.safety_filter import MEETS_TOL, SafetyFilter
+from ...limits.safety_filter import SafetyFilter
 from ...model.system import System
 from ...qp import resolve
 from ...tasks.hierarchy import Hierarchy
 from ...tasks.references import References
 from ...tasks.taskspace import TaskSpace
 from ...validation import positive, whole_number
-from ..base import Controller, Fallback, FallbackKind, LevelReport, Status, StepResult
+from ..base import Controller, LevelReport, Status, StepResult
 from ..nominal import MinNormLaw
-from ..rows import FirstStepRows
-from .horizon import Grid, nominal_rollout, rollout
+from .horizon import Grid, nominal_rollout
 from .level import MPCLevel, Plan
 from .modes import MODES, SQPSettings
 
@@ -102,15 +101,14 @@ class LexMPC(Controller):
         self.nominal = MinNormLaw(system, hierarchy)
         #: the law rolled out for the warm starts: kappa, through the safety filter with joint limits
         self.warm_law = self.nominal if self.barriers is None else MinNormLaw(system, hierarchy, barriers=self.barriers)
-        self.first_filter: SafetyFilter | None = None
+        first_filter = None
         if self.barriers is not None:
             # level 1's warm-start input projected onto all its hard rows (barrier and CLF rows, U),
             # by the least-violation projection: a conflict is a result that still breaks a row
             u_min, u_max = system.input_bounds()
-            self.first_filter = SafetyFilter(system.nu, self.barriers.count + len(hierarchy.hard_tasks(1)),
-                                             u_min, u_max)
+            first_filter = SafetyFilter(system.nu, self.barriers.count + len(hierarchy.hard_tasks(1)), u_min, u_max)
         self.levels = [MPCLevel(p, system, hierarchy, self.N, self.h, self.phi, self.substeps, self.warm_law.kappa,
-                                self.barriers, shift_warm_start)
+                                self.barriers, shift_warm_start, warm_filter=first_filter if p == 1 else None)
                        for p in range(1, hierarchy.solved_levels + 1)]
 
     def reset(self) -> None:
@@ -134,24 +132,13 @@ class LexMPC(Controller):
                 reports += [LevelReport(lv.p, Status.SKIPPED) for lv in self.levels[level.p - 1:]]
                 deadline_hit, stopped = True, level.p
                 break
-            rows = level.rows(ts, plan.U[0])
-            if level.p == 1 and self.first_filter is not None:
-                warm = self._barrier_warm_start(self.first_filter, rows, plan)
-                if warm is None:           # no input meets the barrier rows, level 1's CLF rows and U
-                    reports.append(LevelReport(1, Status.BARRIER_CONFLICT))
-                    fallback = Fallback(FallbackKind.NOMINAL_INPUT, 1, "conflicts with the joint limits",
-                                        filtered=True)
-                    stopped = 1
-                    break
-                plan = warm
-            outcome = level.solve(level.build(ts, grid, x, plan, references, rows), self.solver, self.sqp, t,
-                                  deadline=until)
+            outcome = level.run(ts, grid, x, plan, references, self.solver, self.sqp, t, deadline=until)
             reports.append(outcome.report)
             deadline_hit |= outcome.report.status is Status.DEADLINE
-            if outcome.plan is None:
+            plan = outcome.plan
+            if outcome.fallback is not None:
                 fallback, stopped = outcome.fallback, level.p
                 break
-            plan = outcome.plan
         if stopped is not None:
             for lv in self.levels[stopped - 1:]:
                 lv.forget()                 # levels not solved this step: their memory would be stale
@@ -159,19 +146,3 @@ class LexMPC(Controller):
                           failures=sum(not (r.status.usable or r.status is Status.SKIPPED) for r in reports),
                           solve_time=time.perf_counter() - start, levels=tuple(reports),
                           deadline_hit=deadline_hit)                         # 4. apply u*_{k-1}(t)
-
-    def _barrier_warm_start(self, first_filter: SafetyFilter, rows: FirstStepRows, plan: Plan) -> Plan | None:
-        """The filtered nominal plan with u_0 moved to the nearest input meeting level 1's hard rows
-        (barrier and CLF rows) and U, or None when there is none (a conflict).
-
-        The filter keeps the barrier rows at every step of the rollout, but the filtered u_0 may break
-        the CLF rows of level 1; the SQP needs a warm start meeting all first-step rows (its iterates
-        are convex combinations of points that meet them, so they hold at every iterate).
-        """
-        if SafetyFilter.meets(rows.Gh, rows.hh, plan.U[0]):
-            return plan
-        u0 = first_filter.project(rows.Gh, rows.hh, plan.U[0])
-        if u0 is None or not SafetyFilter.meets(rows.Gh, rows.hh, u0, MEETS_TOL):
-            return None
-        U = np.vstack([u0[None, :], plan.U[1:]])
-        return Plan(U, rollout(self.system, plan.X[0], U, self.h, self.substeps))

@@ -8,12 +8,15 @@ Level p (1-based) of a step at time t with state x(t), given the plan (U*, X*) o
               against u*_{p-1}(t) (p >= 2), hard; the next level's CLF rows, slacked
     NLP       (17) / (18) on the horizon with the terminal bounds V_l(x_N) <= V_l(x*_N) of the plan
     warm      the plan itself (feasible by construction), or the previous step's solution of this
-              level shifted by one interval when it is feasible and cheaper
+              level shifted by one interval when it is feasible and cheaper; with joint limits, level
+              1's plan has its u_0 projected onto the level's hard rows first (a conflict when none
+              meets them)
     solve     the SQP (lexmpc/controllers/mpc/sqp.py); a result that breaks a terminal bound goes back
               towards the warm start (restore_feasibility)
 
-:meth:`MPCLevel.build` returns the level's data for one step (:class:`LevelData`) so that a test can
-inspect it; :meth:`MPCLevel.solve` returns a typed :class:`LevelOutcome`.
+:meth:`MPCLevel.run` does all of it for one step and returns a typed :class:`LevelOutcome`;
+:meth:`MPCLevel.build` returns the level's data (:class:`LevelData`) so that a test can inspect it,
+and :meth:`MPCLevel.solve` solves it.
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...limits.joint_limits import JointLimits
+from ...limits.safety_filter import MEETS_TOL, SafetyFilter
 from ...model.discretization import rk4_zoh
 from ...model.system import System
 from ...qp import QPSolver
@@ -53,12 +57,14 @@ class LevelData:
     Attributes:
         rows: the first-step rows at x(t).
         nlp: the nonlinear problem on this step's horizon.
-        warm: the warm start (feasible for every constraint).
+        above: the plan of the level above (its terminal values bound this level; feasible here).
+        warm: the warm start (feasible for every constraint): ``above`` or the shifted solution.
         shifted: the warm start is the previous step's solution shifted by one interval.
     """
 
     rows: FirstStepRows
     nlp: LevelNLP
+    above: Plan
     warm: Plan
     shifted: bool = False
 
@@ -69,12 +75,13 @@ class LevelOutcome:
 
     Attributes:
         report: how it went.
-        plan: the level's plan (U*_p, X*_p), None when it failed.
+        plan: the level's plan (U*_p, X*_p); when it failed, the plan of the level above that stands
+            (for level 1 the filtered nominal rollout), whose first input the fallback applies.
         fallback: the fallback the failure calls for, None when the level succeeded.
     """
 
     report: LevelReport
-    plan: Plan | None = None
+    plan: Plan
     fallback: Fallback | None = None
 
 
@@ -102,14 +109,17 @@ class MPCLevel:
             with joint limits).
         barriers: joint limits (their rows first among the hard rows), or None.
         shift_warm_start: try the previous step's solution shifted by one interval.
+        warm_filter: projects the first input of the plan above onto the level's hard rows (level 1
+            with joint limits: the filtered nominal input may break its CLF rows), or None.
     """
 
     def __init__(self, p: int, system: System, hierarchy: Hierarchy, N: int, h: float, phi: float,
                  substeps: int, warm_law: Law, barriers: JointLimits | None = None,
-                 shift_warm_start: bool = True):
+                 shift_warm_start: bool = True, warm_filter: SafetyFilter | None = None):
         self.p, self.system, self.hierarchy = p, system, hierarchy
         self.N, self.h, self.phi, self.substeps = N, h, phi, substeps
         self.warm_law, self.barriers, self.shift_warm_start = warm_law, barriers, shift_warm_start
+        self.warm_filter = warm_filter
         self.cost_tasks = hierarchy.cost_tasks(p)
         self.tasks = hierarchy.tasks
         #: nu_j of the soft rows (the next level's tasks)
@@ -139,6 +149,24 @@ class MPCLevel:
                         V_bound=terminal_values(self.system, self.tasks, above.X[-1], grid), limits=self.limits)
 
     # ----- one step -----------------------------------------------------------------------------
+    def run(self, ts: TaskSpace, grid: Grid, x0: np.ndarray, above: Plan, references: References,
+            solver: QPSolver, sqp: SQPSettings, t: float, deadline: float | None = None) -> LevelOutcome:
+        """The level at this step: rows, warm start, SQP (the arguments of :meth:`build` and :meth:`solve`).
+
+        Returns:
+            The :class:`LevelOutcome`.
+        """
+        rows = self.rows(ts, above.U[0])
+        if self.warm_filter is not None:
+            projected = self._project_warm_start(self.warm_filter, rows, above)
+            if projected is None:           # no input meets the barrier rows, the level's CLF rows and U
+                self.forget()
+                return LevelOutcome(LevelReport(self.p, Status.BARRIER_CONFLICT), above,
+                                    Fallback(FallbackKind.NOMINAL_INPUT, self.p, "conflicts with the joint limits",
+                                             filtered=True))
+            above = projected
+        return self.solve(self.build(ts, grid, x0, above, references, rows), solver, sqp, t, deadline)
+
     def build(self, ts: TaskSpace, grid: Grid, x0: np.ndarray, above: Plan, references: References,
               rows: FirstStepRows | None = None) -> LevelData:
         """The level's data at this step: rows, NLP and the warm start.
@@ -157,7 +185,7 @@ class MPCLevel:
         rows = self.rows(ts, above.U[0]) if rows is None else rows
         nlp = self.nlp(grid, x0, above)
         warm, shifted = self._pick_warm_start(above, nlp, rows, x0, grid, references)
-        return LevelData(rows, nlp, warm, shifted)
+        return LevelData(rows, nlp, above, warm, shifted)
 
     def solve(self, data: LevelData, solver: QPSolver, sqp: SQPSettings, t: float,
               deadline: float | None = None) -> LevelOutcome:
@@ -184,7 +212,7 @@ class MPCLevel:
             report = LevelReport(self.p, sol.status, sol.iterations, sol.solver_status,
                                  step_norms=tuple(sol.step_norms), merits=tuple(sol.merits), qp_time=sol.qp_time)
             filtered = self.p == 1 and self.barriers is not None      # the nominal input is the filtered one
-            return LevelOutcome(report, fallback=Fallback(kind, self.p, cause, filtered))
+            return LevelOutcome(report, data.above, Fallback(kind, self.p, cause, filtered))
         alpha = None
         if not nlp.acceptable(sol.X):
             # back along the segment to the feasible warm start until the terminal bounds hold
@@ -193,13 +221,29 @@ class MPCLevel:
                 sol.status = Status.WARM_START
         report = self._report(sol, rows, nlp, alpha)
         self._memory = _Memory(sol.U, sol.multipliers, t)
-        return LevelOutcome(report, plan=Plan(sol.U, sol.X))
+        return LevelOutcome(report, Plan(sol.U, sol.X))
 
     def forget(self) -> None:
         """Drop the memory of the last solve (a step that did not solve this level leaves it stale)."""
         self._memory = None
 
     # ----- helpers ------------------------------------------------------------------------------
+    def _project_warm_start(self, warm_filter: SafetyFilter, rows: FirstStepRows, plan: Plan) -> Plan | None:
+        """``plan`` with u_0 moved to the nearest input meeting the level's hard rows and U, or None
+        when there is none (a conflict).
+
+        The nominal rollout's filter keeps the barrier rows at every step, but the filtered u_0 may
+        break the CLF rows of level 1; the SQP needs a warm start meeting all first-step rows (its
+        iterates are convex combinations of points that meet them, so they hold at every iterate).
+        """
+        if SafetyFilter.meets(rows.Gh, rows.hh, plan.U[0]):
+            return plan
+        u0 = warm_filter.project(rows.Gh, rows.hh, plan.U[0])
+        if u0 is None or not SafetyFilter.meets(rows.Gh, rows.hh, u0, MEETS_TOL):
+            return None
+        U = np.vstack([u0[None, :], plan.U[1:]])
+        return Plan(U, rollout(self.system, plan.X[0], U, self.h, self.substeps))
+
     def _report(self, sol: LevelSolution, rows: FirstStepRows, nlp: LevelNLP, alpha: float | None) -> LevelReport:
         u0 = sol.U[0]
         return LevelReport(self.p, sol.status, sol.iterations, u0=u0.copy(), hard_residual=rows.hard_residual(u0),

@@ -95,7 +95,7 @@ class LevelQP:
             self.constraints["u_min"] = self.u[np.nonzero(np.isfinite(lo))[0]] >= lo[np.isfinite(lo)]
         if np.isfinite(hi).any():
             self.constraints["u_max"] = self.u[np.nonzero(np.isfinite(hi))[0]] <= hi[np.isfinite(hi)]
-        self.problem = cp.Problem(cp.Minimize(cost), list(self.constraints.values()))
+        self.cvxpy_problem = cp.Problem(cp.Minimize(cost), list(self.constraints.values()))
         self._values: list[tuple[Any, Any, bool]] = []
         self._backends: dict[tuple, QPBackend] = {}    # one per solver (path, name, settings), built on first use
         self._used: QPBackend | None = None
@@ -116,7 +116,7 @@ class LevelQP:
 
     def is_dpp(self) -> bool:
         """True when the problem follows CVXPY's DPP rules (it is built once, then re-parameterized)."""
-        return self.problem.is_dpp()
+        return self.cvxpy_problem.is_dpp()
 
     def set(self, lin: Linearization, rows: FirstStepRows) -> None:
         """Take a linearization and the first-step rows for the next solve."""
@@ -141,7 +141,7 @@ class LevelQP:
                     target.set(value)
                 else:
                     target.value = value
-            backend = solver.make_backend(self.problem, [self.u, self.x], list(self.constraints.values()))
+            backend = solver.make_backend(self.cvxpy_problem, [self.u, self.x], list(self.constraints.values()))
             self._backends[solver.key] = backend
         return backend
 
