@@ -25,7 +25,7 @@ import numpy as np
 from ..limits.joint_limits import JointLimits
 from ..limits.safety_filter import FilterOutcome, SafetyFilter
 from ..model.system import System
-from ..qp import QPBackend, QPSolver, SolveOutcome
+from ..qp import QPBackend, QPSolver, SolveOutcome, input_box
 from ..tasks.hierarchy import Hierarchy
 from ..tasks.references import References
 from ..tasks.taskspace import TaskSpace
@@ -59,11 +59,7 @@ class PointwiseLevel:
             self.hs = cp.Parameter(n_soft, name="hs")
             cons.append(self.Gs @ self.u - self.delta <= self.hs)
             cost = cost + cp.sum_squares(cp.multiply(np.sqrt(slack_weights), self.delta))
-        lo, hi = np.isfinite(u_min), np.isfinite(u_max)
-        if lo.any():
-            cons.append(self.u[np.nonzero(lo)[0]] >= u_min[lo])
-        if hi.any():
-            cons.append(self.u[np.nonzero(hi)[0]] <= u_max[hi])
+        cons += input_box(self.u, u_min, u_max).values()
         self.cvxpy_problem = cp.Problem(cp.Minimize(cost), cons)
         self._backends: dict[tuple, QPBackend] = {}    # one per solver (path, name, settings)
 

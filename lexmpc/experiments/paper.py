@@ -96,7 +96,7 @@ def reproduce(out: Path, overrides: Sequence[str] = (), duration: float | None =
     if all(c in summaries for c in ("mpc", "nominal", "pd")):
         claims = evaluate(load_run(out / "mpc"), load_run(out / "nominal"), load_run(out / "pd"))
         results["claims"] = claims
-        text += "\nThe paper's claims, measured on this run (lexmpc/claims.py says how):\n\n"
+        text += "\nThe paper's claims, measured on this run (lexmpc/experiments/claims.py says how):\n\n"
         lines = report(claims).splitlines()
         text += "\n".join(line if line.startswith("    ") else f"- {line}" for line in lines) + "\n"
     (out / "table.md").write_text(text)

@@ -20,7 +20,7 @@ from enum import StrEnum
 import cvxpy as cp
 import numpy as np
 
-from ..qp import QPBackend, QPSolver, filter_solver
+from ..qp import QPBackend, QPSolver, filter_solver, input_box
 
 #: an input that meets the rows within FILTER_TOL (1 + |h|) passes the filter unchanged
 FILTER_TOL = 1e-9
@@ -63,11 +63,7 @@ class SafetyFilter:
         self.s = cp.Variable(n_rows, name="s")
         cost = cp.sum_squares(self.u - self.u_ref) + LEAST_VIOLATION_WEIGHT * cp.sum(self.s)
         cons = [self.G @ self.u - self.s <= self.h, self.s >= 0]
-        lo, hi = np.isfinite(u_min), np.isfinite(u_max)
-        if lo.any():
-            cons.append(self.u[np.nonzero(lo)[0]] >= u_min[lo])
-        if hi.any():
-            cons.append(self.u[np.nonzero(hi)[0]] <= u_max[hi])
+        cons += input_box(self.u, u_min, u_max).values()
         self.cvxpy_problem = cp.Problem(cp.Minimize(cost), cons)
         self.solver = solver or filter_solver()
         self._backend: QPBackend | None = None

@@ -6,8 +6,9 @@ Nothing outside this package names a solver's settings or builds a solver path.
 
 from .backend import CvxpyBackend, QPBackend, SolveOutcome
 from .block_parameter import BlockParameter
+from .constraints import input_box
 from .solver import MODE_SOLVERS, QPSolver, filter_solver, resolve
 from .solvers import check_solver, installed_solvers
 
 __all__ = ["MODE_SOLVERS", "BlockParameter", "CvxpyBackend", "QPBackend", "QPSolver", "SolveOutcome",
-           "check_solver", "filter_solver", "installed_solvers", "resolve"]
+           "check_solver", "filter_solver", "input_box", "installed_solvers", "resolve"]

@@ -31,7 +31,7 @@ import cvxpy as cp
 import numpy as np
 import scipy.sparse as sp
 
-from ...qp import BlockParameter, QPBackend, QPSolver, SolveOutcome
+from ...qp import BlockParameter, QPBackend, QPSolver, SolveOutcome, input_box
 from ..rows import FirstStepRows
 from .level_nlp import Linearization
 
@@ -90,11 +90,7 @@ class LevelQP:
         self.bl: cp.Parameter | None = None
         if limits is not None:
             self._limit_rows(limits)
-        lo, hi = np.tile(u_min, N), np.tile(u_max, N)
-        if np.isfinite(lo).any():
-            self.constraints["u_min"] = self.u[np.nonzero(np.isfinite(lo))[0]] >= lo[np.isfinite(lo)]
-        if np.isfinite(hi).any():
-            self.constraints["u_max"] = self.u[np.nonzero(np.isfinite(hi))[0]] <= hi[np.isfinite(hi)]
+        self.constraints.update(input_box(self.u, np.tile(u_min, N), np.tile(u_max, N)))
         self.cvxpy_problem = cp.Problem(cp.Minimize(cost), list(self.constraints.values()))
         self._values: list[tuple[Any, Any, bool]] = []
         self._backends: dict[tuple, QPBackend] = {}    # one per solver (path, name, settings), built on first use

@@ -1,0 +1,29 @@
+"""The documentation speaks of the code as it is: every file path the README and docs/ cite exists, and
+the README's Python example runs as written."""
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+PATH = re.compile(r"(?<![\w/.-])((?:lexmpc|problems|scripts|tests|docs|\.ci)/[\w/.-]*\w)")
+
+
+@pytest.mark.parametrize("page", PAGES, ids=lambda p: p.name)
+def test_every_cited_path_exists(page):
+    missing = sorted({m for m in PATH.findall(page.read_text())
+                      if not (ROOT / m).exists() and not re.search(r"/[A-Z_]+(/|$)", m)})    # NAME: a placeholder
+    assert not missing, f"{page.name} cites paths that do not exist: {missing}"
+
+
+def test_the_readme_example_runs():
+    text = (ROOT / "README.md").read_text()
+    block = re.search(r"## In Python\n\n```python\n(.*?)```", text, re.S)
+    assert block, "the README has no Python example under 'In Python'"
+    out = subprocess.run([sys.executable, "-c", block.group(1)], capture_output=True, text=True, cwd=ROOT)
+    assert out.returncode == 0, out.stderr
+    assert "max_iter" in out.stdout or "converged" in out.stdout
