@@ -33,7 +33,7 @@ from ..controllers.base import Controller, Fallback, FallbackKind, LevelReport, 
 from ..controllers.mpc.horizon import Grid, nominal_rollout, terminal_values
 from ..controllers.mpc.level_nlp import TERMINAL_TOL_ABS, TERMINAL_TOL_REL
 from ..controllers.nominal import MinNormLaw
-from ..controllers.rows import first_step_rows
+from ..controllers.rows import FirstStepRows, first_step_rows
 from ..exceptions import SpecError
 from ..model.symbolic import require_casadi, rk4_function
 from ..model.system import System
@@ -176,13 +176,16 @@ class _LevelNLP:
         self.N, self.nx, self.nu = N, nx, nu
         self.n_w = int(w.numel())
 
-    def parameters(self, x0, grid, tasks, V_bound, rows) -> np.ndarray:
+    def parameters(self, x0: np.ndarray, grid: Grid, tasks: list, V_bound: np.ndarray,
+                   rows: FirstStepRows) -> np.ndarray:
         """The parameter vector in the order of the construction (matrices column-major)."""
         parts = [x0] + [grid.yd[t.name].ravel() for t in tasks] + [grid.dyd[t.name].ravel() for t in tasks]
         parts += [V_bound, rows.Gh.ravel(order="F"), rows.hh, rows.Gs.ravel(order="F"), rows.hs]
         return np.concatenate([np.asarray(a, float).ravel() for a in parts])
 
-    def solve(self, pv, U0, X0, delta0):
+    def solve(self, pv: np.ndarray, U0: np.ndarray, X0: np.ndarray,
+              delta0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, dict, float]:
+        """IPOPT from (U0, X0, delta0): (U, X of x_1..x_N, delta, objective, IPOPT's stats, time [s])."""
         w0 = np.concatenate([U0.ravel(), X0[1:].ravel(), delta0])
         t0 = time.perf_counter()
         out = self.solver(x0=w0, p=pv, lbx=self.lbx, ubx=self.ubx, lbg=self.lbg, ubg=self.ubg)
