@@ -1,13 +1,13 @@
 """A general-NLP reference for the MPC levels: Algorithm 1 with every level solved by CasADi + IPOPT.
 
-The level problems are exactly those of lexmpc's SQP (lexmpc/sqp.py, lexmpc/mpc.py), written as one
+The level problems are exactly those of lexmpc's SQP (lexmpc/controllers/mpc/), written as one
 nonlinear program per level in the inputs U = (u_0..u_{N-1}), multiple-shooting states X = (x_1..x_N)
 and the slacks delta of the soft first-step rows. With h = T / N and x_0 = x(t) measured:
 
     min   h phi sum_{k=0}^{N-1} |u_k|^2 + h sum_{k=1}^{N} sum_{i in I_p u J_p} lambda_i |eta_i(x_k)|^2
           + sum_j nu_j delta_j^2
     s.t.  x_{k+1} = Phi(x_k, u_k)             (``model_substeps`` RK4 steps of casadi_xdot, u held)
-          V_l(x_N) <= Vbar_l                  for every task l (Vbar relaxed as in sqp.LevelProblem)
+          V_l(x_N) <= Vbar_l                  for every task l (Vbar relaxed as in level_nlp.LevelNLP)
           G_h u_0 <= h_h,  G_s u_0 - delta <= h_s          (lexmpc.controllers.rows.first_step_rows)
           u_min <= u_k <= u_max
 
@@ -19,7 +19,8 @@ from the previous control step (each plan is independent), so timings compare li
 
 Each level's NLP is built once (at construction) with every piece of data as a parameter: x_0, the
 references along the horizon, the bounds Vbar, and the rows (G_h, h_h, G_s, h_s). A plan only packs
-parameter values and calls IPOPT. Needs casadi and the CasADi protocol of lexmpc/casadi_model.py.
+parameter values and calls IPOPT. Needs casadi and the CasADi twins of the system and outputs
+(lexmpc/model/symbolic.py, lexmpc/experiments/casadi_model.py).
 """
 
 from __future__ import annotations
