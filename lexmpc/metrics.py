@@ -29,6 +29,8 @@ def time_to_halve(t: np.ndarray, err: np.ndarray, step_times: Sequence[float]) -
         One entry per step that starts within the run.
     """
     out: list[float | None] = []
+    if len(t) == 0:
+        return out
     bounds = list(step_times) + [np.inf]
     for ts, te in zip(bounds[:-1], bounds[1:]):
         idx = np.nonzero((t >= ts - 1e-12) & (t < te - 1e-12))[0]

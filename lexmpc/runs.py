@@ -6,11 +6,15 @@
                      fallback used, empty when none)
     summary.json     problem, controller, parameters, overridden, controller_options, labels,
                      metrics {J, iae, effort, max_abs_u, time_to_halve}, timing {median_s, p95_s,
-                     p99_s, max_s, first_s}, failures, fallbacks, deadline_hits, diverged, steps,
-                     iterations
+                     p99_s, max_s, first_s}, failures, fallbacks, deadline_hits, diverged,
+                     interrupted, stop_reason, steps, iterations, solver_failures {total, filters,
+                     level1, ...}, input_bounds {clipped_steps, max_excess}
 
-:func:`write_run` writes both; :func:`load_run` reads them into a :class:`Run` (any other column
-is kept in ``Run.extra``); :meth:`Run.from_log` gives the same view of a run in memory.
+:func:`write_run` writes both, into a temporary folder that then replaces ``out``, so a folder never
+holds a mix of two runs; :func:`check_output` refuses, before a run, a folder that cannot be written
+or that holds something already (unless told to overwrite). :func:`load_run` reads a run into a
+:class:`Run` (any other column is kept in ``Run.extra``); :meth:`Run.from_log` gives the same view
+of a run in memory.
 """
 
 from __future__ import annotations
@@ -20,13 +24,16 @@ import json
 import math
 import os
 import re
+import shutil
+import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from .exceptions import LexMPCError
+from .controllers.base import BOUND_TOL
+from .exceptions import LexMPCError, SpecError
 from .problem.discovery import load_problem
 from .problem.problem import Problem
 from .simulation import Log
@@ -211,17 +218,34 @@ def iteration_stats(iterations: list[list[int]]) -> dict:
     return out
 
 
+def solver_failures(log: Log) -> dict:
+    """Failed QP solves of a run: in all, per level (every SQP iteration's), and of the safety filters."""
+    out = {"total": int(sum(r.solver_failures for r in log.results))}
+    depth = max((len(r.levels) for r in log.results), default=0)
+    for p in range(depth):
+        out[f"level{p + 1}"] = int(sum(r.levels[p].qp_failures for r in log.results if len(r.levels) > p))
+    out["filters"] = out["total"] - sum(v for k, v in out.items() if k.startswith("level"))
+    return out
+
+
+def input_bounds(log: Log) -> dict:
+    """How far the controller's inputs went past the bounds before they were clipped to them."""
+    excess = [r.bound_excess for r in log.results]
+    return {"clipped_steps": int(sum(e > BOUND_TOL for e in excess)), "max_excess": float(max(excess, default=0.0))}
+
+
 def summarize(problem: Problem, log: Log, controller_options: dict | None = None) -> dict:
     """The summary of a run: what was run, with which parameters, and what it achieved."""
     p = problem.params
     return {"problem": problem.name, "controller": log.controller,
             "parameters": _json_safe(p.as_dict()), "overridden": list(p.overridden),
             "controller_options": dict(controller_options or {}), "labels": problem.labels,
-            "metrics": log.metrics(p["phi"]), "timing": timing(log.step_time),
+            "metrics": log.metrics(p.get("phi", 0.1)), "timing": timing(log.step_time),
             "failures": int(log.failures), "fallbacks": int(log.fallbacks),
             "deadline_hits": int(log.deadline_hits),
-            "diverged": bool(log.diverged), "steps": int(len(log.t)),
-            "iterations": iteration_stats(log.iterations)}
+            "diverged": bool(log.diverged), "interrupted": bool(log.interrupted), "stop_reason": log.stop_reason,
+            "steps": int(len(log.t)), "iterations": iteration_stats(log.iterations),
+            "solver_failures": solver_failures(log), "input_bounds": input_bounds(log)}
 
 
 def _json_safe(obj: object) -> object:
@@ -234,34 +258,79 @@ def _json_safe(obj: object) -> object:
     return obj
 
 
+def check_output(out: str | os.PathLike, overwrite: bool = False, field: str = "--out") -> Path:
+    """Refuse, before a run, an output folder that cannot be written, or one that holds something.
+
+    Args:
+        out: the run folder.
+        overwrite: a folder that holds files may be replaced.
+        field: its name in error messages.
+
+    Returns:
+        The folder as a Path (its parent created).
+    """
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise SpecError(field, f"{out} is a file, not a folder")
+    if out.is_dir() and any(out.iterdir()) and not overwrite:
+        raise SpecError(field, f"{out} holds files already; choose another folder or pass --overwrite to replace it")
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        probe = tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent)
+        os.rmdir(probe)
+    except OSError as exc:
+        raise SpecError(field, f"{out} cannot be written ({exc.strerror or exc})") from None
+    return out
+
+
 def write_run(problem: Problem, log: Log, out: str | os.PathLike, controller_options: dict | None = None) -> dict:
-    """Write ``out/trajectory.csv`` and ``out/summary.json``.
+    """Write ``out/trajectory.csv`` and ``out/summary.json``; a folder already there is replaced.
+
+    The files are written into a temporary folder beside ``out`` that then takes its place, so a
+    folder never holds a mix of two runs, and an interrupted write leaves the old run as it was.
 
     Args:
         problem: the problem the run was of (its parameters and labels go into the summary).
         log: the run.
-        out: the run directory (created).
+        out: the run directory.
         controller_options: the options the controller was built with (recorded).
 
     Returns:
         The summary.
     """
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    header, data = log.columns()
-    with open(out / "trajectory.csv", "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(header + ["status", "fallback"])
-        for row, st, fb in zip(data, log.status, log.fallback):
-            w.writerow([f"{v:.10g}" for v in row] + ["|".join(s.value for s in st), "" if fb is None else str(fb)])
+    out.parent.mkdir(parents=True, exist_ok=True)
     summary = summarize(problem, log, controller_options)
-    (out / "summary.json").write_text(json.dumps(_json_safe(summary), indent=2) + "\n")
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    try:
+        header, data = log.columns()
+        with open(tmp / "trajectory.csv", "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(header + ["status", "fallback"])
+            for row, st, fb in zip(data, log.status, log.fallback):
+                w.writerow([f"{v:.10g}" for v in row] + ["|".join(s.value for s in st), "" if fb is None else str(fb)])
+        (tmp / "summary.json").write_text(json.dumps(_json_safe(summary), indent=2) + "\n")
+        os.chmod(tmp, 0o755)
+        old = None
+        if out.exists():
+            old = out.with_name(f".{out.name}.old-{os.getpid()}")
+            out.rename(old)
+        tmp.rename(out)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
     return summary
 
 
 def run_and_write(problem_name: str, controller: str, overrides: Sequence[str] | None, out: str | os.PathLike,
-                  duration: float | None = None, quiet: bool = False, options: dict | None = None) -> dict:
+                  duration: float | None = None, quiet: bool = False, options: dict | None = None,
+                  overwrite: bool = True, progress: bool | str | None = None) -> dict:
     """Build a problem and a controller, simulate, and write the run (what ``lexmpc run`` does).
+
+    Everything is checked before the simulation starts: the parameters, the controller's options,
+    and the output folder.
 
     Args:
         problem_name: the plugin.
@@ -269,11 +338,13 @@ def run_and_write(problem_name: str, controller: str, overrides: Sequence[str] |
         overrides: ``KEY=VALUE`` parameter overrides.
         out: the run directory.
         duration: seconds (recorded as the parameter ``duration``).
-        quiet: no progress line.
+        quiet: no progress line (the same as ``progress="none"``).
         options: controller options.
+        overwrite: an output folder that holds files may be replaced.
+        progress: see :func:`lexmpc.simulate`.
 
     Returns:
-        The run's summary.
+        The run's summary (``diverged`` and ``interrupted`` say whether it ended early).
     """
     overrides = list(overrides or [])
     if duration is not None:
@@ -281,7 +352,8 @@ def run_and_write(problem_name: str, controller: str, overrides: Sequence[str] |
     problem = load_problem(problem_name, overrides)
     options = {**problem.controller_defaults.get(controller, {}), **(options or {})}
     ctrl = problem.controller(controller, **options)
-    log = problem.simulate(ctrl, progress=False if quiet else None)
+    check_output(out, overwrite)
+    log = problem.simulate(ctrl, progress="none" if quiet else progress)
     return write_run(problem, log, out, controller_options=options)
 
 
@@ -289,7 +361,12 @@ def summary_line(summary: dict, out: str | os.PathLike) -> str:
     """One line about a run: J, IAE per task, effort, peak input, step time, failures, fallbacks."""
     m, tm = summary["metrics"], summary["timing"]
     iae = ", ".join(f"{k} {v:.3f}" for k, v in m["iae"].items())
+    ended = ""
+    if summary.get("diverged") or summary.get("interrupted"):
+        ended = f" [{'diverged' if summary.get('diverged') else 'interrupted'}: {summary.get('stop_reason', '')}]"
+    median = tm["median_s"]
     return (f"{summary['problem']} / {summary['controller']}: J = {m['J']:.2f}, IAE: {iae}, "
-            f"effort = {m['effort']:.1f}, max|u| = {max(m['max_abs_u']):.2f}, "
-            f"step median {1e3 * tm['median_s']:.3f} ms, failures {summary['failures']}, "
-            f"fallbacks {summary['fallbacks']} -> {out}")
+            f"effort = {m['effort']:.1f}, max|u| = {max(m['max_abs_u'], default=float('nan')):.2f}, "
+            f"step median {1e3 * median if median is not None else float('nan'):.3f} ms, "
+            f"failures {summary['failures']}, fallbacks {summary['fallbacks']}, steps {summary['steps']}"
+            f"{ended} -> {out}")

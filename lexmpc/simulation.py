@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import signal
+import threading
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -18,15 +20,19 @@ from typing import Any
 import numpy as np
 
 from .controllers.base import Controller, Fallback, FallbackKind, Status, StepResult
-from .exceptions import LexMPCError, SpecError
+from .exceptions import LexMPCError, SpecError, describe
 from .metrics import compute_metrics
 from .model.discretization import rk4_zoh
 from .model.system import System
 from .progress import Progress
+from .tasks.binding import check_outputs
 from .tasks.references import References
 from .validation import positive, whole_number
 
 log = logging.getLogger("lexmpc")
+
+#: a plant state with an entry beyond this magnitude counts as diverged
+MAX_STATE = 1e6
 
 
 @dataclass
@@ -46,7 +52,9 @@ class Log:
         V: {task: V_i(t_k)}, (K,).
         step_time: wall time of each control step [s], (K,).
         results: the controller's :class:`StepResult` of every step (the simulator's guard applied).
-        diverged: the plant state became non-finite (the run ended early).
+        diverged: the plant diverged and the run ended early (``stop_reason`` says how).
+        interrupted: SIGINT or SIGTERM ended the run early.
+        stop_reason: why the run ended early ("" when it ran to the end).
         nq: the number of coordinates n.
         weights: {task: lambda_i}, the cost weights of (62), for :meth:`metrics`.
         step_times: {task: the times its set-point jumps}, for :meth:`metrics`.
@@ -65,6 +73,8 @@ class Log:
     step_time: np.ndarray
     results: list[StepResult] = field(default_factory=list)
     diverged: bool = False
+    interrupted: bool = False
+    stop_reason: str = ""
     nq: int = 0
     weights: dict[str, float] = field(default_factory=dict)
     step_times: dict[str, list[float]] = field(default_factory=dict)
@@ -146,20 +156,69 @@ class Log:
         return frame
 
 
+class _StopSignals:
+    """SIGINT and SIGTERM ask the run to stop at the next step boundary (a second SIGINT stops at once).
+
+    Installed only in the main thread (elsewhere Python delivers no signals to handlers).
+    """
+
+    def __init__(self) -> None:
+        self.requested: str | None = None
+        self._previous: dict[int, Any] = {}
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        if signum == signal.SIGINT and self.requested:
+            raise KeyboardInterrupt
+        self.requested = signal.Signals(signum).name
+
+    def __enter__(self) -> _StopSignals:
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._previous[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+
+
+def _checked_setpoints(references: References, times: np.ndarray) -> list[dict]:
+    """The set-points at every control instant, refused (naming the task and the time) if not finite."""
+    out = []
+    for t in times:
+        at = references.at(float(t))
+        for name, (yd, dyd, ddyd) in at.items():
+            if not (np.all(np.isfinite(yd)) and np.all(np.isfinite(dyd)) and np.all(np.isfinite(ddyd))):
+                raise SpecError(f"setpoints.{name}", f"is not finite at t = {float(t):g} s "
+                                f"(y_d = {np.asarray(yd).tolist()}, dy_d = {np.asarray(dyd).tolist()})")
+        out.append(at)
+    return out
+
+
 def simulate(system: System, controller: Controller, x0: Any, references: References, duration: float,
-             dt: float = 0.02, substeps: int = 10, progress: bool | None = None, name: str | None = None) -> Log:
+             dt: float = 0.02, substeps: int = 10, progress: bool | str | None = None, name: str | None = None,
+             max_state: float = MAX_STATE) -> Log:
     """Run ``controller`` on ``system`` from ``x0`` for ``duration`` seconds.
+
+    The run ends early, with a partial log, when the plant diverges (a non-finite state or one
+    beyond ``max_state``, an integration that fails, or no finite input at all): ``diverged`` and
+    ``stop_reason`` say so; or when SIGINT or SIGTERM arrives: ``interrupted`` (the run stops at the
+    next step boundary; a second SIGINT stops at once). A controller's step that raises is replaced
+    by gravity compensation and counted; a step never ends the run by raising.
 
     Args:
         system: the plant (integrated by RK4 with ``substeps`` steps per period).
         controller: any :class:`lexmpc.Controller`.
         x0: the initial state (2n,).
-        references: the set-points of the tasks (their hierarchy is what the log records).
-        duration: the run length [s].
+        references: the set-points of the tasks (their hierarchy is what the log records); refused
+            before the run if not finite at a control instant.
+        duration: the run length [s], at least one control period.
         dt: the control period [s] (zero-order hold).
         substeps: RK4 steps of the plant per period.
-        progress: show a progress line (default: when stderr is a terminal).
+        progress: ``"auto"`` (a bar on a terminal, a line every few seconds otherwise), ``"bar"``,
+            ``"plain"``, ``"none"``; True and False mean ``"bar"`` and ``"none"``, None ``"auto"``.
         name: the run's name in the log (default: the system's).
+        max_state: the largest |x_i| the plant may reach before the run counts as diverged.
 
     Returns:
         The :class:`Log`.
@@ -169,10 +228,15 @@ def simulate(system: System, controller: Controller, x0: Any, references: Refere
     x = system.check_state(x0, "x0")
     duration, dt = positive("duration", duration), positive("dt", dt)
     substeps = whole_number("substeps", substeps)
-    tasks = references.hierarchy.tasks
+    max_state = positive("max_state", max_state)
     steps = int(round(duration / dt))
+    if steps < 1:
+        raise SpecError("duration", f"{duration:g} s is shorter than one control period (dt = {dt:g} s)")
+    tasks = references.hierarchy.tasks
     n = system.n
     T = np.arange(steps) * dt
+    setpoints_at = _checked_setpoints(references, T)
+    check_outputs(system, references.hierarchy, x)
     X = np.full((steps, system.nx), np.nan)
     U = np.full((steps, system.nu), np.nan)
     Y = {t.name: np.full((steps, t.dim), np.nan) for t in tasks}
@@ -181,48 +245,76 @@ def simulate(system: System, controller: Controller, x0: Any, references: Refere
     V = {t.name: np.full(steps, np.nan) for t in tasks}
     wall = np.zeros(steps)
     results: list[StepResult] = []
-    diverged = False
+    diverged, interrupted, reason = False, False, ""
     controller.reset()
     label = name or system.name
-    bar = Progress(steps, f"{label} / {controller.name}", enabled=progress)
-    for k in range(steps):
-        t = T[k]
-        X[k] = x
-        t0 = time.perf_counter()
+    bar = Progress(steps, f"{label} / {controller.name}", mode=progress)
+    done = 0
+    with _StopSignals() as stop:
         try:
-            res = controller.step(t, x, references)
-        except LexMPCError as exc:       # a controller bug or failure must not kill the run
-            log.warning("t=%.2f: %s raised %s; gravity compensation used", t, controller.name, exc)
-            res = StepResult(u=np.full(system.nu, np.nan), status=(Status.ERROR,), failures=1)
-        wall[k] = time.perf_counter() - t0
-        u = np.asarray(res.u, dtype=float)
-        if not np.all(np.isfinite(u)):
-            lo, hi = system.input_bounds()
-            u = np.clip(system.gravity(x[:n]), lo, hi)
-            res = dataclasses.replace(res, u=u, failures=max(res.failures, 1),
-                                      fallback=Fallback(FallbackKind.SIMULATOR_GUARD, cause="non-finite input"))
-            log.warning("t=%.2f: non-finite input from %s; gravity compensation used", t, controller.name)
-        U[k] = u
-        results.append(res)
-        setpoints = references.at(t)
-        q, dq = x[:n], x[n:]
-        for task in tasks:
-            yd, dyd, _ = setpoints[task.name]
-            y = task.output.value(q)
-            eta = np.concatenate([y - yd, task.output.jacobian(q) @ dq - dyd])
-            Y[task.name][k], YD[task.name][k], ETA[task.name][k] = y, yd, eta
-            V[task.name][k] = task.clf.V(eta)
-        x = rk4_zoh(system, x, u, dt, substeps)
-        if not np.all(np.isfinite(x)):
-            log.error("t=%.2f: the plant state became non-finite; run stopped", t + dt)
-            diverged = True
-            steps = k + 1
-            break
-        bar.update(k + 1)
+            for k in range(steps):
+                if stop.requested:
+                    interrupted, reason = True, f"{stop.requested} at t = {T[k]:g} s"
+                    break
+                t = T[k]
+                t0 = time.perf_counter()
+                try:
+                    res = controller.step(t, x, references)
+                except Exception as exc:     # a controller's failure must not kill the run
+                    log.warning("t=%.2f: %s raised %s; gravity compensation used", t, controller.name, describe(exc))
+                    res = StepResult(u=np.full(system.nu, np.nan), status=(Status.ERROR,), failures=1,
+                                     fallback=Fallback(FallbackKind.SIMULATOR_GUARD, cause=describe(exc)))
+                wall[k] = time.perf_counter() - t0
+                u = np.asarray(res.u, dtype=float)
+                if u.shape != (system.nu,) or not np.all(np.isfinite(u)):
+                    lo, hi = system.input_bounds()
+                    u = np.clip(system.gravity(x[:n]), lo, hi)
+                    cause = res.fallback.cause if res.fallback is not None and res.status == (Status.ERROR,) \
+                        else "non-finite input"
+                    res = dataclasses.replace(res, u=u, failures=max(res.failures, 1),
+                                              fallback=Fallback(FallbackKind.SIMULATOR_GUARD, cause=cause))
+                    log.warning("t=%.2f: no finite input from %s; gravity compensation used", t, controller.name)
+                X[k], U[k] = x, u
+                results.append(res)
+                _record(tasks, x, n, setpoints_at[k], k, Y, YD, ETA, V)
+                done = k + 1
+                if not np.all(np.isfinite(u)):
+                    diverged, reason = True, f"no finite input at t = {t:g} s (gravity compensation is not finite)"
+                    break
+                try:
+                    x = rk4_zoh(system, x, u, dt, substeps)
+                except (ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
+                    diverged, reason = True, f"the plant integration failed after t = {t:g} s ({describe(exc)})"
+                    break
+                if not np.all(np.isfinite(x)):
+                    diverged, reason = True, f"the plant state became non-finite at t = {t + dt:g} s"
+                    break
+                if np.max(np.abs(x)) > max_state:
+                    diverged, reason = True, (f"the plant state left |x_i| <= {max_state:g} at t = {t + dt:g} s "
+                                              f"(max |x_i| = {np.max(np.abs(x)):.3g})")
+                    break
+                bar.update(k + 1)
+        except KeyboardInterrupt:            # a second Ctrl-C, or a solver that was interrupted inside
+            interrupted, reason = True, f"SIGINT at t = {T[min(done, steps - 1)]:g} s"
     bar.close()
-    cut = slice(0, steps)
+    if diverged:
+        log.error("%s / %s: %s; run stopped", label, controller.name, reason)
+    cut = slice(0, done)
     return Log(problem=label, controller=controller.name, dt=dt, t=T[cut], x=X[cut], u=U[cut],
                y={k: v[cut] for k, v in Y.items()}, yd={k: v[cut] for k, v in YD.items()},
                eta={k: v[cut] for k, v in ETA.items()}, V={k: v[cut] for k, v in V.items()},
-               step_time=wall[cut], results=results, diverged=diverged, nq=n,
-               weights={t.name: t.cost_weight for t in tasks}, step_times=references.step_times)
+               step_time=wall[cut], results=results[:done], diverged=diverged, interrupted=interrupted,
+               stop_reason=reason, nq=n, weights={t.name: t.cost_weight for t in tasks},
+               step_times=references.step_times)
+
+
+def _record(tasks: list, x: np.ndarray, n: int, setpoints: dict, k: int, Y: dict, YD: dict, ETA: dict,
+            V: dict) -> None:
+    """y, y_d, eta and V of every task at step k."""
+    q, dq = x[:n], x[n:]
+    for task in tasks:
+        yd, dyd, _ = setpoints[task.name]
+        y = task.output.value(q)
+        eta = np.concatenate([y - yd, task.output.jacobian(q) @ dq - dyd])
+        Y[task.name][k], YD[task.name][k], ETA[task.name][k] = y, yd, eta
+        V[task.name][k] = task.clf.V(eta)

@@ -31,6 +31,7 @@ import numpy as np
 
 from lexmpc import Coordinate, Hierarchy, Output, Problem, ProblemPlugin, Scenario, SpecError, Steps, System, Task
 from lexmpc.model.symbolic import mechanical_xdot, require_casadi
+from lexmpc.problem.parameters import BOUNDED, PHYSICAL, Rule
 from lexmpc.validation import positive
 
 # Set-point steps relative to y(x(0)) (docs/paper-errata.md): t, dp, dx_ee, dy_ee, dtheta1
@@ -280,7 +281,11 @@ def build(params) -> Problem:
     return Problem("cart-arm", arm, hierarchy, scenario, params, labels)
 
 
+#: what the physical parameters accept besides their shapes (the shared keys have standard rules)
+RULES = {**{k: PHYSICAL for k in ("m0", "m1", "m2", "L1", "L2", "l1", "l2")},
+         "I1": Rule(minimum=0.0, maximum=1e12), "I2": Rule(minimum=0.0, maximum=1e12), "g": BOUNDED, "hc": BOUNDED}
+
 PLUGIN = ProblemPlugin(
     name="cart-arm",
     summary="the paper's case study: a two-link arm on a cart, cart > end-effector > theta1",
-    defaults=DEFAULTS, build=build, docs=DOCS)
+    defaults=DEFAULTS, build=build, docs=DOCS, rules=RULES)

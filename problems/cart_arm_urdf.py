@@ -17,7 +17,7 @@ import numpy as np
 
 from lexmpc import FramePosition, Hierarchy, PinocchioSystem, Posture, Problem, ProblemPlugin, Scenario, Steps, Task
 
-from .cart_arm import DEFAULTS, DOCS, CartArm
+from .cart_arm import DEFAULTS, DOCS, RULES, CartArm
 
 #: q_urdf = T q_absolute
 T_ABS_TO_URDF = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, -1.0, 1.0]])
@@ -82,5 +82,5 @@ def build(params) -> Problem:
 PLUGIN = ProblemPlugin(
     name="cart-arm-urdf",
     summary="the paper's cart-arm from a generated URDF through Pinocchio (needs the extra pin)",
-    defaults=DEFAULTS, build=build,
+    defaults=DEFAULTS, build=build, rules=RULES,
     docs={**DOCS, "q0": "initial q in absolute angles [m, rad, rad] (converted to the URDF's relative phi2)"})

@@ -39,6 +39,7 @@ from lexmpc import (
     SpecError,
     Task,
 )
+from lexmpc.problem.parameters import Rule
 
 URDF_SUFFIX = "panda_description/urdf/panda.urdf"
 TOOL = "panda_hand_tcp"
@@ -147,4 +148,5 @@ def _defaults() -> dict:
 
 PLUGIN = ProblemPlugin(name="panda",
                        summary="7-DOF Franka Panda from URDF (Pinocchio): hand position > orientation > posture",
-                       defaults=_defaults, build=build, docs=DOCS)
+                       defaults=_defaults, build=build, docs=DOCS,
+                       rules={"finger": Rule(minimum=0.0, maximum=0.04), "armature": Rule(minimum=0.0, maximum=1e12)})

@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from lexmpc import Constant, Hierarchy, Problem, ProblemPlugin, Scenario, Task
+from lexmpc.problem.parameters import BOUNDED, PHYSICAL, Rule
 
 from .planar_chain import PlanarChain
 
@@ -18,11 +19,15 @@ from .planar_chain import PlanarChain
 def arm_defaults(n: int, cart: bool) -> dict:
     """The parameters of an n-link arm problem (with a cart or on a fixed base) and their defaults."""
     q0 = ([0.0] if cart else []) + [0.3 * (k + 1) for k in range(n)]
-    out = {"n": float(n), "m": 1.0, "L": 1.0, "g": 9.81, "q0": q0, "dq0": [0.0] * len(q0),
+    out = {"n": n, "m": 1.0, "L": 1.0, "g": 9.81, "q0": q0, "dq0": [0.0] * len(q0),
            "duration": 6.0, "dt": 0.02, "substeps": 10, "kp": 1.0, "kd": 5.0, "phi": 0.1}
     if cart:
         out["m0"] = 2.0
     return out
+
+
+#: what the physical parameters of the arm problems accept
+ARM_RULES = {"m": PHYSICAL, "L": PHYSICAL, "m0": PHYSICAL, "g": BOUNDED, "n": Rule(minimum=1, maximum=50, integer=True)}
 
 
 def arm_problem(name: str, params, cart: bool) -> Problem:
@@ -53,4 +58,5 @@ def arm_problem(name: str, params, cart: bool) -> Problem:
 PLUGIN = ProblemPlugin(name="planar-arm",
                        summary="a planar n-link arm on a fixed base: end effector > elbow > posture (teaching)",
                        defaults=arm_defaults(3, cart=False), build=lambda p: arm_problem("planar-arm", p, cart=False),
+                       rules=ARM_RULES,
                        docs={"n": "number of links", "m": "mass of each link [kg]", "L": "length of each link [m]"})

@@ -27,6 +27,7 @@ from __future__ import annotations
 import numpy as np
 
 from lexmpc import Constant, Hierarchy, Problem, ProblemPlugin, Scenario, SpecError, Task, Trajectory
+from lexmpc.problem.parameters import BOUNDED, PHYSICAL, POSITIVE, Rule
 from lexmpc.validation import finite_vector, positive
 
 from .planar_chain import PlanarChain
@@ -72,7 +73,7 @@ def default_posture(n: int) -> list:
     return list(POSTURE) if n == 3 else [-0.2 + 2.1 * k / max(n - 1, 1) for k in range(n)]
 
 
-DEFAULTS = {"n": 3.0, "m": 1.0, "L": 1.0, "g": 0.0, "centre": [1.2, 1.2], "radius": 0.4, "period": 4.0,
+DEFAULTS = {"n": 3, "m": 1.0, "L": 1.0, "g": 0.0, "centre": [1.2, 1.2], "radius": 0.4, "period": 4.0,
             "phase": 0.0, "posture": list(POSTURE), "eps.ee": 0.5, "eps.posture": 0.5,
             "weight.ee": 5000.0, "weight.posture": 50.0, "duration": 8.0, "dt": 0.02, "substeps": 10, "kp": 1.0,
             "kd": 5.0, "phi": 0.1}
@@ -113,4 +114,6 @@ def build(params) -> Problem:
 
 PLUGIN = ProblemPlugin(name="planar-circle",
                        summary="a planar n-link arm whose end effector tracks a circle (moving reference) > posture",
-                       defaults=DEFAULTS, build=build, docs=DOCS)
+                       defaults=DEFAULTS, build=build, docs=DOCS,
+                       rules={"m": PHYSICAL, "L": PHYSICAL, "g": BOUNDED, "centre": BOUNDED, "radius": POSITIVE,
+                              "period": POSITIVE, "phase": BOUNDED, "n": Rule(minimum=1, maximum=50, integer=True)})

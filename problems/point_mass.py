@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from lexmpc import Constant, Coordinate, Hierarchy, Output, Posture, Problem, ProblemPlugin, Scenario, System, Task
+from lexmpc.problem.parameters import PHYSICAL
 from lexmpc.validation import positive
 
 
@@ -71,4 +72,4 @@ def build(params) -> Problem:
 
 PLUGIN = ProblemPlugin(name="point-mass",
                        summary="a planar point mass with two conflicting position tasks (teaching: strict priority)",
-                       defaults=DEFAULTS, build=build, docs=DOCS)
+                       defaults=DEFAULTS, build=build, docs=DOCS, rules={"m": PHYSICAL})

@@ -152,7 +152,7 @@ def test_bad_steps(times, values, field):
 def test_eps_not_positive(arm, eps):
     with pytest.raises(SpecError) as info:
         Task("cart", arm.cart_position(), clf_epsilon=eps)
-    assert info.value.field == "cart.eps"
+    assert info.value.field == "cart.clf_epsilon"
 
 
 def test_eps_parameter_not_positive():
@@ -163,8 +163,8 @@ def test_eps_parameter_not_positive():
 
 @pytest.mark.parametrize("kw, field", [(dict(cost_weight=0.0), "cart.cost_weight"),
                                        (dict(slack_weight=-1.0), "cart.slack_weight"),
-                                       (dict(clf_state_weight=np.eye(3)), "cart.Q"),
-                                       (dict(clf_state_weight=[[1.0, 2.0], [2.0, 1.0]]), "cart.Q")])
+                                       (dict(clf_state_weight=np.eye(3)), "cart.clf_state_weight"),
+                                       (dict(clf_state_weight=[[1.0, 2.0], [2.0, 1.0]]), "cart.clf_state_weight")])
 def test_bad_task_fields(arm, kw, field):
     with pytest.raises(SpecError) as info:
         Task("cart", arm.cart_position(), **kw)

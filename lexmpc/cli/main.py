@@ -6,7 +6,9 @@
     lexmpc paper [--out DIR]                       the paper's case study, every controller, figures
     lexmpc bench [--duration S] [--modes ...]      MPC modes' compute time against CasADi + IPOPT
 
-Bad names or values print what is allowed and exit with status 2.
+Exit status: 0 done; 2 bad input (the message names the field and what is allowed; nothing has
+run); 3 the run diverged (the partial run is written, "diverged": true); 130 interrupted by SIGINT or
+SIGTERM (the partial run is written, "interrupted": true); 1 an error of lexmpc's own.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -21,9 +24,12 @@ from pathlib import Path
 from ..controllers.registry import CONTROLLERS
 from ..exceptions import LexMPCError, SpecError
 from ..problem.discovery import plugins
+from ..progress import MODES as PROGRESS_MODES
 from ..runs import run_and_write, summary_line
 
 USAGE_ERROR = 2
+DIVERGED = 3
+INTERRUPTED = 130
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -42,7 +48,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--out", type=Path, help="output directory (default: runs/PROBLEM-CONTROLLER)")
     r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a parameter, e.g. --set m0=3 --set 'q0=[0, pi/4, pi/2]' (repeatable)")
-    r.add_argument("--quiet", action="store_true", help="no progress display")
+    r.add_argument("--overwrite", action="store_true", help="replace what the output folder holds")
+    _progress_options(r)
     _controller_options(r)
 
     pl = sub.add_parser("plot", help="draw paper-style figures of one or more run directories")
@@ -53,7 +60,7 @@ def _parser() -> argparse.ArgumentParser:
     pa.add_argument("--out", type=Path, default=Path("runs/paper"))
     pa.add_argument("--duration", type=float, help="seconds to simulate (default 50)")
     pa.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
-    pa.add_argument("--quiet", action="store_true")
+    _progress_options(pa)
     b = sub.add_parser("bench", help="per-step compute time of the MPC modes against a general NLP solver")
     b.add_argument("--duration", type=float, default=4.0, help="closed-loop seconds per mode (default 4)")
     b.add_argument("--modes", default="realtime,converged", help="comma-separated MPC modes")
@@ -69,7 +76,14 @@ def _parser() -> argparse.ArgumentParser:
     return ap
 
 
-def _controller_options(ap) -> None:
+def _progress_options(ap: argparse.ArgumentParser) -> None:
+    ap.add_argument("--progress", choices=PROGRESS_MODES, default="auto",
+                    help="progress display: a bar on a terminal and a line every 10 s otherwise (auto), "
+                         "always a bar, always lines (plain), or none")
+    ap.add_argument("--quiet", action="store_true", help="no progress display (--progress none)")
+
+
+def _controller_options(ap: argparse.ArgumentParser) -> None:
     g = ap.add_argument_group("controller options (pointwise, mpc)")
     g.add_argument("--solver", help="QP solver by name (OSQP, CLARABEL, ...; default OSQP)")
     g.add_argument("--horizon", type=float, help="MPC prediction horizon T [s] (default 0.5)")
@@ -114,13 +128,19 @@ def cmd_problems(args: argparse.Namespace) -> int:
     return 0
 
 
+def _ended(summary: dict) -> int:
+    """The exit status of a run: 3 diverged, 130 interrupted, else 0."""
+    return DIVERGED if summary.get("diverged") else INTERRUPTED if summary.get("interrupted") else 0
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     """``lexmpc run PROBLEM --controller NAME``: one closed loop, written to a run directory."""
     out = args.out or Path("runs") / f"{args.problem}-{args.controller}"
     options = controller_options(args, args.controller)
-    summary = run_and_write(args.problem, args.controller, args.set, out, args.duration, args.quiet, options)
+    summary = run_and_write(args.problem, args.controller, args.set, out, args.duration, args.quiet, options,
+                            overwrite=args.overwrite, progress=args.progress)
     print(summary_line(summary, out))
-    return 0
+    return _ended(summary)
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
@@ -137,7 +157,11 @@ def cmd_plot(args: argparse.Namespace) -> int:
 def cmd_paper(args: argparse.Namespace) -> int:
     """``lexmpc paper``: the paper's case study with every controller."""
     from ..experiments.paper import publish, reproduce
-    reproduce(args.out, overrides=args.set, duration=args.duration, quiet=args.quiet)
+    results = reproduce(args.out, overrides=args.set, duration=args.duration, quiet=args.quiet,
+                        progress=args.progress)
+    status = max((_ended(s) for s in results["summaries"].values()), default=0)
+    if status:
+        return status
     if args.publish:
         for path in publish(args.out, args.publish):
             print(path)
@@ -152,6 +176,12 @@ def cmd_bench(args: argparse.Namespace) -> int:
     for m in modes:
         if m not in MODES:
             return _fail(f"unknown mode {m!r}; valid modes: {', '.join(MODES)}")
+    if "codegen" in modes:
+        from ..qp.codegen import require_cvxpygen
+        require_cvxpygen()
+    if not args.no_reference:
+        from ..model.symbolic import require_casadi
+        require_casadi()
     if args.short:
         args.duration, args.growth_duration, args.every = 0.2, 0.1, 3
     run(args.duration, modes, not args.no_reference, not args.no_growth, args.growth_duration, args.every, args.out)
@@ -162,12 +192,14 @@ COMMANDS = {"problems": cmd_problems, "run": cmd_run, "plot": cmd_plot, "paper":
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """The ``lexmpc`` command; returns the exit status (2 for bad input)."""
+    """The ``lexmpc`` command; returns the exit status (module docstring)."""
     args = _parser().parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="lexmpc: %(levelname)s: %(message)s")
     try:
         if getattr(args, "controller", None) is not None and args.controller not in CONTROLLERS:
             return _fail(f"unknown controller {args.controller!r}; valid controllers: {', '.join(CONTROLLERS)}")
+        if getattr(args, "quiet", False):
+            args.progress = "none"
         return COMMANDS[args.command](args)
     except SpecError as exc:
         return _fail(str(exc))
@@ -176,6 +208,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except LexMPCError as exc:
         print(f"lexmpc: error: {exc}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt:            # outside a simulation (which ends itself cleanly): nothing written
+        print("lexmpc: interrupted", file=sys.stderr)
+        return INTERRUPTED
+    except BrokenPipeError:              # the reader went away (lexmpc problems | head -1): stop quietly
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 0
 
 
 if __name__ == "__main__":

@@ -14,6 +14,7 @@ from enum import StrEnum
 
 import numpy as np
 
+from ..exceptions import SpecError
 from ..tasks.references import References
 
 
@@ -99,7 +100,10 @@ class LevelReport:
         level: the level, 1-based.
         status: how it ended.
         iterations: SQP iterations (1 for a pointwise QP, 0 when not solved).
-        solver_status: the QP solver's own status when it failed, else "".
+        solver_status: the QP solver's own status when a QP failed, else "".
+        solver_reason: what the failed QP said (an exception's type and message), else "".
+        qp_failures: the level's failed QP solves in this step (also those after which the level
+            went on with its last iterate, status PARTIAL).
         u0: the level's first input u*_p(t), when solved.
         hard_residual: max_i (G_h u0 - h_h)_i over the level's hard rows (<= 0: all met).
         soft_residuals: G_s u0 - h_s, the next level's CLF rows (> 0: the slack used).
@@ -115,6 +119,8 @@ class LevelReport:
     status: Status
     iterations: int = 0
     solver_status: str = ""
+    solver_reason: str = ""
+    qp_failures: int = 0
     u0: np.ndarray | None = None
     hard_residual: float = float("nan")
     soft_residuals: np.ndarray | None = None
@@ -139,6 +145,9 @@ class StepResult:
         deadline_hit: the MPC's time budget ran out in this step.
         conditioning: per level, the smallest eigenvalue of W_p relative to its largest
             (closed-form laws; small near a singularity).
+        solver_failures: every failed QP solve of the step: the levels' and the safety filters'.
+        bound_excess: how far the controller's input went past the input bounds before it was
+            clipped to them (0 when inside; solvers' round-off is of order 1e-6).
     """
 
     u: np.ndarray
@@ -149,6 +158,8 @@ class StepResult:
     levels: tuple[LevelReport, ...] = field(default_factory=tuple)
     deadline_hit: bool = False
     conditioning: tuple[float, ...] = ()
+    solver_failures: int = 0
+    bound_excess: float = 0.0
 
     @property
     def iterations(self) -> list[int]:
@@ -159,6 +170,30 @@ class StepResult:
     def qp_time(self) -> float:
         """Time in the QP solves of all levels [s]."""
         return float(sum(lv.qp_time for lv in self.levels))
+
+
+#: an input past its bounds by more than this (absolute) after a solve is reported, not only clipped
+BOUND_TOL = 1e-6
+
+
+def check_time(t: float) -> float:
+    """The step's time as a float, finite (a SpecError names ``t`` otherwise)."""
+    try:
+        value = float(t)
+    except (TypeError, ValueError):
+        raise SpecError("t", f"expected a number, got {t!r}") from None
+    if not np.isfinite(value):
+        raise SpecError("t", f"must be finite, got {t!r}")
+    return value
+
+
+def clip_to_bounds(u: np.ndarray, u_min: np.ndarray, u_max: np.ndarray) -> tuple[np.ndarray, float]:
+    """The input clipped into U = [u_min, u_max], and how far outside it was (0 when inside).
+
+    QP solvers meet the input bounds to their tolerance only; the applied input meets them exactly.
+    """
+    excess = float(max(np.max(u - u_max, initial=0.0), np.max(u_min - u, initial=0.0)))
+    return (np.clip(u, u_min, u_max) if excess > 0.0 else u), excess
 
 
 class Controller:

@@ -34,7 +34,7 @@ from ..tasks.references import References, Setpoint
 from ..tasks.task import Task
 from ..tasks.taskspace import TaskRows, TaskSpace
 from ..validation import positive
-from .base import Controller, Fallback, FallbackKind, Status, StepResult
+from .base import Controller, Fallback, FallbackKind, Status, StepResult, check_time, clip_to_bounds
 from .stack import DAMPING_THRESHOLD, NullSpaceStack
 
 if TYPE_CHECKING:
@@ -107,24 +107,29 @@ class TaskPriorityLaw(Controller):
         u, ts, _ = self.evaluate(t, x, setpoints, clf_rows=False)
         if self.filter is None or self.barriers is None:
             return u
-        return self.filter.apply(*self.barriers.rows(ts), u)[0]
+        return clip_to_bounds(self.filter.apply(*self.barriers.rows(ts), u)[0], self.u_min, self.u_max)[0]
 
     def step(self, t: float, x: np.ndarray, references: References) -> StepResult:
         """The law at (t, x), filtered with joint limits; gravity compensation if it fails."""
         t0 = time.perf_counter()
         x = self.system.check_state(x)
-        stack = None
+        t = check_time(t)
+        stack, cause, excess, solver_failures = None, "the law failed", 0.0, 0
         try:
             u, ts, stack = self.evaluate(t, x, references.at(t), clf_rows=False)
             ok = bool(np.all(np.isfinite(u)))
-        except np.linalg.LinAlgError:
-            ok = False
+        except (np.linalg.LinAlgError, ArithmeticError, ValueError) as exc:
+            ok, cause = False, f"the law failed ({type(exc).__name__}: {exc})"
         status = Status.OK
         if ok and self.filter is not None and self.barriers is not None:
             from ..limits.safety_filter import FilterOutcome
             u, outcome = self.filter.apply(*self.barriers.rows(ts), u)
+            u, excess = clip_to_bounds(u, self.u_min, self.u_max)
             ok = outcome is not FilterOutcome.FAILED
-            if outcome is FilterOutcome.FILTERED:
+            solver_failures = int(not ok)
+            if not ok:
+                cause = "the safety filter's QP failed"
+            elif outcome is FilterOutcome.FILTERED:
                 status = Status.FILTERED
             elif outcome is FilterOutcome.LEAST_VIOLATION:
                 status = Status.LEAST_VIOLATION
@@ -134,12 +139,13 @@ class TaskPriorityLaw(Controller):
                 # no input of U keeps the limits: the one that violates the barrier rows least
                 fallback = Fallback(FallbackKind.LEAST_VIOLATION, cause="no input within the bounds keeps the limits")
                 return StepResult(u=u, status=(status,), fallback=fallback, failures=1,
-                                  solve_time=time.perf_counter() - t0, conditioning=conditioning)
-            return StepResult(u=u, status=(status,), solve_time=time.perf_counter() - t0, conditioning=conditioning)
+                                  solve_time=time.perf_counter() - t0, conditioning=conditioning, bound_excess=excess)
+            return StepResult(u=u, status=(status,), solve_time=time.perf_counter() - t0, conditioning=conditioning,
+                              bound_excess=excess)
         # documented fallback: gravity compensation holds the robot where it is
         u = np.clip(self.system.gravity(x[: self.system.n]), self.u_min, self.u_max)
-        return StepResult(u=u, status=(Status.FAILED,), fallback=Fallback(FallbackKind.GRAVITY, cause="the law failed"),
-                          failures=1, solve_time=time.perf_counter() - t0)
+        return StepResult(u=u, status=(Status.FAILED,), fallback=Fallback(FallbackKind.GRAVITY, cause=cause),
+                          failures=1, solve_time=time.perf_counter() - t0, solver_failures=solver_failures)
 
 
 class PDLaw(TaskPriorityLaw):

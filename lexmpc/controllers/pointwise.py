@@ -29,7 +29,7 @@ from ..qp import QPBackend, QPSolver, SolveOutcome, input_box
 from ..tasks.hierarchy import Hierarchy
 from ..tasks.references import References
 from ..tasks.taskspace import TaskSpace
-from .base import Controller, Fallback, FallbackKind, LevelReport, Status, StepResult
+from .base import Controller, Fallback, FallbackKind, LevelReport, Status, StepResult, check_time, clip_to_bounds
 from .nominal import MinNormLaw
 from .rows import FirstStepRows, first_step_rows
 
@@ -115,6 +115,8 @@ class PointwiseCLFQP(Controller):
         """Levels 1..k-1 in order; a failed level falls back (module docstring)."""
         t0 = time.perf_counter()
         x = self.system.check_state(x)
+        t = check_time(t)
+        filter_failures = self.filter.solver.failures if self.filter is not None else 0
         setpoints = references.at(t)
         ts = TaskSpace(self.system, self.hierarchy, t, x, setpoints)
         u_prev: np.ndarray | None = None
@@ -127,7 +129,8 @@ class PointwiseCLFQP(Controller):
                 reports.append(LevelReport(p, Status.OK, iterations=1, u0=u, hard_residual=rows.hard_residual(u),
                                            soft_residuals=rows.soft_residuals(u), qp_time=out.time))
                 continue
-            reports.append(LevelReport(p, Status.SOLVER_FAILED, solver_status=out.status, qp_time=out.time))
+            reports.append(LevelReport(p, Status.SOLVER_FAILED, solver_status=out.status, solver_reason=out.reason,
+                                       qp_failures=1, qp_time=out.time))
             cause = f"failed ({out.status})"
             if u_prev is None:
                 u_prev = self.nominal.evaluate(t, x, setpoints)[0]
@@ -143,6 +146,9 @@ class PointwiseCLFQP(Controller):
             break
         if u_prev is None:         # no level at all, which a Hierarchy does not allow
             raise RuntimeError("PointwiseCLFQP.step: the hierarchy has no level")
-        return StepResult(u=u_prev, status=tuple(r.status for r in reports), fallback=fallback,
+        u, excess = clip_to_bounds(u_prev, self.u_min, self.u_max)
+        filter_failures = (self.filter.solver.failures if self.filter is not None else 0) - filter_failures
+        return StepResult(u=u, status=tuple(r.status for r in reports), fallback=fallback,
                           failures=sum(not r.status.usable for r in reports), solve_time=time.perf_counter() - t0,
-                          levels=tuple(reports))
+                          levels=tuple(reports), solver_failures=sum(r.qp_failures for r in reports) + filter_failures,
+                          bound_excess=excess)

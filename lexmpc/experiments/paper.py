@@ -68,7 +68,8 @@ def publish(out: Path, target: Path) -> list[Path]:
     return written
 
 
-def reproduce(out: Path, overrides: Sequence[str] = (), duration: float | None = None, quiet: bool = False) -> dict:
+def reproduce(out: Path, overrides: Sequence[str] = (), duration: float | None = None, quiet: bool = False,
+              progress: bool | str | None = None) -> dict:
     """Run the case study with every controller; write the runs, figures, table and results.
 
     Args:
@@ -76,6 +77,10 @@ def reproduce(out: Path, overrides: Sequence[str] = (), duration: float | None =
         overrides: ``KEY=VALUE`` parameter overrides of the cart-arm.
         duration: seconds (default: the scenario's 50 s).
         quiet: no progress lines.
+        progress: see :func:`lexmpc.simulate`.
+
+    A run that diverges or is interrupted ends the reproduction: its summary is returned (and its
+    run folder written), the figures, table and results are not.
 
     Returns:
         {"summaries", "figures", "claims"}.
@@ -85,8 +90,11 @@ def reproduce(out: Path, overrides: Sequence[str] = (), duration: float | None =
     for name in PAPER_CONTROLLERS:
         if name not in CONTROLLERS:
             continue
-        summaries[name] = run_and_write("cart-arm", name, list(overrides), out / name, duration, quiet)
+        summaries[name] = run_and_write("cart-arm", name, list(overrides), out / name, duration, quiet,
+                                        progress=progress)
         print(summary_line(summaries[name], out / name))
+        if summaries[name]["diverged"] or summaries[name]["interrupted"]:
+            return {"summaries": summaries, "figures": {}}
     figures = {}
     for folder, pair in COMPARISONS:
         if all(c in summaries for c in pair):

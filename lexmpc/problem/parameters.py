@@ -2,16 +2,30 @@
 
 A problem declares its defaults once; an override must name a declared key and match the default's
 shape (a number for a number or a derived ``None``, a list of the same length, a table of the same
-width). Values are parsed from text as Python literals, with ``pi`` and arithmetic allowed
-(``q0=[0, pi/6, pi/3]``).
+width). Values are parsed from text as Python literals, with ``pi``, ``inf`` and arithmetic allowed
+(``q0=[0, pi/6, pi/3]``); arithmetic is done in floating point, so a number too large for a float is
+refused, not computed.
+
+Every value is then checked against its :class:`Rule`, before anything is built or run:
+
+* entries must be finite, except where the default itself has an infinite entry (``u_max``,
+  ``q_min``, ...: inf means "none");
+* a rule may ask for a lower or upper bound, or a whole number (``n``, ``substeps``: stored as int);
+* booleans are not numbers.
+
+Rules come from the plugin (``ProblemPlugin(rules=...)``) and from :data:`STANDARD_RULES`, the keys
+every plugin shares (``duration``, ``dt``, ``substeps``, ``phi``, ``eps.TASK``, ...). Every error
+names the key as the user typed it.
 """
 
 from __future__ import annotations
 
 import ast
+import fnmatch
 import math
 import operator
-from collections.abc import Iterable, KeysView
+from collections.abc import Iterable, KeysView, Mapping
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -24,6 +38,57 @@ _OPS: dict[type, Any] = {ast.Add: operator.add, ast.Sub: operator.sub, ast.Mult:
 _NAMES = {"pi": math.pi, "inf": math.inf, "e": math.e}
 
 
+@dataclass(frozen=True)
+class Rule:
+    """What a parameter accepts beyond the shape of its default.
+
+    Attributes:
+        minimum: the smallest value allowed (None: no bound).
+        exclusive: the minimum itself is not allowed (``> minimum``).
+        maximum: the largest value allowed (None: no bound).
+        integer: a whole number (stored as int).
+        infinite: infinite entries are allowed (and say "no bound"), whatever the default holds.
+    """
+
+    minimum: float | None = None
+    exclusive: bool = False
+    maximum: float | None = None
+    integer: bool = False
+    infinite: bool = False
+
+    def describe(self) -> str:
+        """What the rule asks, in words."""
+        bounds = []
+        if self.minimum is not None:
+            bounds.append(f"{'>' if self.exclusive else '>='} {self.minimum:g}")
+        if self.maximum is not None:
+            bounds.append(f"<= {self.maximum:g}")
+        text = ("a whole number" if self.integer else "a number") + (" " + " and ".join(bounds) if bounds else "")
+        return text + (" (inf for none)" if self.infinite else "")
+
+
+#: > 0, finite
+POSITIVE = Rule(minimum=0.0, exclusive=True)
+#: >= 0, finite
+NONNEGATIVE = Rule(minimum=0.0)
+#: a whole number >= 1
+COUNT = Rule(minimum=1, integer=True)
+#: a physical size in SI units: > 0 and at most 1e12 (every product the models form stays finite)
+PHYSICAL = Rule(minimum=0.0, exclusive=True, maximum=1e12)
+#: a finite number of at most 1e12 in magnitude (positions, gravity)
+BOUNDED = Rule(minimum=-1e12, maximum=1e12)
+#: a bound that may be absent: > 0, or inf
+POSITIVE_OR_NONE = Rule(minimum=0.0, exclusive=True, infinite=True)
+
+#: the rules of the keys every plugin shares (patterns as in fnmatch)
+STANDARD_RULES: dict[str, Rule] = {
+    "duration": POSITIVE, "dt": POSITIVE, "substeps": COUNT, "n": COUNT,
+    "phi": POSITIVE, "kp": POSITIVE, "kd": POSITIVE,
+    "eps.*": POSITIVE, "weight.*": POSITIVE, "nu.*": POSITIVE,
+    "u_max": POSITIVE_OR_NONE, "dq_max": POSITIVE_OR_NONE,
+}
+
+
 def parse_value(text: str, field: str) -> Any:
     """Parse a literal such as ``3``, ``[0, pi/6, pi/3]`` or ``[[0, 0.5], [10, -0.5]]``.
 
@@ -32,64 +97,133 @@ def parse_value(text: str, field: str) -> Any:
         field: the key, for error messages.
 
     Returns:
-        A number or a (nested) list of numbers.
+        A number or a (nested) list of numbers (floats).
     """
 
     def ev(node: ast.AST) -> Any:
         if isinstance(node, ast.Expression):
             return ev(node.body)
-        if isinstance(node, ast.Constant) and isinstance(node.value, (int, float)):
-            return node.value
+        if isinstance(node, ast.Constant) and isinstance(node.value, (int, float)) and not isinstance(node.value, bool):
+            return float(node.value)
         if isinstance(node, ast.Name) and node.id in _NAMES:
             return _NAMES[node.id]
         if isinstance(node, ast.BinOp) and type(node.op) in _OPS:
-            return _OPS[type(node.op)](ev(node.left), ev(node.right))
+            return float(_OPS[type(node.op)](ev(node.left), ev(node.right)))
         if isinstance(node, ast.UnaryOp) and type(node.op) in _OPS:
-            return _OPS[type(node.op)](ev(node.operand))
+            return float(_OPS[type(node.op)](ev(node.operand)))
         if isinstance(node, (ast.List, ast.Tuple)):
             return [ev(e) for e in node.elts]
         raise ValueError
+    if len(text) > 10_000:
+        raise SpecError(field, "the value is longer than 10,000 characters")
     try:
         return ev(ast.parse(text.strip(), mode="eval"))
-    except (SyntaxError, ValueError, TypeError, ZeroDivisionError):
-        raise SpecError(field, f"cannot read {text!r}: expected a number or a [list] of numbers (pi allowed)") from None
+    except OverflowError:
+        raise SpecError(field, f"{text!r} is too large for a floating-point number") from None
+    except (SyntaxError, ValueError, TypeError, ZeroDivisionError, RecursionError, MemoryError):
+        raise SpecError(field, f"cannot read {text!r}: expected a number or a [list] of numbers "
+                        "(pi and inf allowed)") from None
 
 
-def _check_like(field: str, default: Any, value: Any) -> Any:
-    """Return ``value`` checked against the shape of ``default``."""
-    if default is None or isinstance(default, (int, float)):
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or math.isnan(value):
-            raise SpecError(field, f"expected a number, got {value!r}")
-        return float(value)
-    ref = np.asarray(default, dtype=float)
-    if ref.ndim == 1 and isinstance(value, (int, float)) and not isinstance(value, bool):
-        value = [value] * ref.shape[0]                 # a scalar fills a vector (u_max=20)
+def _no_bools(field: str, value: Any) -> None:
+    if isinstance(value, bool) or isinstance(value, np.bool_):
+        raise SpecError(field, f"expected a number, got the boolean {value!r}")
+    if isinstance(value, (list, tuple)):
+        for v in value:
+            _no_bools(field, v)
+    elif isinstance(value, np.ndarray) and value.dtype == bool:
+        raise SpecError(field, "expected numbers, got booleans")
+
+
+def _as_float_array(field: str, value: Any, default: Any) -> np.ndarray:
     try:
-        arr = np.asarray(value, dtype=float)
+        return np.asarray(value, dtype=float)
+    except OverflowError:
+        raise SpecError(field, "a number is too large for a floating-point number") from None
     except (TypeError, ValueError):
         raise SpecError(field, f"expected numbers shaped like {np.asarray(default).tolist()}, got {value!r}") from None
-    if ref.ndim == 2 and arr.ndim == 2 and arr.shape[1] == ref.shape[1] and arr.shape[0] >= 1:
-        pass                                           # a table may have another number of rows
-    elif arr.shape != ref.shape:
-        raise SpecError(field, f"expected shape {ref.shape}, got {arr.shape}")
+
+
+def check_value(field: str, default: Any, value: Any, rule: Rule | None = None) -> Any:
+    """``value`` checked against the shape of ``default`` and against ``rule``.
+
+    Args:
+        field: the key, for error messages.
+        default: the parameter's default (a number, None for a derived number, a list, a table).
+        value: the value given.
+        rule: what the value must satisfy besides (default: finite entries, inf where the default
+            has inf).
+
+    Returns:
+        The value as a float (an int for a whole-number rule) or a (nested) list of floats.
+    """
+    _no_bools(field, value)
+    scalar = default is None or (isinstance(default, (int, float)) and not isinstance(default, bool))
+    if scalar:
+        if not isinstance(value, (int, float, np.integer, np.floating)):
+            raise SpecError(field, f"expected a number, got {value!r}")
+        arr = _as_float_array(field, value, default)
+    else:
+        ref = np.asarray(default, dtype=float)
+        if ref.ndim == 1 and isinstance(value, (int, float, np.integer, np.floating)):
+            value = [value] * ref.shape[0]                 # a scalar fills a vector (u_max=20)
+        arr = _as_float_array(field, value, default)
+        if ref.ndim == 2 and arr.ndim == 2 and arr.shape[1] == ref.shape[1] and arr.shape[0] >= 1:
+            pass                                           # a table may have another number of rows
+        elif arr.shape != ref.shape:
+            raise SpecError(field, f"expected shape {ref.shape}, got {arr.shape}")
     if np.any(np.isnan(arr)):
         raise SpecError(field, "entries must not be NaN")
-    return arr.tolist()
+    default_inf = default is not None and bool(np.any(np.isinf(np.asarray(default, dtype=float))))
+    allow_inf = rule.infinite if rule is not None else default_inf
+    if rule is not None and not rule.infinite and default_inf:
+        allow_inf = True
+    if not allow_inf and np.any(np.isinf(arr)):
+        raise SpecError(field, f"must be finite, got {arr.tolist()}" if scalar else
+                        f"entries must be finite, got {arr.tolist()}")
+    if rule is not None:
+        finite = arr[np.isfinite(arr)]
+        if rule.minimum is not None:
+            bad = finite <= rule.minimum if rule.exclusive else finite < rule.minimum
+            if rule.infinite:
+                bad = np.concatenate([bad, arr[np.isinf(arr)] < 0])     # -inf is never a bound here
+            if np.any(bad):
+                raise SpecError(field, f"must be {rule.describe()}, got {arr.tolist()}")
+        if rule.maximum is not None and np.any(finite > rule.maximum):
+            raise SpecError(field, f"must be {rule.describe()}, got {arr.tolist()}")
+        if rule.integer:
+            if np.any(np.isinf(arr)) or np.any(arr != np.round(arr)):
+                raise SpecError(field, f"must be {rule.describe()}, got {arr.tolist()}")
+            return int(arr) if scalar else arr.astype(int).tolist()
+    return float(arr) if scalar else arr.tolist()
 
 
 class Parameters:
-    """An ordered set of named parameters with their defaults, descriptions and overrides.
+    """An ordered set of named parameters with their defaults, descriptions, rules and overrides.
 
     Args:
         defaults: {key: default value}; a value of None is derived by the plugin from the others.
         docs: {key: one-line description with units}.
+        rules: {key or fnmatch pattern: :class:`Rule`}, on top of :data:`STANDARD_RULES`.
     """
 
-    def __init__(self, defaults: dict, docs: dict | None = None):
+    def __init__(self, defaults: dict, docs: dict | None = None, rules: Mapping[str, Rule] | None = None):
         self.defaults = dict(defaults)
         self.docs = docs or {}
-        self.values = dict(defaults)
+        self.rules = {**STANDARD_RULES, **(rules or {})}
+        # the defaults pass the rules too (a plugin's own mistake is named); whole numbers become ints
+        self.values = {key: value if value is None else check_value(key, value, value, self.rule(key))
+                       for key, value in self.defaults.items()}
         self.overridden: list[str] = []
+
+    def rule(self, key: str) -> Rule | None:
+        """The rule of ``key``: the plugin's own first, then the standard one (by pattern)."""
+        if key in self.rules:
+            return self.rules[key]
+        for pattern, rule in self.rules.items():
+            if fnmatch.fnmatchcase(key, pattern):
+                return rule
+        return None
 
     def keys(self) -> KeysView[str]:
         """The declared keys."""
@@ -106,18 +240,27 @@ class Parameters:
         return self.values.get(key, default)
 
     def set(self, key: str, value: Any) -> None:
-        """Override ``key`` (a value, or text parsed by :func:`parse_value`), checked against its default."""
+        """Override ``key`` (a value, or text parsed by :func:`parse_value`), checked before it is kept."""
         if key not in self.defaults:
             raise UnknownNameError("parameter", key, self.defaults)
         if isinstance(value, str):
             value = parse_value(value, key)
-        self.values[key] = _check_like(key, self.defaults[key], value)
+        self.values[key] = check_value(key, self.defaults[key], value, self.rule(key))
         if key not in self.overridden:
             self.overridden.append(key)
 
     def update(self, overrides: dict | Iterable[str]) -> Parameters:
-        """Apply ``{key: value}`` or an iterable of ``"KEY=VALUE"`` strings."""
-        items = overrides.items() if isinstance(overrides, dict) else (_split(s) for s in overrides)
+        """Apply ``{key: value}`` or ``"KEY=VALUE"`` strings; a key given twice is refused."""
+        if isinstance(overrides, dict):
+            items = list(overrides.items())
+        else:
+            items = [_split(s) for s in overrides]
+            seen: dict[str, str] = {}
+            for key, text in items:
+                if key in seen:
+                    raise SpecError("--set", f"{key} is given twice ({key}={seen[key].strip()} and "
+                                             f"{key}={text.strip()}); give it once")
+                seen[key] = text
         for key, value in items:
             self.set(key, value)
         return self
@@ -128,7 +271,10 @@ class Parameters:
 
 
 def _split(item: str) -> tuple[str, str]:
-    if "=" not in item:
+    if not isinstance(item, str) or "=" not in item:
         raise SpecError("--set", f"expected KEY=VALUE, got {item!r}")
     key, value = item.split("=", 1)
-    return key.strip(), value
+    key = key.strip()
+    if not key:
+        raise SpecError("--set", f"expected KEY=VALUE, got {item!r} (no key)")
+    return key, value

@@ -16,14 +16,14 @@ import numpy as np
 
 from ..controllers.base import Controller
 from ..controllers.registry import CONTROLLERS, make_controller
-from ..exceptions import UnknownNameError
+from ..exceptions import SpecError, UnknownNameError
 from ..limits.joint_limits import JointLimits
 from ..model.system import System
 from ..simulation import Log, simulate
 from ..tasks.hierarchy import Hierarchy
 from ..tasks.references import References, Schedule
 from ..validation import finite_vector, positive, whole_number
-from .parameters import Parameters
+from .parameters import Parameters, Rule
 
 
 @dataclass
@@ -54,8 +54,9 @@ class Scenario:
         """
         q0 = finite_vector("q0", self.q0, system.n)
         dq0 = finite_vector("dq0", self.dq0, system.n)
-        positive("duration", self.duration)
-        positive("dt", self.dt)
+        duration, dt = positive("duration", self.duration), positive("dt", self.dt)
+        if round(duration / dt) < 1:
+            raise SpecError("duration", f"{duration:g} s is shorter than one control period (dt = {dt:g} s)")
         self.substeps = whole_number("substeps", self.substeps)
         return np.concatenate([q0, dq0]), References(hierarchy, self.setpoints)
 
@@ -122,7 +123,8 @@ class Problem:
         """The scenario's set-points, checked against the hierarchy."""
         return self.scenario.validated(self.system, self.hierarchy)[1]
 
-    def simulate(self, controller: Controller, duration: float | None = None, progress: bool | None = None) -> Log:
+    def simulate(self, controller: Controller, duration: float | None = None,
+                 progress: bool | str | None = None) -> Log:
         """The scenario's closed loop with ``controller``.
 
         Args:
@@ -150,6 +152,8 @@ class ProblemPlugin:
             plugin whose defaults need an optional extra stays cheap to list).
         build: Parameters -> Problem.
         docs: {key: description}.
+        rules: {key or pattern: :class:`lexmpc.problem.parameters.Rule`}: what each parameter accepts
+            besides the shape of its default (on top of the standard rules of shared keys).
     """
 
     name: str
@@ -157,6 +161,7 @@ class ProblemPlugin:
     defaults: dict | Callable[[], dict]
     build: Callable[[Parameters], Problem]
     docs: dict = field(default_factory=dict)
+    rules: dict[str, Rule] = field(default_factory=dict)
 
     def parameter_defaults(self) -> dict:
         """The defaults (evaluated on first use when given as a function)."""
@@ -170,11 +175,36 @@ class ProblemPlugin:
         Joint limits follow from the parameters ``q_min``, ``q_max`` and ``dq_max`` when the problem
         declares them and its build did not set any.
         """
-        params = Parameters(self.parameter_defaults(), self.docs)
+        params = Parameters(self.parameter_defaults(), self.docs, self.rules)
         if overrides:
             params.update(overrides)
         problem = self.build(params)
         if problem.barriers is None and all(k in params for k in ("q_min", "q_max", "dq_max")):
             lim = JointLimits(problem.system.n, params["q_min"], params["q_max"], params["dq_max"])
             problem.barriers = lim if lim.count else None
+        check_model_at_start(problem)
         return problem
+
+
+def check_model_at_start(problem: Problem) -> None:
+    """The model and every task output must be finite at the initial state, and M positive definite.
+
+    A parameter that is out of range (too large, say) is refused here, not inside a run.
+    """
+    system, sc = problem.system, problem.scenario
+    x0, _ = sc.validated(system, problem.hierarchy)
+    q, dq = x0[:system.n], x0[system.n:]
+    with np.errstate(all="ignore"):
+        M, bias, G = system.mass_matrix(q), system.bias(q, dq), system.gravity(q)
+    if not (np.all(np.isfinite(M)) and np.all(np.isfinite(bias)) and np.all(np.isfinite(G))):
+        given = ", ".join(problem.params.overridden) or "the defaults"
+        raise SpecError("parameters", "the model is not finite at the initial state (M, C dq or G): a physical "
+                                      f"parameter is out of range (given: {given})")
+    if np.linalg.eigvalsh(0.5 * (M + M.T)).min() <= 0:
+        raise SpecError("parameters", "the mass matrix is not positive definite at the initial state")
+    for task in problem.hierarchy.tasks:
+        with np.errstate(all="ignore"):
+            y = np.asarray(task.output.value(q), dtype=float)
+        if not np.all(np.isfinite(y)):
+            raise SpecError(f"setpoints.{task.name}", f"the output of task {task.name!r} is not finite at q0 = "
+                            f"{q.tolist()}")

@@ -4,8 +4,11 @@ A :class:`QPBackend` takes Parameter values, solves, and reads variables and mul
 implement it: :class:`CvxpyBackend` (``problem.solve``: every value checked by CVXPY, any CVXPY QP
 solver), :class:`lexmpc.qp.direct_osqp.DirectOSQP` (CVXPY's compiled map applied by lexmpc, OSQP
 updated in place) and :class:`lexmpc.qp.codegen.CodegenQP` (a CVXPYgen-generated C solver). A solve
-never raises on a solver failure: every way it can fail ends in a :class:`SolveOutcome` with
-``ok = False`` and a reason.
+never raises on a solver failure: every way it can fail (any exception of the solver or of CVXPY, a
+status other than optimal, non-finite data or solution) ends in a :class:`SolveOutcome` with
+``ok = False``, the status and the exception's type and message. The one exception that passes is
+an interruption: OSQP catches Ctrl-C inside a solve and returns "interrupted"; the backends raise
+``KeyboardInterrupt`` for it, so the run stops instead of counting a failure.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ from typing import Any, Protocol
 import cvxpy as cp
 import numpy as np
 
+from ..exceptions import describe
 from .block_parameter import BlockParameter
 
 
@@ -57,6 +61,21 @@ class QPBackend(Protocol):
         """The multiplier of a constraint at the last successful solve (>= 0 for <= rows)."""
 
 
+def failed(status: str, t0: float, reason: str) -> SolveOutcome:
+    """A failed outcome, timed from ``t0`` (``time.perf_counter()``)."""
+    return SolveOutcome(False, status, time.perf_counter() - t0, reason)
+
+
+def _osqp_interrupted(problem: cp.Problem) -> bool:
+    """Did OSQP stop its last solve of ``problem`` on Ctrl-C? (CVXPY reports it as a solver error.)"""
+    cache = getattr(problem, "_solver_cache", None) or {}
+    entry = cache.get("OSQP")
+    try:
+        return entry is not None and str(entry[2].info.status) == "interrupted"
+    except (AttributeError, IndexError, TypeError):
+        return False
+
+
 class CvxpyBackend:
     """``problem.solve`` with a named solver and its settings; values checked by CVXPY.
 
@@ -92,15 +111,19 @@ class CvxpyBackend:
                 warnings.filterwarnings("ignore", message="Solution may be inaccurate", category=UserWarning)
                 self.problem.solve(solver=self.solver, warm_start=self.warm_start, **self.settings)
             status = self.problem.status
-        except (cp.error.SolverError, ValueError, ArithmeticError) as exc:
-            return SolveOutcome(False, "solver_error", time.perf_counter() - t0, str(exc))
+        except cp.error.SolverError as exc:
+            if self.solver == "OSQP" and _osqp_interrupted(self.problem):
+                raise KeyboardInterrupt("the QP solve was interrupted") from None
+            return failed("solver_error", t0, describe(exc))
+        except Exception as exc:            # anything CVXPY or a solver raises is a failed solve
+            return failed("solver_error", t0, describe(exc))
         elapsed = time.perf_counter() - t0
         if status != cp.OPTIMAL:
             # optimal_inaccurate counts as a failure: the rows would not hold to tolerance
-            return SolveOutcome(False, str(status), time.perf_counter() - t0, f"status {status}")
+            return failed(str(status), t0, f"status {status}")
         for v in self.variables:
             if v.value is None or not np.all(np.isfinite(v.value)):
-                return SolveOutcome(False, "non_finite", time.perf_counter() - t0, "non-finite solution")
+                return failed("non_finite", t0, "non-finite solution")
         return SolveOutcome(True, str(status), elapsed)
 
     def value(self, var: cp.Variable) -> np.ndarray:

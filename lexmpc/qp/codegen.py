@@ -26,8 +26,8 @@ from typing import Any
 import cvxpy as cp
 import numpy as np
 
-from ..exceptions import MissingExtraError
-from .backend import SolveOutcome
+from ..exceptions import MissingExtraError, describe
+from .backend import SolveOutcome, failed
 from .block_parameter import BlockParameter
 from .settings import CODEGEN_OSQP
 
@@ -45,6 +45,14 @@ def problem_key(problem: cp.Problem, extra: str = "") -> str:
     return hashlib.sha256((text + extra).encode()).hexdigest()[:16]
 
 
+def require_cvxpygen() -> None:
+    """Refuse, with the install command, when CVXPYgen (the extra ``codegen``) is missing."""
+    try:
+        import cvxpygen  # noqa: F401
+    except ImportError:
+        raise MissingExtraError("cvxpygen", "codegen", "the codegen mode") from None
+
+
 class CodegenQP:
     """A problem solved by its CVXPYgen-generated OSQP (generated once, then loaded from the cache).
 
@@ -55,10 +63,7 @@ class CodegenQP:
     """
 
     def __init__(self, problem: cp.Problem, constraints: list, settings: dict | None = None):
-        try:
-            import cvxpygen  # noqa: F401
-        except ImportError:
-            raise MissingExtraError("cvxpygen", "codegen", "the codegen mode") from None
+        require_cvxpygen()
         self.problem = problem
         self.constraint_index = {id(c): i for i, c in enumerate(constraints)}
         key = problem_key(problem)
@@ -99,20 +104,26 @@ class CodegenQP:
         self.set(block.param, block.data(blocks))
 
     def solve(self) -> SolveOutcome:
-        """Solve with the generated code."""
+        """Solve with the generated code; never raises on a failure."""
         m = self.module
         t0 = time.perf_counter()
-        m.set_solver_default_settings()
-        for key, value in self.settings.items():
-            getattr(m, f"set_solver_{key}")(value)
-        res = m.solve(self.updated, self.params)
-        elapsed = time.perf_counter() - t0
-        status = str(res.cpg_info.status)
-        if status != "solved" or not np.all(np.isfinite(res.cpg_prim.u)):
+        try:
+            m.set_solver_default_settings()
+            for key, value in self.settings.items():
+                getattr(m, f"set_solver_{key}")(value)
+            res = m.solve(self.updated, self.params)
+            status = str(res.cpg_info.status)
+            finite = all(np.all(np.isfinite(np.asarray(getattr(res.cpg_prim, name), dtype=float)))
+                         for name in ("u", "x"))
+        except Exception as exc:
             self.res = None
-            return SolveOutcome(False, status.replace(" ", "_"), elapsed, f"generated OSQP: {status}")
+            return failed("solver_error", t0, describe(exc))
+        if status != "solved" or not finite:
+            self.res = None
+            return failed(status.replace(" ", "_") if status != "solved" else "non_finite", t0,
+                          f"generated OSQP: {status}")
         self.res = res
-        return SolveOutcome(True, "optimal", elapsed)
+        return SolveOutcome(True, "optimal", time.perf_counter() - t0)
 
     def value(self, var: cp.Variable) -> np.ndarray:
         """A variable's value."""

@@ -27,8 +27,8 @@ import osqp
 import scipy.sparse as sp
 from cvxpy.reductions.cvx_attr2constr import CvxAttr2Constr
 
-from ..exceptions import SolverError
-from .backend import SolveOutcome
+from ..exceptions import SolverError, describe
+from .backend import SolveOutcome, failed
 from .block_parameter import BlockParameter
 
 _SOLVED = {"solved"}
@@ -125,9 +125,26 @@ class DirectOSQP:
         return Px, qd[:self.n], Ax, l, u
 
     def solve(self) -> SolveOutcome:
-        """Apply the map, update OSQP in place, warm-start it from its last solution and solve."""
+        """Apply the map, update OSQP in place, warm-start it from its last solution and solve.
+
+        Never raises on a failure (any exception, non-finite data or solution is a failed outcome);
+        raises ``KeyboardInterrupt`` when OSQP reports that Ctrl-C interrupted it.
+        """
         t0 = time.perf_counter()
+        try:
+            return self._solve(t0)
+        except (KeyboardInterrupt, SystemExit):
+            raise
+        except Exception as exc:
+            self.z = self.y = None
+            return failed("solver_error", t0, describe(exc))
+
+    def _solve(self, t0: float) -> SolveOutcome:
         Px, q, Ax, l, u = self._data()
+        if not (np.all(np.isfinite(Px)) and np.all(np.isfinite(q)) and np.all(np.isfinite(Ax))
+                and not np.any(np.isnan(l)) and not np.any(np.isnan(u))):
+            self.z = self.y = None
+            return failed("non_finite_data", t0, "the QP data are not finite")
         if self.solver is None:
             P = sp.csc_matrix((Px, *self.P_pattern), shape=(self.n, self.n))
             A = sp.csc_matrix((Ax, *self.A_pattern), shape=(self.m, self.n))
@@ -146,13 +163,18 @@ class DirectOSQP:
             self.solver.update_settings(eps_abs=self.settings.get("eps_abs", 1e-3),
                                         eps_rel=self.settings.get("eps_rel", 1e-3))
             self.repolished += 1
-        status = res.info.status
-        elapsed = time.perf_counter() - t0
-        if status not in _SOLVED or not np.all(np.isfinite(res.x)):
+        status = str(res.info.status)
+        if status == "interrupted":
             self.z = self.y = None
-            return SolveOutcome(False, str(status).replace(" ", "_"), elapsed, f"OSQP: {status}")
+            raise KeyboardInterrupt("the QP solve was interrupted")
+        if status not in _SOLVED:
+            self.z = self.y = None
+            return failed(status.replace(" ", "_"), t0, f"OSQP: {status}")
+        if not (np.all(np.isfinite(res.x)) and np.all(np.isfinite(res.y))):
+            self.z = self.y = None
+            return failed("non_finite", t0, "OSQP returned a non-finite solution")
         self.z, self.y = res.x, res.y
-        return SolveOutcome(True, "optimal", elapsed)
+        return SolveOutcome(True, "optimal", time.perf_counter() - t0)
 
     def value(self, var: cp.Variable) -> np.ndarray:
         """A variable's value, by offset into OSQP's solution."""

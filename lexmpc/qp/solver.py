@@ -9,17 +9,20 @@ or off) into a :class:`QPSolver`: the solver's name, its settings and its path,
 
 A QPSolver builds the backend of a problem (:meth:`QPSolver.make_backend`) and solves through it
 (:meth:`QPSolver.solve`), counting calls and failures; a solve never raises on a solver failure.
+When a fast path cannot be built (CVXPY internals the direct path relies on have changed, or the C
+code does not compile), the problem falls back to the CVXPY path with a logged notice.
 """
 
 from __future__ import annotations
 
 import logging
+import time
 from dataclasses import dataclass, field
 
 import cvxpy as cp
 
-from ..exceptions import SpecError
-from .backend import CvxpyBackend, QPBackend, SolveOutcome
+from ..exceptions import MissingExtraError, SpecError, describe
+from .backend import CvxpyBackend, QPBackend, SolveOutcome, failed
 from .settings import CODEGEN_OSQP, CONVERGED_OSQP, DEFAULT_SETTINGS, REALTIME_OSQP, REFERENCE_SETTINGS
 from .solvers import check_solver
 
@@ -73,6 +76,8 @@ class QPSolver:
         self.warm_start = warm_start
         self.calls = 0
         self.failures = 0
+        #: the fast paths that could not be built and fell back to CVXPY, with the reason
+        self.fallbacks: list[str] = []
 
     @property
     def key(self) -> tuple[str, str, str]:
@@ -101,12 +106,19 @@ class QPSolver:
         Returns:
             A :class:`lexmpc.qp.backend.QPBackend`.
         """
-        if self.path == "direct":
-            from .direct_osqp import DirectOSQP
-            return DirectOSQP(problem, self.settings)
-        if self.path == "codegen":
-            from .codegen import CodegenQP
-            return CodegenQP(problem, list(constraints or problem.constraints), self.settings)
+        try:
+            if self.path == "direct":
+                from .direct_osqp import DirectOSQP
+                return DirectOSQP(problem, self.settings)
+            if self.path == "codegen":
+                from .codegen import CodegenQP
+                return CodegenQP(problem, list(constraints or problem.constraints), self.settings)
+        except MissingExtraError:
+            raise
+        except Exception as exc:          # the fast path is unavailable here: the checked path still is
+            reason = f"the {self.path} path could not be built ({describe(exc)}); solving through CVXPY"
+            log.warning("%s", reason)
+            self.fallbacks.append(reason)
         return CvxpyBackend(problem, self.name, self.settings, variables, self.warm_start)
 
     def solve(self, backend: QPBackend) -> SolveOutcome:
@@ -116,7 +128,13 @@ class QPSolver:
             The :class:`SolveOutcome`.
         """
         self.calls += 1
-        out = backend.solve()
+        t0 = time.perf_counter()
+        try:
+            out = backend.solve()
+        except (KeyboardInterrupt, SystemExit):
+            raise
+        except Exception as exc:            # a backend must not raise; if one does, it is a failed solve
+            out = failed("solver_error", t0, describe(exc))
         if not out.ok:
             self.failures += 1
             log.debug("%s failed: %s", self.name, out.reason)

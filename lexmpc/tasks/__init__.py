@@ -7,6 +7,7 @@ L_1 > L_2 > ...     ->  :class:`Hierarchy` (levels numbered from 1)
 y_d(t) per task     ->  :class:`References` of :class:`Constant`, :class:`Steps`, :class:`Trajectory`
 """
 
+from .binding import check_output, check_outputs
 from .clf import ResClf, min_norm
 from .frames import CentreOfMass, FrameOrientation, FramePosition
 from .hierarchy import Hierarchy
@@ -16,6 +17,6 @@ from .references import Constant, References, Schedule, Steps, Trajectory
 from .task import Task
 from .taskspace import TaskRows, TaskSpace
 
-__all__ = ["CentreOfMass", "Constant", "Coordinate", "FrameOrientation", "FramePosition", "Hierarchy",
-           "Output", "Posture", "References", "ResClf", "Schedule", "Steps", "Task", "TaskRows", "TaskSpace",
-           "Trajectory", "min_norm"]
+__all__ = ["CentreOfMass", "Constant", "Coordinate", "FrameOrientation", "FramePosition", "Hierarchy", "Output",
+           "Posture", "References", "ResClf", "Schedule", "Steps", "Task", "TaskRows", "TaskSpace", "Trajectory",
+           "check_output", "check_outputs", "min_norm"]

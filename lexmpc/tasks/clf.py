@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 from scipy.linalg import solve_continuous_are
 
-from ..validation import positive, spd_matrix
+from ..validation import positive, spd_matrix, whole_number
 
 
 class ResClf:
@@ -25,13 +25,16 @@ class ResClf:
         eps: the rate eps of (44) (smaller is faster), > 0.
         Q: the state weight of the CARE (45), (2m x 2m) SPD (default I).
         field: the task's name, for error messages.
+        epsilon_field: the name of ``eps`` in error messages.
+        weight_field: the name of ``Q`` in error messages.
     """
 
-    def __init__(self, m: int, eps: float, Q: Any = None, field: str = "task"):
-        self.m = int(m)
-        self.eps = positive(f"{field}.eps", eps)
+    def __init__(self, m: int, eps: float, Q: Any = None, field: str = "task", epsilon_field: str = "eps",
+                 weight_field: str = "Q"):
+        self.m = whole_number(f"{field}.dim", m)
+        self.eps = positive(f"{field}.{epsilon_field}", eps)
         I, Z = np.eye(m), np.zeros((m, m))
-        self.Q = np.eye(2 * m) if Q is None else spd_matrix(f"{field}.Q", Q, 2 * m)
+        self.Q = np.eye(2 * m) if Q is None else spd_matrix(f"{field}.{weight_field}", Q, 2 * m)
         self.F = np.block([[Z, I], [Z, Z]])
         self.G = np.vstack([Z, I])
         # (45): F^T P + P F - P G G^T P + Q = 0 (input weight R = I)

@@ -16,6 +16,7 @@ import numpy as np
 
 from ..exceptions import SpecError
 from ..model.derivatives import directional, jacobian
+from ..validation import whole_number
 
 #: relative step of the central difference of complex-step directional derivatives (Jdot dq)
 JDOT_STEP = 1e-5
@@ -50,9 +51,12 @@ class Output:
             raise SpecError(f"{name}.h", "must be a callable h(q) -> y")
         if h is not None and not callable(h):
             raise SpecError(f"{name}.h", "must be a callable h(q) -> y")
-        self.h, self.dim, self.name = h, int(dim), name
-        if self.dim < 1:
-            raise SpecError(f"{name}.dim", f"must be >= 1, got {dim}")
+        if not isinstance(name, str):
+            raise SpecError("output.name", f"must be a string, got {name!r}")
+        self.h, self.dim, self.name = h, whole_number(f"{name}.dim", dim), name
+        for key, fn in (("jacobian", jacobian), ("jdot_dq", jdot_dq), ("jdot", jdot), ("casadi_h", casadi_h)):
+            if fn is not None and not callable(fn):
+                raise SpecError(f"{name}.{key}", f"must be a callable, got {fn!r}")
         self._jac, self._jdot, self.complex_step = jacobian, jdot_dq, complex_step
         self._jdot_matrix = jdot
         self._casadi_h = casadi_h

@@ -44,7 +44,8 @@ class Task:
             raise SpecError(f"{self.name}.output", "must be an lexmpc.Output")
         self.cost_weight = positive(f"{self.name}.cost_weight", self.cost_weight)
         self.slack_weight = positive(f"{self.name}.slack_weight", self.slack_weight)
-        self.clf = ResClf(self.output.dim, self.clf_epsilon, self.clf_state_weight, field=self.name)
+        self.clf = ResClf(self.output.dim, self.clf_epsilon, self.clf_state_weight, field=self.name,
+                          epsilon_field="clf_epsilon", weight_field="clf_state_weight")
         self.clf_epsilon = self.clf.eps
 
     @property

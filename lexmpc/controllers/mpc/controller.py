@@ -39,7 +39,7 @@ from ...tasks.hierarchy import Hierarchy
 from ...tasks.references import References
 from ...tasks.taskspace import TaskSpace
 from ...validation import positive, whole_number
-from ..base import Controller, LevelReport, Status, StepResult
+from ..base import Controller, LevelReport, Status, StepResult, check_time, clip_to_bounds
 from ..nominal import MinNormLaw
 from .horizon import Grid, nominal_rollout
 from .level import MPCLevel, Plan
@@ -92,6 +92,9 @@ class LexMPC(Controller):
         self.phi = positive("input_weight", input_weight)
         self.mode = mode
         self.solver = resolve(mode, solver, settings, direct)
+        if self.solver.codegen:
+            from ...qp.codegen import require_cvxpygen
+            require_cvxpygen()               # refused here, not at the first step
         base = MODES[mode]
         max_iter = base.max_iter if sqp_iterations is None else whole_number("sqp_iterations", sqp_iterations)
         self.sqp = SQPSettings(max_iter=max_iter, tol=base.tol if sqp_tol is None else positive("sqp_tol", sqp_tol),
@@ -99,6 +102,7 @@ class LexMPC(Controller):
         self.deadline = None if deadline is None else positive("deadline", deadline)
         self.shift_warm_start = shift_warm_start
         self.nominal = MinNormLaw(system, hierarchy)
+        self.u_min, self.u_max = system.input_bounds()
         #: the law rolled out for the warm starts: kappa, through the safety filter with joint limits
         self.warm_law = self.nominal if self.barriers is None else MinNormLaw(system, hierarchy, barriers=self.barriers)
         first_filter = None
@@ -120,6 +124,8 @@ class LexMPC(Controller):
         """One step of Algorithm 1 (module docstring)."""
         start = time.perf_counter()
         x = self.system.check_state(x)
+        t = check_time(t)
+        filters = self._filter_failures()
         until = None if self.deadline is None else start + self.deadline
         grid = Grid.build(t, self.h, self.N, references, self.hierarchy.names)
         ts = TaskSpace(self.system, self.hierarchy, t, x, references.at(t))
@@ -142,7 +148,14 @@ class LexMPC(Controller):
         if stopped is not None:
             for lv in self.levels[stopped - 1:]:
                 lv.forget()                 # levels not solved this step: their memory would be stale
-        return StepResult(u=plan.U[0].copy(), status=tuple(r.status for r in reports), fallback=fallback,
+        u, excess = clip_to_bounds(plan.U[0].copy(), self.u_min, self.u_max)     # 4. apply u*_{k-1}(t)
+        return StepResult(u=u, status=tuple(r.status for r in reports), fallback=fallback,
                           failures=sum(not (r.status.usable or r.status is Status.SKIPPED) for r in reports),
-                          solve_time=time.perf_counter() - start, levels=tuple(reports),
-                          deadline_hit=deadline_hit)                         # 4. apply u*_{k-1}(t)
+                          solve_time=time.perf_counter() - start, levels=tuple(reports), deadline_hit=deadline_hit,
+                          solver_failures=sum(r.qp_failures for r in reports) + self._filter_failures() - filters,
+                          bound_excess=excess)
+
+    def _filter_failures(self) -> int:
+        """Failed solves of the safety filters so far (the nominal rollout's and level 1's warm start's)."""
+        filters = [self.warm_law.filter, self.levels[0].warm_filter if self.levels else None]
+        return sum(f.solver.failures for f in filters if f is not None)

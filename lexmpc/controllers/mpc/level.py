@@ -209,8 +209,9 @@ class MPCLevel:
             self.forget()
             cause = f"failed ({sol.status.value}: {sol.solver_status})" if sol.solver_status else "failed"
             kind = FallbackKind.NOMINAL_INPUT if self.p == 1 else FallbackKind.PREVIOUS_LEVEL
-            report = LevelReport(self.p, sol.status, sol.iterations, sol.solver_status,
-                                 step_norms=tuple(sol.step_norms), merits=tuple(sol.merits), qp_time=sol.qp_time)
+            report = LevelReport(self.p, sol.status, sol.iterations, sol.solver_status, sol.solver_reason,
+                                 sol.qp_failures, step_norms=tuple(sol.step_norms), merits=tuple(sol.merits),
+                                 qp_time=sol.qp_time)
             filtered = self.p == 1 and self.barriers is not None      # the nominal input is the filtered one
             return LevelOutcome(report, data.above, Fallback(kind, self.p, cause, filtered))
         alpha = None
@@ -246,7 +247,8 @@ class MPCLevel:
 
     def _report(self, sol: LevelSolution, rows: FirstStepRows, nlp: LevelNLP, alpha: float | None) -> LevelReport:
         u0 = sol.U[0]
-        return LevelReport(self.p, sol.status, sol.iterations, u0=u0.copy(), hard_residual=rows.hard_residual(u0),
+        return LevelReport(self.p, sol.status, sol.iterations, sol.solver_status, sol.solver_reason, sol.qp_failures,
+                           u0=u0.copy(), hard_residual=rows.hard_residual(u0),
                            soft_residuals=rows.soft_residuals(u0),
                            terminal_margin=nlp.V_bound - nlp.terminal_values(sol.X),
                            step_norms=tuple(sol.step_norms), merits=tuple(sol.merits), restored_alpha=alpha,

@@ -25,13 +25,16 @@ cycles). The stage matrices are stacked into few block-sparse Parameters
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 import cvxpy as cp
 import numpy as np
 import scipy.sparse as sp
 
+from ...exceptions import MissingExtraError, describe
 from ...qp import BlockParameter, QPBackend, QPSolver, SolveOutcome, input_box
+from ...qp.backend import failed
 from ..rows import FirstStepRows
 from .level_nlp import Linearization
 
@@ -94,7 +97,7 @@ class LevelQP:
         self.cvxpy_problem = cp.Problem(cp.Minimize(cost), list(self.constraints.values()))
         self._values: list[tuple[Any, Any, bool]] = []
         self._backends: dict[tuple, QPBackend] = {}    # one per solver (path, name, settings), built on first use
-        self._used: QPBackend | None = None
+        self._solution: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def _limit_rows(self, S: np.ndarray) -> None:
         """S x_k <= b_k at k = 1..N, hard, with the bounds b_k a Parameter.
@@ -142,21 +145,40 @@ class LevelQP:
         return backend
 
     def solve(self, solver: QPSolver) -> SolveOutcome:
-        """Solve with the values set, on ``solver``'s path (CVXPY, direct OSQP or generated code)."""
-        backend = self.backend(solver)
-        for target, value, block in self._values:
-            if block:
-                backend.set_block(target, value)
-            else:
-                backend.set(target, value)
-        self._used = backend
-        return solver.solve(backend)
+        """Solve with the values set, on ``solver``'s path (CVXPY, direct OSQP or generated code).
+
+        Never raises on a failure: data that cannot be set, a failed solve, or a solution whose
+        states, inputs or terminal multipliers are not finite give a failed outcome.
+        """
+        t0 = time.perf_counter()
+        self._solution = None
+        try:
+            backend = self.backend(solver)
+            for target, value, block in self._values:
+                if block:
+                    backend.set_block(target, value)
+                else:
+                    backend.set(target, value)
+        except (MissingExtraError, KeyboardInterrupt, SystemExit):
+            raise
+        except Exception as exc:
+            return failed("bad_data", t0, describe(exc))
+        out = solver.solve(backend)
+        if not out.ok:
+            return out
+        try:
+            x, u = backend.value(self.x), backend.value(self.u)
+            mu = backend.dual(self.constraints["terminal"])
+            mu = np.zeros(self.Gt.shape[0]) if mu is None else np.maximum(np.asarray(mu, float), 0.0)
+        except Exception as exc:
+            return failed("solver_error", t0, describe(exc))
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(u)) and np.all(np.isfinite(mu))):
+            return failed("non_finite", t0, "the QP's solution or terminal multipliers are not finite")
+        self._solution = (x.reshape(self.N, self.nx), u.reshape(self.N, self.nu), mu)
+        return out
 
     def solution(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The last solve's X (N, nx) of x_1..x_N, U (N, nu), and terminal multipliers mu >= 0."""
-        if self._used is None:
-            raise RuntimeError("LevelQP.solution: nothing solved yet")
-        x, u = self._used.value(self.x), self._used.value(self.u)
-        mu = self._used.dual(self.constraints["terminal"])
-        mu = np.zeros(self.Gt.shape[0]) if mu is None else np.maximum(np.asarray(mu, float), 0.0)
-        return x.reshape(self.N, self.nx), u.reshape(self.N, self.nu), mu
+        """The last successful solve's X (N, nx) of x_1..x_N, U (N, nu), and terminal multipliers mu >= 0."""
+        if self._solution is None:
+            raise RuntimeError("LevelQP.solution: the last solve did not succeed")
+        return self._solution

@@ -50,6 +50,8 @@ class LevelSolution:
         multipliers: the terminal bounds' multipliers of the last QP (for the next step's curvature).
         iterates: U after every accepted step (``keep_iterates=True``).
         solver_status: the QP solver's own status when a QP failed, else "".
+        solver_reason: what the failed QP said (an exception's type and message), else "".
+        qp_failures: failed QP solves (the SQP stops at the first: 0 or 1).
     """
 
     U: np.ndarray
@@ -63,6 +65,8 @@ class LevelSolution:
     multipliers: np.ndarray | None = None
     iterates: list[np.ndarray] = field(default_factory=list)
     solver_status: str = ""
+    solver_reason: str = ""
+    qp_failures: int = 0
 
 
 def solve_sqp(qp: LevelQP, solver: QPSolver, nlp: LevelNLP, rows: FirstStepRows, U0: np.ndarray,
@@ -102,7 +106,7 @@ def solve_sqp(qp: LevelQP, solver: QPSolver, nlp: LevelNLP, rows: FirstStepRows,
         value = nlp.stage_cost(X, U) + slack + rho * np.sum(nlp.violation(X), axis=-1)
         return value if nlp.limits is None else value + rho * nlp.limit_violation(X)
 
-    qp_time, status, solver_status = 0.0, Status.MAX_ITER, ""
+    qp_time, status, solver_status, solver_reason, qp_failures = 0.0, Status.MAX_ITER, "", "", 0
     steps: list[float] = []
     merits: list[float] = []
     it, last = 0, 0.0
@@ -116,7 +120,7 @@ def solve_sqp(qp: LevelQP, solver: QPSolver, nlp: LevelNLP, rows: FirstStepRows,
         qp_time += out.time
         if not out.ok:
             status = Status.SOLVER_FAILED if it == 1 else Status.PARTIAL
-            solver_status = out.status
+            solver_status, solver_reason, qp_failures = out.status, out.reason, 1
             it -= 1
             break
         _, U_qp, mu_qp = qp.solution()
@@ -153,4 +157,4 @@ def solve_sqp(qp: LevelQP, solver: QPSolver, nlp: LevelNLP, rows: FirstStepRows,
             break
     return LevelSolution(U=U, X=X, V_terminal=nlp.terminal_values(X), status=status, iterations=it,
                          qp_time=qp_time, step_norms=steps, merits=merits, multipliers=mu, iterates=iterates,
-                         solver_status=solver_status)
+                         solver_status=solver_status, solver_reason=solver_reason, qp_failures=qp_failures)
