@@ -270,8 +270,9 @@ def check_output(out: str | os.PathLike, overwrite: bool = False, field: str = "
         The folder as a Path (its parent created).
     """
     out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise SpecError(field, f"{out} is a file, not a folder")
+    for folder in [out, *out.parents]:
+        if folder.exists() and not folder.is_dir():
+            raise SpecError(field, f"{out} cannot be a folder: {folder} is a file")
     if out.is_dir() and any(out.iterdir()) and not overwrite:
         raise SpecError(field, f"{out} holds files already; choose another folder or pass --overwrite to replace it")
     try:

@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..exceptions import SpecError
 from ..limits.joint_limits import JointLimits
 from ..model.system import System
 from ..tasks.clf import min_norm
@@ -118,6 +119,8 @@ class TaskPriorityLaw(Controller):
         try:
             u, ts, stack = self.evaluate(t, x, references.at(t), clf_rows=False)
             ok = bool(np.all(np.isfinite(u)))
+        except SpecError:
+            raise
         except (np.linalg.LinAlgError, ArithmeticError, ValueError) as exc:
             ok, cause = False, f"the law failed ({type(exc).__name__}: {exc})"
         status = Status.OK

@@ -22,10 +22,12 @@ import time
 import cvxpy as cp
 import numpy as np
 
+from ..exceptions import SpecError, describe
 from ..limits.joint_limits import JointLimits
 from ..limits.safety_filter import FilterOutcome, SafetyFilter
 from ..model.system import System
 from ..qp import QPBackend, QPSolver, SolveOutcome, input_box
+from ..qp.backend import failed
 from ..tasks.hierarchy import Hierarchy
 from ..tasks.references import References
 from ..tasks.taskspace import TaskSpace
@@ -72,15 +74,29 @@ class PointwiseLevel:
         values = [(self.Gh, rows.Gh), (self.hh, rows.hh)]
         if self.delta is not None:
             values += [(self.Gs, rows.Gs), (self.hs, rows.hs)]
-        backend = self._backends.get(solver.key)
-        if backend is None:
-            for param, value in values:          # CVXPY compiles its map from valued Parameters
-                param.value = value
-            backend = self._backends[solver.key] = solver.make_backend(self.cvxpy_problem, [self.u])
-        for param, value in values:
-            backend.set(param, value)
+        t0 = time.perf_counter()
+        try:
+            backend = self._backends.get(solver.key)
+            if backend is None:
+                for param, value in values:          # CVXPY compiles its map from valued Parameters
+                    param.value = value
+                backend = self._backends[solver.key] = solver.make_backend(self.cvxpy_problem, [self.u])
+            for param, value in values:
+                backend.set(param, value)
+        except (KeyboardInterrupt, SystemExit):
+            raise
+        except Exception as exc:             # rows that cannot be set (not finite, say): a failed solve
+            return failed("bad_data", t0, describe(exc)), None
         out = solver.solve(backend)
-        return out, (backend.value(self.u).copy() if out.ok else None)
+        if not out.ok:
+            return out, None
+        try:
+            u = np.asarray(backend.value(self.u), dtype=float).copy()
+        except Exception as exc:
+            return failed("solver_error", t0, describe(exc)), None
+        if u.shape != (self.u.size,) or not np.all(np.isfinite(u)):
+            return failed("non_finite", t0, "the QP's solution is not finite"), None
+        return out, u
 
 
 class PointwiseCLFQP(Controller):
@@ -116,6 +132,16 @@ class PointwiseCLFQP(Controller):
         t0 = time.perf_counter()
         x = self.system.check_state(x)
         t = check_time(t)
+        try:
+            return self._step(t0, t, x, references)
+        except SpecError:
+            raise
+        except (ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
+            u, _ = clip_to_bounds(self.system.gravity(x[: self.system.n]), self.u_min, self.u_max)
+            return StepResult(u=u, status=(Status.FAILED,), failures=1, solve_time=time.perf_counter() - t0,
+                              fallback=Fallback(FallbackKind.GRAVITY, cause=f"the CLF-QP failed ({describe(exc)})"))
+
+    def _step(self, t0: float, t: float, x: np.ndarray, references: References) -> StepResult:
         filter_failures = self.filter.solver.failures if self.filter is not None else 0
         setpoints = references.at(t)
         ts = TaskSpace(self.system, self.hierarchy, t, x, setpoints)

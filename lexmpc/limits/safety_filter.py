@@ -92,15 +92,26 @@ class SafetyFilter:
         scale = np.where(norm > 1e-12, 1.0 / np.where(norm > 1e-12, norm, 1.0), 1.0)
         G, h = G * scale[:, None], h * scale
         values = ((self.G, G), (self.h, h), (self.u_ref, u_ref))
-        if self._backend is None:
-            for param, value in values:          # CVXPY compiles its map from valued Parameters
-                param.value = value
-            self._backend = self.solver.make_backend(self.cvxpy_problem, [self.u])
-        for param, value in values:
-            self._backend.set(param, value)
+        if not (np.all(np.isfinite(G)) and np.all(np.isfinite(h)) and np.all(np.isfinite(u_ref))):
+            return None
+        try:
+            if self._backend is None:
+                for param, value in values:          # CVXPY compiles its map from valued Parameters
+                    param.value = value
+                self._backend = self.solver.make_backend(self.cvxpy_problem, [self.u])
+            for param, value in values:
+                self._backend.set(param, value)
+        except (KeyboardInterrupt, SystemExit):
+            raise
+        except Exception:
+            return None
         if not self.solver.solve(self._backend).ok:
             return None
-        return self._backend.value(self.u).copy()
+        try:
+            u = np.asarray(self._backend.value(self.u), dtype=float).copy()
+        except Exception:
+            return None
+        return u if u.shape == u_ref.shape and np.all(np.isfinite(u)) else None
 
     def apply(self, G: np.ndarray, h: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, FilterOutcome]:
         """``u`` made safe: unchanged when it meets the rows, else projected.

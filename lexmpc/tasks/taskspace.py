@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..exceptions import SpecError
 from ..model.system import System
 from .hierarchy import Hierarchy
 from .references import Setpoint
@@ -62,6 +63,8 @@ class TaskSpace:
             out = task.output
             y, J, jdq = out.value(self.q), out.jacobian(self.q), out.jdot_dq(self.q, self.dq)
             yd, dyd, ddyd = refs[task.name]
+            if not (np.all(np.isfinite(yd)) and np.all(np.isfinite(dyd)) and np.all(np.isfinite(ddyd))):
+                raise SpecError(f"setpoints.{task.name}", f"is not finite at t = {t:g} s")
             eta = np.concatenate([y - yd, J @ self.dq - dyd])
             JMinv = J @ self.Minv
             b = -JMinv @ self.bias + jdq                                    # (37)

@@ -30,7 +30,7 @@ import time
 
 import numpy as np
 
-from ...exceptions import SpecError
+from ...exceptions import SpecError, describe
 from ...limits.joint_limits import JointLimits
 from ...limits.safety_filter import SafetyFilter
 from ...model.system import System
@@ -39,7 +39,7 @@ from ...tasks.hierarchy import Hierarchy
 from ...tasks.references import References
 from ...tasks.taskspace import TaskSpace
 from ...validation import positive, whole_number
-from ..base import Controller, LevelReport, Status, StepResult, check_time, clip_to_bounds
+from ..base import Controller, Fallback, FallbackKind, LevelReport, Status, StepResult, check_time, clip_to_bounds
 from ..nominal import MinNormLaw
 from .horizon import Grid, nominal_rollout
 from .level import MPCLevel, Plan
@@ -121,10 +121,26 @@ class LexMPC(Controller):
             level.forget()
 
     def step(self, t: float, x: np.ndarray, references: References) -> StepResult:
-        """One step of Algorithm 1 (module docstring)."""
+        """One step of Algorithm 1 (module docstring); never raises on a numerical failure.
+
+        A failure outside the level QPs (a singular mass matrix in the nominal rollout, say) gives the
+        documented last fallback, gravity compensation; bad input (a state or time that is not
+        finite, references that are not) raises a SpecError.
+        """
         start = time.perf_counter()
         x = self.system.check_state(x)
         t = check_time(t)
+        try:
+            return self._step(start, t, x, references)
+        except SpecError:
+            raise
+        except (ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
+            self.reset()
+            u, _ = clip_to_bounds(self.system.gravity(x[: self.system.n]), self.u_min, self.u_max)
+            return StepResult(u=u, status=(Status.FAILED,), failures=1, solve_time=time.perf_counter() - start,
+                              fallback=Fallback(FallbackKind.GRAVITY, cause=f"the MPC failed ({describe(exc)})"))
+
+    def _step(self, start: float, t: float, x: np.ndarray, references: References) -> StepResult:
         filters = self._filter_failures()
         until = None if self.deadline is None else start + self.deadline
         grid = Grid.build(t, self.h, self.N, references, self.hierarchy.names)

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ...exceptions import SpecError
 from ...model.discretization import rk4_zoh
 from ...model.system import System
 from ...tasks.references import References, Setpoint
@@ -39,6 +40,10 @@ class Grid:
         at = [refs.at(tk) for tk in times]
         yd = {n: np.array([a[n][0] for a in at]) for n in names}
         dyd = {n: np.array([a[n][1] for a in at]) for n in names}
+        for n in names:
+            if not (np.all(np.isfinite(yd[n])) and np.all(np.isfinite(dyd[n]))):
+                k = int(np.nonzero(~(np.isfinite(yd[n]).all(-1) & np.isfinite(dyd[n]).all(-1)))[0][0])
+                raise SpecError(f"setpoints.{n}", f"is not finite at t = {times[k]:g} s (on the prediction horizon)")
         return cls(times, h, yd, dyd)
 
     @property
