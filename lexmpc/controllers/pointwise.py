@@ -142,7 +142,7 @@ class PointwiseCLFQP(Controller):
                               fallback=Fallback(FallbackKind.GRAVITY, cause=f"the CLF-QP failed ({describe(exc)})"))
 
     def _step(self, t0: float, t: float, x: np.ndarray, references: References) -> StepResult:
-        filter_failures = self.filter.solver.failures if self.filter is not None else 0
+        filter_failures = self.filter.failures if self.filter is not None else 0
         setpoints = references.at(t)
         ts = TaskSpace(self.system, self.hierarchy, t, x, setpoints)
         u_prev: np.ndarray | None = None
@@ -173,7 +173,7 @@ class PointwiseCLFQP(Controller):
         if u_prev is None:         # no level at all, which a Hierarchy does not allow
             raise RuntimeError("PointwiseCLFQP.step: the hierarchy has no level")
         u, excess = clip_to_bounds(u_prev, self.u_min, self.u_max)
-        filter_failures = (self.filter.solver.failures if self.filter is not None else 0) - filter_failures
+        filter_failures = (self.filter.failures if self.filter is not None else 0) - filter_failures
         return StepResult(u=u, status=tuple(r.status for r in reports), fallback=fallback,
                           failures=sum(not r.status.usable for r in reports), solve_time=time.perf_counter() - t0,
                           levels=tuple(reports), solver_failures=sum(r.qp_failures for r in reports) + filter_failures,

@@ -53,6 +53,7 @@ class SafetyFilter:
 
     Attributes:
         counts: how many inputs were filtered, least-violating, or failed.
+        failures: failed projections (the QP failed, or its data or solution were not finite).
     """
 
     def __init__(self, nu: int, n_rows: int, u_min: np.ndarray, u_max: np.ndarray, solver: QPSolver | None = None):
@@ -68,6 +69,7 @@ class SafetyFilter:
         self.solver = solver or filter_solver()
         self._backend: QPBackend | None = None
         self.counts = {o: 0 for o in (FilterOutcome.FILTERED, FilterOutcome.LEAST_VIOLATION, FilterOutcome.FAILED)}
+        self.failures = 0
 
     @staticmethod
     def meets(G: np.ndarray, h: np.ndarray, u: np.ndarray, tol: float = FILTER_TOL) -> bool:
@@ -75,6 +77,16 @@ class SafetyFilter:
         return bool(np.all(G @ u <= h + tol * (1.0 + np.abs(h))))
 
     def project(self, G: np.ndarray, h: np.ndarray, u_ref: np.ndarray) -> np.ndarray | None:
+        """The filtered input u_f, or None when the projection fails (counted in ``failures``).
+
+        See :meth:`_project`.
+        """
+        u = self._project(G, h, u_ref)
+        if u is None:
+            self.failures += 1
+        return u
+
+    def _project(self, G: np.ndarray, h: np.ndarray, u_ref: np.ndarray) -> np.ndarray | None:
         """The filtered input u_f, or None when the QP fails.
 
         Every row is scaled to a unit normal first, D = diag(1 / |G_i|) (rows G_i = 0 as they are), so

@@ -174,4 +174,4 @@ class LexMPC(Controller):
     def _filter_failures(self) -> int:
         """Failed solves of the safety filters so far (the nominal rollout's and level 1's warm start's)."""
         filters = [self.warm_law.filter, self.levels[0].warm_filter if self.levels else None]
-        return sum(f.solver.failures for f in filters if f is not None)
+        return sum(f.failures for f in filters if f is not None)
