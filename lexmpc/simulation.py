@@ -27,7 +27,7 @@ from .model.system import System
 from .progress import Progress
 from .tasks.binding import check_outputs
 from .tasks.references import References
-from .validation import positive, whole_number
+from .validation import instance, positive, whole_number
 
 log = logging.getLogger("lexmpc")
 
@@ -223,14 +223,15 @@ def simulate(system: System, controller: Controller, x0: Any, references: Refere
     Returns:
         The :class:`Log`.
     """
-    if not isinstance(references, References):
-        raise SpecError("references", f"expected lexmpc.References, got {type(references).__name__}")
+    instance("system", system, System, "a lexmpc.System")
+    instance("controller", controller, Controller, "a lexmpc.Controller")
+    instance("references", references, References, "lexmpc.References")
     x = system.check_state(x0, "x0")
     duration, dt = positive("duration", duration), positive("dt", dt)
     substeps = whole_number("substeps", substeps)
     max_state = positive("max_state", max_state)
     steps = int(round(duration / dt))
-    if steps < 1:
+    if duration < dt * (1.0 - 1e-9) or steps < 1:
         raise SpecError("duration", f"{duration:g} s is shorter than one control period (dt = {dt:g} s)")
     tasks = references.hierarchy.tasks
     n = system.n

@@ -32,7 +32,7 @@ import numpy as np
 from lexmpc import Coordinate, Hierarchy, Output, Problem, ProblemPlugin, Scenario, SpecError, Steps, System, Task
 from lexmpc.model.symbolic import mechanical_xdot, require_casadi
 from lexmpc.problem.parameters import BOUNDED, PHYSICAL, Rule
-from lexmpc.validation import positive
+from lexmpc.validation import number, positive
 
 # Set-point steps relative to y(x(0)) (docs/paper-errata.md): t, dp, dx_ee, dy_ee, dtheta1
 PAPER_STEPS = [
@@ -59,7 +59,7 @@ class CartArm(System):
         self.l2 = self.L2 / 2 if l2 is None else positive("l2", l2)
         self.I1 = self.m1 * self.L1**2 / 12 if I1 is None else positive("I1", I1, allow_zero=True)
         self.I2 = self.m2 * self.L2**2 / 12 if I2 is None else positive("I2", I2, allow_zero=True)
-        self.g, self.hc = float(g), float(hc)
+        self.g, self.hc = number("g", g), number("hc", hc)
         self.a = self.m1 * self.l1 + self.m2 * self.L1
         self.b = self.m2 * self.l2
         self.c = self.m2 * self.L1 * self.l2

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from lexmpc import Constant, Hierarchy, Problem, ProblemPlugin, Scenario, Task
+from lexmpc import Constant, Hierarchy, Problem, ProblemPlugin, Scenario, SpecError, Task
 from lexmpc.problem.parameters import BOUNDED, PHYSICAL, Rule
 
 from .planar_chain import PlanarChain
@@ -30,13 +30,24 @@ def arm_defaults(n: int, cart: bool) -> dict:
 ARM_RULES = {"m": PHYSICAL, "L": PHYSICAL, "m0": PHYSICAL, "g": BOUNDED, "n": Rule(minimum=1, maximum=50, integer=True)}
 
 
+def sized(params, key: str, size: int, default) -> np.ndarray:
+    """The vector ``key`` for a problem whose size follows from ``n``: given, it must have ``size``
+    entries; left at its default (sized for the default n), it is laid out anew for this n.
+    """
+    value = np.asarray(params[key], float)
+    if value.size == size:
+        return value
+    if key in params.overridden:
+        raise SpecError(key, f"expected {size} entries for n = {int(params['n'])}, got {value.size}")
+    return np.asarray(default(), float)
+
+
 def arm_problem(name: str, params, cart: bool) -> Problem:
     v = params.values
     n = int(v["n"])
     arm = PlanarChain(n, m=v["m"], L=v["L"], cart=cart, m0=v.get("m0", 2.0), g=v["g"])
-    q0 = np.asarray(v["q0"], float)
-    if q0.size != arm.n:                           # a changed n with the default q0: lay the arm out anew
-        q0 = np.array(([0.0] if cart else []) + [0.3 * (k + 1) for k in range(n)])
+    q0 = sized(params, "q0", arm.n, lambda: ([0.0] if cart else []) + [0.3 * (k + 1) for k in range(n)])
+    dq0 = sized(params, "dq0", arm.n, lambda: [0.0] * arm.n)
     ee, elbow = arm.point(n), arm.point(max(n - 1, 1))
     y_ee, y_el = ee.value(q0), elbow.value(q0)
     levels = []
@@ -48,7 +59,7 @@ def arm_problem(name: str, params, cart: bool) -> Problem:
                  "posture": Constant(np.zeros(n))}
     if cart:
         setpoints["cart"] = Constant([0.5])
-    scenario = Scenario(q0=q0, dq0=np.zeros(arm.n), setpoints=setpoints, duration=v["duration"],
+    scenario = Scenario(q0=q0, dq0=dq0, setpoints=setpoints, duration=v["duration"],
                         dt=v["dt"], substeps=v["substeps"])
     labels = {"tasks": {"ee": ["x_ee [m]", "y_ee [m]"], "elbow": ["x_elbow [m]", "y_elbow [m]"],
                         "posture": [f"theta{k + 1} [rad]" for k in range(n)], "cart": ["p [m]"]}}

@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from lexmpc import Coordinate, Output, Posture, SpecError, System
-from lexmpc.validation import finite_vector, positive
+from lexmpc.validation import finite_vector, number, positive, whole_number
 
 
 class PlanarChain(System):
@@ -28,16 +28,14 @@ class PlanarChain(System):
 
     def __init__(self, n: int = 3, m=1.0, L=1.0, cart: bool = False, m0: float = 2.0, g: float = 9.81,
                  u_max=None):
-        if int(n) != n or n < 1:
-            raise SpecError("n", f"must be a whole number >= 1, got {n!r}")
-        self.nl, self.cart = int(n), bool(cart)
+        self.nl, self.cart = whole_number("n", n), bool(cart)
         self.m = np.broadcast_to(finite_vector("m", np.atleast_1d(m)), (self.nl,)).astype(float) \
             if np.size(m) in (1, n) else finite_vector("m", m, n)
         self.L = np.broadcast_to(finite_vector("L", np.atleast_1d(L)), (self.nl,)).astype(float) \
             if np.size(L) in (1, n) else finite_vector("L", L, n)
         if np.any(self.m <= 0) or np.any(self.L <= 0):
             raise SpecError("m, L", "masses and lengths must be > 0")
-        self.m0, self.g = positive("m0", m0), float(g)
+        self.m0, self.g = positive("m0", m0), number("g", g)
         self.l, self.I = self.L / 2.0, self.m * self.L**2 / 12.0
         d = np.zeros((self.nl, self.nl))                   # d[j, k]: lever of link k in link j's CoM
         for j in range(self.nl):

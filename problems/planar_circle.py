@@ -30,6 +30,7 @@ from lexmpc import Constant, Hierarchy, Problem, ProblemPlugin, Scenario, SpecEr
 from lexmpc.problem.parameters import BOUNDED, PHYSICAL, POSITIVE, Rule
 from lexmpc.validation import finite_vector, positive
 
+from .planar_arm import sized
 from .planar_chain import PlanarChain
 
 POSTURE = [-0.2, 0.8, 1.9]         # elbow bent to one side; the end effector at (1.46, 1.35) m
@@ -95,9 +96,7 @@ def build(params) -> Problem:
     v = params.values
     n = int(v["n"])
     arm = PlanarChain(n, m=v["m"], L=v["L"], g=v["g"])
-    posture = np.asarray(v["posture"], float)
-    if posture.size != n:                    # a changed n with the default posture: lay it out anew
-        posture = np.asarray(default_posture(n))
+    posture = sized(params, "posture", n, lambda: default_posture(n))
     ee = arm.point(n)
     ref = circle(v["centre"], v["radius"], v["period"], v["phase"])
     y0, dy0, _ = ref(0.0)

@@ -25,7 +25,8 @@ from ..controllers.registry import CONTROLLERS
 from ..exceptions import LexMPCError, SpecError
 from ..problem.discovery import plugins
 from ..progress import MODES as PROGRESS_MODES
-from ..runs import run_and_write, summary_line
+from ..runs import check_output, run_and_write, summary_line
+from ..validation import positive, whole_number
 
 USAGE_ERROR = 2
 DIVERGED = 3
@@ -119,7 +120,7 @@ def cmd_problems(args: argparse.Namespace) -> int:
             print(f"{name:<{width}}  {plugin.summary}")
         return 0
     if args.problem not in found:
-        return _fail(f"unknown problem {args.problem!r}; valid problems: {', '.join(sorted(found))}")
+        return _fail(f"problem: unknown {args.problem!r}; valid problems: {', '.join(sorted(found))}")
     plugin = found[args.problem]
     print(f"{plugin.name}: {plugin.summary}\nparameters (override with --set KEY=VALUE):")
     for key, value in plugin.parameter_defaults().items():
@@ -137,8 +138,15 @@ def cmd_run(args: argparse.Namespace) -> int:
     """``lexmpc run PROBLEM --controller NAME``: one closed loop, written to a run directory."""
     out = args.out or Path("runs") / f"{args.problem}-{args.controller}"
     options = controller_options(args, args.controller)
-    summary = run_and_write(args.problem, args.controller, args.set, out, args.duration, args.quiet, options,
-                            overwrite=args.overwrite, progress=args.progress)
+    try:
+        summary = run_and_write(args.problem, args.controller, args.set, out, args.duration, args.quiet, options,
+                                overwrite=args.overwrite, progress=args.progress)
+    except SpecError as exc:            # a controller option refused: name it as it was typed
+        if exc.field in options:
+            raise SpecError("--" + exc.field.replace("_", "-"), str(exc).split(": ", 1)[-1]) from None
+        if exc.field == "duration" and args.duration is not None:
+            raise SpecError("--duration", str(exc).split(": ", 1)[-1]) from None
+        raise
     print(summary_line(summary, out))
     return _ended(summary)
 
@@ -157,6 +165,9 @@ def cmd_plot(args: argparse.Namespace) -> int:
 def cmd_paper(args: argparse.Namespace) -> int:
     """``lexmpc paper``: the paper's case study with every controller."""
     from ..experiments.paper import publish, reproduce
+    check_output(args.out, overwrite=True)
+    if args.publish:
+        check_output(args.publish, overwrite=True, field="--publish")
     results = reproduce(args.out, overrides=args.set, duration=args.duration, quiet=args.quiet,
                         progress=args.progress)
     status = max((_ended(s) for s in results["summaries"].values()), default=0)
@@ -173,9 +184,17 @@ def cmd_bench(args: argparse.Namespace) -> int:
     from ..controllers.mpc.modes import MODES
     from ..experiments.bench import run
     modes = [m.strip() for m in args.modes.split(",") if m.strip()]
+    if not modes:
+        return _fail(f"--modes: give at least one mode; valid modes: {', '.join(MODES)}")
     for m in modes:
         if m not in MODES:
-            return _fail(f"unknown mode {m!r}; valid modes: {', '.join(MODES)}")
+            return _fail(f"--modes: unknown mode {m!r}; valid modes: {', '.join(MODES)}")
+    positive("--duration", args.duration)
+    positive("--growth-duration", args.growth_duration)
+    whole_number("--every", args.every)
+    if args.out.exists() and args.out.is_dir():
+        return _fail(f"--out: {args.out} is a folder; give the path of the JSON file")
+    check_output(args.out.parent / f".{args.out.name}.probe", overwrite=True)
     if "codegen" in modes:
         from ..qp.codegen import require_cvxpygen
         require_cvxpygen()
@@ -197,7 +216,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     logging.basicConfig(level=logging.WARNING, format="lexmpc: %(levelname)s: %(message)s")
     try:
         if getattr(args, "controller", None) is not None and args.controller not in CONTROLLERS:
-            return _fail(f"unknown controller {args.controller!r}; valid controllers: {', '.join(CONTROLLERS)}")
+            return _fail(f"--controller: unknown {args.controller!r}; valid controllers: {', '.join(CONTROLLERS)}")
         if getattr(args, "quiet", False):
             args.progress = "none"
         return COMMANDS[args.command](args)

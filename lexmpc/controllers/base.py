@@ -11,11 +11,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from enum import StrEnum
+from typing import Any
 
 import numpy as np
 
 from ..exceptions import SpecError
+from ..limits.joint_limits import JointLimits
+from ..model.system import System
+from ..tasks.hierarchy import Hierarchy
 from ..tasks.references import References
+from ..validation import number
 
 
 class Status(StrEnum):
@@ -176,15 +181,28 @@ class StepResult:
 BOUND_TOL = 1e-6
 
 
+def check_binding(system: Any, hierarchy: Any, barriers: Any = None) -> None:
+    """Refuse, naming the argument, a system, hierarchy or joint limits of the wrong kind."""
+    if not isinstance(system, System):
+        raise SpecError("system", f"expected a lexmpc.System, got {type(system).__name__}")
+    if not isinstance(hierarchy, Hierarchy):
+        raise SpecError("hierarchy", f"expected a lexmpc.Hierarchy (lexmpc.Hierarchy([[task], ...])), "
+                                     f"got {type(hierarchy).__name__}")
+    if barriers is not None and not isinstance(barriers, JointLimits):
+        raise SpecError("barriers", f"expected lexmpc.JointLimits or None, got {type(barriers).__name__}")
+
+
+def check_references(references: Any) -> References:
+    """Refuse references that are not a :class:`lexmpc.References`."""
+    if not isinstance(references, References):
+        raise SpecError("references", f"expected lexmpc.References (lexmpc.References(hierarchy, {{task: ...}})), "
+                                      f"got {type(references).__name__}")
+    return references
+
+
 def check_time(t: float) -> float:
     """The step's time as a float, finite (a SpecError names ``t`` otherwise)."""
-    try:
-        value = float(t)
-    except (TypeError, ValueError):
-        raise SpecError("t", f"expected a number, got {t!r}") from None
-    if not np.isfinite(value):
-        raise SpecError("t", f"must be finite, got {t!r}")
-    return value
+    return number("t", t)
 
 
 def clip_to_bounds(u: np.ndarray, u_min: np.ndarray, u_max: np.ndarray) -> tuple[np.ndarray, float]:

@@ -35,7 +35,17 @@ from ..tasks.references import References, Setpoint
 from ..tasks.task import Task
 from ..tasks.taskspace import TaskRows, TaskSpace
 from ..validation import positive
-from .base import Controller, Fallback, FallbackKind, Status, StepResult, check_time, clip_to_bounds
+from .base import (
+    Controller,
+    Fallback,
+    FallbackKind,
+    Status,
+    StepResult,
+    check_binding,
+    check_references,
+    check_time,
+    clip_to_bounds,
+)
 from .stack import DAMPING_THRESHOLD, NullSpaceStack
 
 if TYPE_CHECKING:
@@ -54,6 +64,7 @@ class TaskPriorityLaw(Controller):
 
     def __init__(self, system: System, hierarchy: Hierarchy, damping_threshold: float = DAMPING_THRESHOLD,
                  barriers: JointLimits | None = None):
+        check_binding(system, hierarchy, barriers)
         self.system, self.hierarchy = system, hierarchy
         self.damping_threshold = positive("damping_threshold", damping_threshold)
         self.u_min, self.u_max = system.input_bounds()
@@ -115,6 +126,7 @@ class TaskPriorityLaw(Controller):
         t0 = time.perf_counter()
         x = self.system.check_state(x)
         t = check_time(t)
+        check_references(references)
         stack, cause, excess, solver_failures = None, "the law failed", 0.0, 0
         try:
             u, ts, stack = self.evaluate(t, x, references.at(t), clf_rows=False)

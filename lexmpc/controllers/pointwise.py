@@ -31,7 +31,18 @@ from ..qp.backend import failed
 from ..tasks.hierarchy import Hierarchy
 from ..tasks.references import References
 from ..tasks.taskspace import TaskSpace
-from .base import Controller, Fallback, FallbackKind, LevelReport, Status, StepResult, check_time, clip_to_bounds
+from .base import (
+    Controller,
+    Fallback,
+    FallbackKind,
+    LevelReport,
+    Status,
+    StepResult,
+    check_binding,
+    check_references,
+    check_time,
+    clip_to_bounds,
+)
 from .nominal import MinNormLaw
 from .rows import FirstStepRows, first_step_rows
 
@@ -114,6 +125,7 @@ class PointwiseCLFQP(Controller):
 
     def __init__(self, system: System, hierarchy: Hierarchy, solver: str = "OSQP", settings: dict | None = None,
                  barriers: JointLimits | None = None):
+        check_binding(system, hierarchy, barriers)
         self.system, self.hierarchy = system, hierarchy
         #: joint limits as barrier rows above every task, or None
         self.barriers = barriers if barriers is not None and barriers.count else None
@@ -132,6 +144,7 @@ class PointwiseCLFQP(Controller):
         t0 = time.perf_counter()
         x = self.system.check_state(x)
         t = check_time(t)
+        check_references(references)
         try:
             return self._step(t0, t, x, references)
         except SpecError:

@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..exceptions import SpecError
-from ..validation import positive
+from ..validation import float_array, positive, whole_number
 
 if TYPE_CHECKING:
     from ..tasks.taskspace import TaskSpace
@@ -44,9 +44,19 @@ class JointLimits:
 
     def __init__(self, n: int, q_min: Any = None, q_max: Any = None, dq_max: Any = None, k0: float = 25.0,
                  k1: float = 10.0, kv: float = 10.0, margin: float = 1e-3):
-        def full(v: Any, fill: float) -> np.ndarray:
-            return np.full(n, fill) if v is None else np.broadcast_to(np.asarray(v, float), (n,)).copy()
-        self.q_min, self.q_max, self.dq_max = full(q_min, -np.inf), full(q_max, np.inf), full(dq_max, np.inf)
+        n = whole_number("n", n)
+
+        def full(field: str, v: Any, fill: float) -> np.ndarray:
+            if v is None:
+                return np.full(n, fill)
+            arr = float_array(field, v)
+            if arr.ndim > 1 or (arr.ndim == 1 and arr.size != n):
+                raise SpecError(field, f"expected a number or {n} numbers, got {np.asarray(v).tolist()}")
+            if np.any(np.isnan(arr)):
+                raise SpecError(field, "entries must not be NaN (inf for no limit)")
+            return np.broadcast_to(arr, (n,)).copy()
+        self.q_min, self.q_max = full("q_min", q_min, -np.inf), full("q_max", q_max, np.inf)
+        self.dq_max = full("dq_max", dq_max, np.inf)
         if np.any(self.q_min >= self.q_max):
             raise SpecError("q_min, q_max", "every lower joint limit must be below its upper one")
         if np.any(self.dq_max <= 0):

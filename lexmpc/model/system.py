@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from ..exceptions import SpecError
-from ..validation import finite_vector
+from ..validation import finite_vector, float_array
 from .derivatives import jacobian
 
 
@@ -113,9 +113,10 @@ class System(ABC):
     def _bound(self, field: str, value: Any) -> np.ndarray:
         if value is None:
             return np.full(self.nu, np.inf)
+        arr = float_array(field, value, f"a number or {self.nu} numbers")
         try:
-            return np.broadcast_to(np.asarray(value, dtype=float), (self.nu,)).copy()
-        except (TypeError, ValueError):
+            return np.broadcast_to(arr, (self.nu,)).copy()
+        except ValueError:
             raise SpecError(field, f"expected a number or {self.nu} numbers, got {value!r}") from None
 
     @property

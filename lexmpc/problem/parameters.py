@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from ..exceptions import SpecError, UnknownNameError
+from ..validation import MAX_WHOLE
 
 _OPS: dict[type, Any] = {ast.Add: operator.add, ast.Sub: operator.sub, ast.Mult: operator.mul,
                          ast.Div: operator.truediv, ast.Pow: operator.pow, ast.USub: operator.neg,
@@ -104,7 +105,10 @@ def parse_value(text: str, field: str) -> Any:
         if isinstance(node, ast.Expression):
             return ev(node.body)
         if isinstance(node, ast.Constant) and isinstance(node.value, (int, float)) and not isinstance(node.value, bool):
-            return float(node.value)
+            value = float(node.value)
+            if math.isinf(value):                  # a literal such as 1e400 (write inf for infinity)
+                raise OverflowError
+            return value
         if isinstance(node, ast.Name) and node.id in _NAMES:
             return _NAMES[node.id]
         if isinstance(node, ast.BinOp) and type(node.op) in _OPS:
@@ -182,18 +186,15 @@ def check_value(field: str, default: Any, value: Any, rule: Rule | None = None) 
         raise SpecError(field, f"must be finite, got {arr.tolist()}" if scalar else
                         f"entries must be finite, got {arr.tolist()}")
     if rule is not None:
-        finite = arr[np.isfinite(arr)]
         if rule.minimum is not None:
-            bad = finite <= rule.minimum if rule.exclusive else finite < rule.minimum
-            if rule.infinite:
-                bad = np.concatenate([bad, arr[np.isinf(arr)] < 0])     # -inf is never a bound here
+            bad = arr <= rule.minimum if rule.exclusive else arr < rule.minimum     # -inf included
             if np.any(bad):
                 raise SpecError(field, f"must be {rule.describe()}, got {arr.tolist()}")
-        if rule.maximum is not None and np.any(finite > rule.maximum):
+        if rule.maximum is not None and np.any(arr > rule.maximum):
             raise SpecError(field, f"must be {rule.describe()}, got {arr.tolist()}")
         if rule.integer:
-            if np.any(np.isinf(arr)) or np.any(arr != np.round(arr)):
-                raise SpecError(field, f"must be {rule.describe()}, got {arr.tolist()}")
+            if np.any(np.isinf(arr)) or np.any(arr != np.round(arr)) or np.any(np.abs(arr) > MAX_WHOLE):
+                raise SpecError(field, f"must be {rule.describe()} (and at most 2**53), got {arr.tolist()}")
             return int(arr) if scalar else arr.astype(int).tolist()
     return float(arr) if scalar else arr.tolist()
 
@@ -241,8 +242,8 @@ class Parameters:
 
     def set(self, key: str, value: Any) -> None:
         """Override ``key`` (a value, or text parsed by :func:`parse_value`), checked before it is kept."""
-        if key not in self.defaults:
-            raise UnknownNameError("parameter", key, self.defaults)
+        if not isinstance(key, str) or key not in self.defaults:
+            raise UnknownNameError(str(key), str(key), self.defaults)
         if isinstance(value, str):
             value = parse_value(value, key)
         self.values[key] = check_value(key, self.defaults[key], value, self.rule(key))
@@ -253,6 +254,8 @@ class Parameters:
         """Apply ``{key: value}`` or ``"KEY=VALUE"`` strings; a key given twice is refused."""
         if isinstance(overrides, dict):
             items = list(overrides.items())
+        elif isinstance(overrides, (str, bytes)) or not isinstance(overrides, Iterable):
+            raise SpecError("overrides", f"expected a dict or a list of 'KEY=VALUE' texts, got {overrides!r}")
         else:
             items = [_split(s) for s in overrides]
             seen: dict[str, str] = {}

@@ -55,7 +55,7 @@ class Scenario:
         q0 = finite_vector("q0", self.q0, system.n)
         dq0 = finite_vector("dq0", self.dq0, system.n)
         duration, dt = positive("duration", self.duration), positive("dt", self.dt)
-        if round(duration / dt) < 1:
+        if duration < dt * (1.0 - 1e-9):
             raise SpecError("duration", f"{duration:g} s is shorter than one control period (dt = {dt:g} s)")
         self.substeps = whole_number("substeps", self.substeps)
         return np.concatenate([q0, dq0]), References(hierarchy, self.setpoints)

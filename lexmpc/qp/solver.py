@@ -155,10 +155,10 @@ def resolve(mode: str = "default", solver: str | None = None, settings: dict | N
     Returns:
         The :class:`QPSolver`.
     """
-    if mode not in MODE_SOLVERS:
+    if not isinstance(mode, str) or mode not in MODE_SOLVERS:
         raise SpecError("mode", f"unknown {mode!r}; valid modes: {', '.join(MODE_SOLVERS)}")
     m = MODE_SOLVERS[mode]
-    name = check_solver(solver or m.default)
+    name = check_solver(m.default if solver is None else solver)
     if settings is None:
         settings = m.settings.get(name)
     if m.fast_path == "codegen":

@@ -29,7 +29,7 @@ def check_solver(name: str) -> str:
     Returns:
         The upper-case name.
     """
-    canon = str(name).upper()
+    canon = name.upper() if isinstance(name, str) else ""
     if canon not in installed_solvers():
         raise SpecError("solver", f"{name!r} is not installed; installed QP solvers: {', '.join(installed_solvers())}")
     return canon

@@ -33,6 +33,7 @@ class ResClf:
                  weight_field: str = "Q"):
         self.m = whole_number(f"{field}.dim", m)
         self.eps = positive(f"{field}.{epsilon_field}", eps)
+        m = self.m
         I, Z = np.eye(m), np.zeros((m, m))
         self.Q = np.eye(2 * m) if Q is None else spd_matrix(f"{field}.{weight_field}", Q, 2 * m)
         self.F = np.block([[Z, I], [Z, Z]])

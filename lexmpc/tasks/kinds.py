@@ -42,10 +42,16 @@ class Posture(Output):
     """
 
     def __init__(self, system: System, joints: Sequence[int | str] | None = None, name: str = "posture"):
+        if not isinstance(system, System):
+            raise SpecError(f"{name}.system", f"expected a lexmpc.System, got {type(system).__name__}")
+        if joints is not None and (isinstance(joints, (str, bytes)) or not isinstance(joints, Sequence)):
+            raise SpecError(f"{name}.joints", f"expected a list of coordinates (indices or names), got {joints!r}")
         chosen = range(system.n) if joints is None else joints
         self.indices = [coordinate_index(system, j, f"{name}.joints") for j in chosen]
         if not self.indices:
             raise SpecError(f"{name}.joints", "select at least one coordinate")
+        if len(set(self.indices)) != len(self.indices):
+            raise SpecError(f"{name}.joints", f"a coordinate is selected twice: {list(chosen)}")
         super().__init__(None, len(self.indices), name=name)
         self.selection = np.eye(system.n)[self.indices]
 
@@ -81,5 +87,7 @@ class Coordinate(Posture):
     """
 
     def __init__(self, system: System, coordinate: int | str, name: str | None = None):
+        if not isinstance(system, System):
+            raise SpecError("coordinate.system", f"expected a lexmpc.System, got {type(system).__name__}")
         k = coordinate_index(system, coordinate)
         super().__init__(system, [k], name=name or system.coordinate_names[k])

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from ..exceptions import SpecError
-from ..validation import finite_vector
+from ..validation import finite_vector, float_array, positive, whole_number
 from .hierarchy import Hierarchy
 
 #: (y_d, dy_d, ddy_d) at one instant
@@ -49,7 +49,7 @@ class Constant(Schedule):
     """
 
     def __init__(self, value: Any, field: str = "setpoint"):
-        self._value = finite_vector(field, value)
+        self._value = finite_vector(field, value, min_size=1)
         self.dim = self._value.size
         self._zero = np.zeros(self.dim)
 
@@ -76,7 +76,9 @@ class Steps(Schedule):
         self.times = finite_vector(f"{field}.times", times)
         if self.times.size == 0 or self.times[0] != 0.0 or np.any(np.diff(self.times) <= 0):
             raise SpecError(f"{field}.times", "must start at 0 and increase strictly")
-        vals = np.atleast_2d(np.asarray(values, dtype=float))
+        vals = np.atleast_2d(float_array(f"{field}.values", values, "rows of numbers"))
+        if vals.ndim != 2 or vals.shape[1] < 1:
+            raise SpecError(f"{field}.values", f"expected one row of set-points per time, got shape {vals.shape}")
         if vals.shape[0] != self.times.size:
             raise SpecError(f"{field}.values", f"expected {self.times.size} rows (one per time), got {vals.shape[0]}")
         if not np.all(np.isfinite(vals)):
@@ -109,10 +111,25 @@ class Trajectory(Schedule):
 
     def __init__(self, fn: Callable, dim: int, dfn: Callable | None = None, ddfn: Callable | None = None,
                  h: float = 1e-4):
-        self.fn, self.dfn, self.ddfn, self.dim, self.h = fn, dfn, ddfn, int(dim), h
+        for key, f in (("fn", fn), ("dfn", dfn), ("ddfn", ddfn)):
+            if f is not None and not callable(f):
+                raise SpecError(f"trajectory.{key}", f"must be a callable of t, got {f!r}")
+        if fn is None:
+            raise SpecError("trajectory.fn", "must be a callable of t")
+        self.fn, self.dfn, self.ddfn = fn, dfn, ddfn
+        self.dim, self.h = whole_number("trajectory.dim", dim), positive("trajectory.h", h)
 
     def __call__(self, t: float) -> Setpoint:
-        """(y_d, dy_d, ddy_d) at t."""
+        """(y_d, dy_d, ddy_d) at t; raises SpecError when the functions fail or give the wrong size."""
+        try:
+            return self._evaluate(t)
+        except SpecError:
+            raise
+        except Exception as exc:
+            raise SpecError("trajectory", f"at t = {t:g} s the reference failed or has the wrong size "
+                            f"({type(exc).__name__}: {exc}); it must give {self.dim} numbers") from None
+
+    def _evaluate(self, t: float) -> Setpoint:
         h = self.h
         y = np.asarray(self.fn(t), dtype=float).reshape(self.dim)
         dy = (np.asarray(self.dfn(t), float) if self.dfn else (np.asarray(self.fn(t + h)) - self.fn(t - h)) / (2 * h))
@@ -139,6 +156,8 @@ class References:
     """
 
     def __init__(self, hierarchy: Hierarchy, schedules: dict):
+        if not isinstance(hierarchy, Hierarchy):
+            raise SpecError("hierarchy", f"expected a lexmpc.Hierarchy, got {type(hierarchy).__name__}")
         if not isinstance(schedules, dict):
             raise SpecError("setpoints", "expected a dict {task name: schedule}")
         hierarchy.check_names(schedules, "setpoints")
@@ -153,8 +172,19 @@ class References:
             self.schedules[task.name] = s
 
     def at(self, t: float) -> dict[str, Setpoint]:
-        """{task name: (y_d, dy_d, ddy_d)} at time t."""
-        return {name: s(t) for name, s in self.schedules.items()}
+        """{task name: (y_d, dy_d, ddy_d)} at time t; a schedule that fails is a SpecError naming its task."""
+        try:
+            return {name: s(t) for name, s in self.schedules.items()}
+        except SpecError as exc:
+            raise SpecError(f"setpoints.{self._failing(t)}", str(exc).split(": ", 1)[-1]) from None
+
+    def _failing(self, t: float) -> str:
+        for name, s in self.schedules.items():
+            try:
+                s(t)
+            except SpecError:
+                return name
+        return "?"
 
     @property
     def step_times(self) -> dict[str, list[float]]:

@@ -39,7 +39,18 @@ from ...tasks.hierarchy import Hierarchy
 from ...tasks.references import References
 from ...tasks.taskspace import TaskSpace
 from ...validation import positive, whole_number
-from ..base import Controller, Fallback, FallbackKind, LevelReport, Status, StepResult, check_time, clip_to_bounds
+from ..base import (
+    Controller,
+    Fallback,
+    FallbackKind,
+    LevelReport,
+    Status,
+    StepResult,
+    check_binding,
+    check_references,
+    check_time,
+    clip_to_bounds,
+)
 from ..nominal import MinNormLaw
 from .horizon import Grid, nominal_rollout
 from .level import MPCLevel, Plan
@@ -76,7 +87,8 @@ class LexMPC(Controller):
                  sqp_tol: float | None = None, model_substeps: int = 1, mode: str = "default",
                  settings: dict | None = None, shift_warm_start: bool = True, direct: bool | None = None,
                  deadline: float | None = None, barriers: JointLimits | None = None):
-        if mode not in MODES:
+        check_binding(system, hierarchy, barriers)
+        if not isinstance(mode, str) or mode not in MODES:
             raise SpecError("mode", f"unknown {mode!r}; valid modes: {', '.join(MODES)}")
         #: joint limits, or None
         self.barriers = barriers if barriers is not None and barriers.count else None
@@ -130,6 +142,7 @@ class LexMPC(Controller):
         start = time.perf_counter()
         x = self.system.check_state(x)
         t = check_time(t)
+        check_references(references)
         try:
             return self._step(start, t, x, references)
         except SpecError:
