@@ -25,7 +25,7 @@ from .metrics import compute_metrics
 from .model.discretization import rk4_zoh
 from .model.system import System
 from .progress import Progress
-from .tasks.binding import check_outputs
+from .tasks.binding import check_outputs_once
 from .tasks.references import References
 from .validation import instance, positive, whole_number
 
@@ -237,7 +237,7 @@ def simulate(system: System, controller: Controller, x0: Any, references: Refere
     n = system.n
     T = np.arange(steps) * dt
     setpoints_at = _checked_setpoints(references, T)
-    check_outputs(system, references.hierarchy, x)
+    check_outputs_once(system, references.hierarchy, x)
     X = np.full((steps, system.nx), np.nan)
     U = np.full((steps, system.nu), np.nan)
     Y = {t.name: np.full((steps, t.dim), np.nan) for t in tasks}

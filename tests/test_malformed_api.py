@@ -393,6 +393,15 @@ for label, output in [
                                               jdot_dq=lambda q, dq: _Z(3)))]:
     case(f"simulate(output: {label})", with_output(output), "bad.output")
 
+# the same check when a controller takes its first step outside simulate
+for name, make in [("pd", PDLaw), ("nominal", MinNormLaw), ("pointwise", PointwiseCLFQP), ("mpc", LexMPC)]:
+    for label, output in [("h with np.abs", Output(lambda q: np.abs(np.asarray(q)[..., :1] - 1.0), 1)),
+                          ("h not batched (q[0])", Output(lambda q: np.array([q[0]]), 1))]:
+        def first_step(make=make, output=output):
+            spec = Hierarchy([[Task("bad", output)]])
+            return make(ARM, spec).step(0.0, X0, References(spec, {"bad": [0.0]}))
+        case(f"{name}.step(output: {label})", first_step, "bad.output")
+
 # load_problem with overrides as a dict
 for overrides, field in [
         ({"m0": True}, "m0"), ({"m0": False}, "m0"), ({"m0": np.bool_(True)}, "m0"),

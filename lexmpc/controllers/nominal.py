@@ -29,6 +29,7 @@ import numpy as np
 from ..exceptions import SpecError
 from ..limits.joint_limits import JointLimits
 from ..model.system import System
+from ..tasks.binding import check_outputs_once
 from ..tasks.clf import min_norm
 from ..tasks.hierarchy import Hierarchy
 from ..tasks.references import References, Setpoint
@@ -127,6 +128,7 @@ class TaskPriorityLaw(Controller):
         x = self.system.check_state(x)
         t = check_time(t)
         check_references(references)
+        check_outputs_once(self.system, self.hierarchy, x)
         stack, cause, excess, solver_failures = None, "the law failed", 0.0, 0
         try:
             u, ts, stack = self.evaluate(t, x, references.at(t), clf_rows=False)

@@ -28,6 +28,7 @@ from ..limits.safety_filter import FilterOutcome, SafetyFilter
 from ..model.system import System
 from ..qp import QPBackend, QPSolver, SolveOutcome, input_box
 from ..qp.backend import failed
+from ..tasks.binding import check_outputs_once
 from ..tasks.hierarchy import Hierarchy
 from ..tasks.references import References
 from ..tasks.taskspace import TaskSpace
@@ -145,6 +146,7 @@ class PointwiseCLFQP(Controller):
         x = self.system.check_state(x)
         t = check_time(t)
         check_references(references)
+        check_outputs_once(self.system, self.hierarchy, x)
         try:
             return self._step(t0, t, x, references)
         except SpecError:

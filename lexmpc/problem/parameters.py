@@ -194,7 +194,8 @@ def check_value(field: str, default: Any, value: Any, rule: Rule | None = None) 
             raise SpecError(field, f"must be {rule.describe()}, got {arr.tolist()}")
         if rule.integer:
             if np.any(np.isinf(arr)) or np.any(arr != np.round(arr)) or np.any(np.abs(arr) > MAX_WHOLE):
-                raise SpecError(field, f"must be {rule.describe()} (and at most 2**53), got {arr.tolist()}")
+                exact = "" if rule.maximum is not None and rule.maximum <= MAX_WHOLE else " (and at most 2**53)"
+                raise SpecError(field, f"must be {rule.describe()}{exact}, got {arr.tolist()}")
             return int(arr) if scalar else arr.astype(int).tolist()
     return float(arr) if scalar else arr.tolist()
 

@@ -7,12 +7,17 @@ At a state x = (q, dq) (the run's initial state, and two states near it) every t
 * have a Jacobian that agrees with central finite differences of h, and a Jdot dq that agrees with
   the second difference of h along dq.
 
+The check runs once per (system, hierarchy) pair: when a controller takes its first step, or when
+``simulate`` starts, whichever comes first (:func:`check_outputs_once`).
+
 The Jacobian check is what catches an ``h`` that complex-step differentiation cannot handle (``abs``,
 ``np.linalg.norm``, ``min``/``max``, comparisons): complex step then gives a Jacobian of zeros and the
 task would be ignored by every controller, silently. The error says what to do instead.
 """
 
 from __future__ import annotations
+
+import weakref
 
 import numpy as np
 
@@ -103,3 +108,22 @@ def check_outputs(system: System, hierarchy: Hierarchy, x: np.ndarray) -> None:
     for task in hierarchy.tasks:
         for qs, dqs in _states(q, dq):
             check_output(system, task, qs, dqs)
+
+
+#: the systems each hierarchy has been checked with (by identity; forgotten with the objects)
+_CHECKED: weakref.WeakKeyDictionary[Hierarchy, weakref.WeakSet[System]] = weakref.WeakKeyDictionary()
+
+
+def check_outputs_once(system: System, hierarchy: Hierarchy, x: np.ndarray) -> None:
+    """:func:`check_outputs` the first time this hierarchy meets this system; nothing after that.
+
+    Args:
+        system: the system.
+        hierarchy: the tasks.
+        x: the state of the first check, (2n,) (already validated).
+    """
+    checked = _CHECKED.get(hierarchy)
+    if checked is not None and system in checked:
+        return
+    check_outputs(system, hierarchy, x)
+    _CHECKED.setdefault(hierarchy, weakref.WeakSet()).add(system)

@@ -35,6 +35,7 @@ from ...limits.joint_limits import JointLimits
 from ...limits.safety_filter import SafetyFilter
 from ...model.system import System
 from ...qp import resolve
+from ...tasks.binding import check_outputs_once
 from ...tasks.hierarchy import Hierarchy
 from ...tasks.references import References
 from ...tasks.taskspace import TaskSpace
@@ -143,6 +144,7 @@ class LexMPC(Controller):
         x = self.system.check_state(x)
         t = check_time(t)
         check_references(references)
+        check_outputs_once(self.system, self.hierarchy, x)
         try:
             return self._step(start, t, x, references)
         except SpecError:
