@@ -31,7 +31,7 @@ import numpy as np
 
 from lexmpc import Coordinate, Hierarchy, Output, Problem, ProblemPlugin, Scenario, SpecError, Steps, System, Task
 from lexmpc.model.symbolic import mechanical_xdot, require_casadi
-from lexmpc.problem.parameters import BOUNDED, PHYSICAL, Rule
+from lexmpc.problem.parameters import BOUNDED, PHYSICAL, Rule, smoothing_defaults
 from lexmpc.validation import number, positive
 
 # Set-point steps relative to y(x(0)) (docs/paper-errata.md): t, dp, dx_ee, dy_ee, dtheta1
@@ -236,6 +236,9 @@ DEFAULTS = {
     # controller gains: PD (65), input weight phi (62)
     "kp": 1.0, "kd": 5.0, "phi": 0.1,
 }
+#: input rates of the MPC and the pointwise CLF-QP, the latter's u_ref (docs/mpc.md, section 8)
+SMOOTHING, SMOOTHING_DOCS = smoothing_defaults(rate_weight=0.0, pointwise_reference="zero")
+DEFAULTS.update(SMOOTHING)
 
 DOCS = {
     "m0": "cart mass [kg]", "m1": "link 1 mass [kg]", "m2": "link 2 mass [kg]",
@@ -252,6 +255,7 @@ DOCS = {
     **{f"eps.{t}": f"RES-CLF rate of task {t} (43)-(46)" for t in ("cart", "ee", "theta1")},
     **{f"weight.{t}": f"cost weight lambda of task {t} (62)" for t in ("cart", "ee", "theta1")},
     **{f"nu.{t}": f"slack weight nu of task {t} (14)-(18)" for t in ("cart", "ee", "theta1")},
+    **SMOOTHING_DOCS,
 }
 
 

@@ -39,7 +39,7 @@ from lexmpc import (
     SpecError,
     Task,
 )
-from lexmpc.problem.parameters import Rule
+from lexmpc.problem.parameters import Rule, smoothing_defaults
 
 URDF_SUFFIX = "panda_description/urdf/panda.urdf"
 TOOL = "panda_hand_tcp"
@@ -78,6 +78,8 @@ DEFAULTS = {
     "nu.position": 1e3, "nu.orientation": 1e3, "nu.posture": 1e3,
     "kp": 16.0, "kd": 8.0, "phi": 0.1,
 }
+SMOOTHING, SMOOTHING_DOCS = smoothing_defaults(rate_weight=0.0, pointwise_reference="zero")
+DEFAULTS.update(SMOOTHING)
 DOCS = {
     "q0": "initial joint angles [rad] (example-robot-data's reference posture)", "dq0": "initial joint rates",
     "dq_goal": "the hand's target pose is that of q0 + dq_goal [rad] (reachable by construction)",
@@ -92,6 +94,7 @@ DOCS = {
     **{f"{k}.{t}": f"{what} of task {t}" for t in ("position", "orientation", "posture")
        for k, what in (("eps", "RES-CLF rate (43)-(46)"), ("weight", "cost weight lambda (62)"),
                        ("nu", "slack weight nu (14)-(18)"))},
+    **SMOOTHING_DOCS,
 }
 
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from lexmpc import Constant, Hierarchy, Problem, ProblemPlugin, Scenario, SpecError, Task
-from lexmpc.problem.parameters import BOUNDED, PHYSICAL, Rule
+from lexmpc.problem.parameters import BOUNDED, PHYSICAL, Rule, smoothing_defaults
 
 from .planar_chain import PlanarChain
 
@@ -23,7 +23,7 @@ def arm_defaults(n: int, cart: bool) -> dict:
            "duration": 6.0, "dt": 0.02, "substeps": 10, "kp": 1.0, "kd": 5.0, "phi": 0.1}
     if cart:
         out["m0"] = 2.0
-    return out
+    return {**out, **smoothing_defaults(rate_weight=0.0, pointwise_reference="zero")[0]}
 
 
 #: what the physical parameters of the arm problems accept
@@ -70,4 +70,5 @@ PLUGIN = ProblemPlugin(name="planar-arm",
                        summary="a planar n-link arm on a fixed base: end effector > elbow > posture (teaching)",
                        defaults=arm_defaults(3, cart=False), build=lambda p: arm_problem("planar-arm", p, cart=False),
                        rules=ARM_RULES,
-                       docs={"n": "number of links", "m": "mass of each link [kg]", "L": "length of each link [m]"})
+                       docs={"n": "number of links", "m": "mass of each link [kg]", "L": "length of each link [m]",
+                             **smoothing_defaults()[1]})

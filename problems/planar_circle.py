@@ -27,7 +27,7 @@ from __future__ import annotations
 import numpy as np
 
 from lexmpc import Constant, Hierarchy, Problem, ProblemPlugin, Scenario, SpecError, Task, Trajectory
-from lexmpc.problem.parameters import BOUNDED, PHYSICAL, POSITIVE, Rule
+from lexmpc.problem.parameters import BOUNDED, PHYSICAL, POSITIVE, Rule, smoothing_defaults
 from lexmpc.validation import finite_vector, positive
 
 from .planar_arm import sized
@@ -78,6 +78,8 @@ DEFAULTS = {"n": 3, "m": 1.0, "L": 1.0, "g": 0.0, "centre": [1.2, 1.2], "radius"
             "phase": 0.0, "posture": list(POSTURE), "eps.ee": 0.5, "eps.posture": 0.5,
             "weight.ee": 5000.0, "weight.posture": 50.0, "duration": 8.0, "dt": 0.02, "substeps": 10, "kp": 1.0,
             "kd": 5.0, "phi": 0.1}
+SMOOTHING, SMOOTHING_DOCS = smoothing_defaults(rate_weight=0.0, pointwise_reference="zero")
+DEFAULTS.update(SMOOTHING)
 
 DOCS = {"n": "number of links", "m": "mass of each link [kg]", "L": "length of each link [m]",
         "g": "gravity [m/s^2] (0: horizontal plane, 9.81: vertical plane)",
@@ -89,7 +91,7 @@ DOCS = {"n": "number of links", "m": "mass of each link [kg]", "L": "length of e
         "weight.ee": "MPC cost weight lambda of the end-effector task (62)",
         "weight.posture": "MPC cost weight lambda of the posture task (62)",
         "duration": "run length [s]", "dt": "control period [s]", "substeps": "RK4 plant steps per period",
-        "kp": "PD gain Kp (65)", "kd": "PD gain Kd (65)", "phi": "MPC cost weight phi (62)"}
+        "kp": "PD gain Kp (65)", "kd": "PD gain Kd (65)", "phi": "MPC cost weight phi (62)", **SMOOTHING_DOCS}
 
 
 def build(params) -> Problem:

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from lexmpc import Constant, Coordinate, Hierarchy, Output, Posture, Problem, ProblemPlugin, Scenario, System, Task
-from lexmpc.problem.parameters import PHYSICAL
+from lexmpc.problem.parameters import PHYSICAL, smoothing_defaults
 from lexmpc.validation import positive
 
 
@@ -49,7 +49,10 @@ DEFAULTS = {"m": 1.0, "q0": [0.0, 0.0], "dq0": [0.0, 0.0], "x_goal": 1.0, "posit
             "nu.x": 1e3, "nu.position": 1e3, "duration": 8.0, "dt": 0.02, "substeps": 4,
             "kp": 1.0, "kd": 2.0, "phi": 0.1,
             "q_min": [-np.inf, -np.inf], "q_max": [np.inf, np.inf], "dq_max": [np.inf, np.inf]}
-DOCS = {"q_max": "upper position limits (barrier rows: pointwise, MPC; safety filter: PD, nominal)", "m": "mass [kg]",
+SMOOTHING, SMOOTHING_DOCS = smoothing_defaults(rate_weight=0.0, pointwise_reference="zero")
+DEFAULTS.update(SMOOTHING)
+DOCS = {**SMOOTHING_DOCS,
+        "q_max": "upper position limits (barrier rows: pointwise, MPC; safety filter: PD, nominal)", "m": "mass [kg]",
         "x_goal": "level 1: x set-point [m]", "position_goal": "level 2: (x, y) set-point [m]"}
 
 

@@ -69,8 +69,8 @@ class FaultySolver(QPSolver):
         self.injected += 1
         return FAULTS[self.injected % len(FAULTS)]
 
-    def make_backend(self, problem, variables, constraints=None):
-        return FaultyBackend(super().make_backend(problem, variables, constraints), self)
+    def make_backend(self, problem, variables, constraints=None, **options):
+        return FaultyBackend(super().make_backend(problem, variables, constraints, **options), self)
 
 
 #: name: (controller, options, seconds): enough solves that p = 0.1 injects some

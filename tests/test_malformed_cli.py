@@ -52,9 +52,22 @@ class Vec:
 
 
 TABLE5 = "table5"                # rows [t, 4 numbers]: the cart-arm's set-point table
+REFERENCE = "reference"          # one of zero, gravity, nominal
+
+
+@dataclass(frozen=True)
+class PerInput:
+    """A number or one per input (``nu`` of them): ``kind`` weight (>= 0, finite) or rate (> 0 or inf)."""
+
+    nu: int
+    kind: str
 
 _SHARED = {"duration": POSITIVE, "dt": POSITIVE, "substeps": COUNT, "kp": POSITIVE, "kd": POSITIVE,
-           "phi": POSITIVE}
+           "phi": POSITIVE, "pointwise_reference": REFERENCE}
+
+
+def _rates(nu: int) -> dict[str, object]:
+    return {"rate_weight": PerInput(nu, "weight"), "rate_max": PerInput(nu, "rate")}
 
 SPECS: dict[str, dict[str, object]] = {
     "cart-arm": {
@@ -62,22 +75,22 @@ SPECS: dict[str, dict[str, object]] = {
         "l1": PHYSICAL, "l2": PHYSICAL, "I1": NONNEG, "I2": NONNEG, "g": BOUNDED, "hc": BOUNDED,
         "u_max": Vec(3, "bound"), "q_min": Vec(3, "lower"), "q_max": Vec(3, "upper"), "dq_max": Vec(3, "bound"),
         "q0": Vec(3, "finite"), "dq0": Vec(3, "finite"), "setpoints": TABLE5, **_SHARED,
-        **{f"{w}.{t}": POSITIVE for w in ("eps", "weight", "nu") for t in ("cart", "ee", "theta1")},
+        **{f"{w}.{t}": POSITIVE for w in ("eps", "weight", "nu") for t in ("cart", "ee", "theta1")}, **_rates(3),
     },
     "point-mass": {
         "m": PHYSICAL, "q0": Vec(2, "finite"), "dq0": Vec(2, "finite"), "x_goal": FINITE,
         "position_goal": Vec(2, "finite"), **_SHARED,
         **{f"{w}.{t}": POSITIVE for w in ("eps", "weight", "nu") for t in ("x", "position")},
-        "q_min": Vec(2, "lower"), "q_max": Vec(2, "upper"), "dq_max": Vec(2, "bound"),
+        "q_min": Vec(2, "lower"), "q_max": Vec(2, "upper"), "dq_max": Vec(2, "bound"), **_rates(2),
     },
     "cart-chain": {
         "n": LINKS, "m": PHYSICAL, "L": PHYSICAL, "g": BOUNDED, "q0": Vec(4, "finite"), "dq0": Vec(4, "finite"),
-        "m0": PHYSICAL, **_SHARED,
+        "m0": PHYSICAL, **_SHARED, **_rates(4),
     },
     "planar-circle": {
         "n": LINKS, "m": PHYSICAL, "L": PHYSICAL, "g": BOUNDED, "centre": Vec(2, "bounded"), "radius": POSITIVE,
         "period": POSITIVE, "phase": BOUNDED, "posture": Vec(3, "finite"), **_SHARED,
-        **{f"{w}.{t}": POSITIVE for w in ("eps", "weight") for t in ("ee", "posture")},
+        **{f"{w}.{t}": POSITIVE for w in ("eps", "weight") for t in ("ee", "posture")}, **_rates(3),
     },
 }
 
@@ -135,9 +148,26 @@ TABLE_VALUES = [
 ]
 
 
+def _per_input_values(spec: PerInput) -> list[str]:
+    """Texts that break a per-input key: NaN, booleans, overflow, texts, shapes, the wrong length."""
+    ok = 0.01 if spec.kind == "weight" else 100.0
+    out = ["nan", "True", "False", "10**400", "1e400", "None", "'abc'", "[]", f"[[{ok}]]", _lst(*([ok] * (spec.nu + 1))),
+           _lst(*([ok] * (spec.nu - 1))) if spec.nu > 1 else _lst(ok, ok, ok), _lst("nan", *([ok] * (spec.nu - 1))),
+           _lst("True", *([ok] * (spec.nu - 1)))]
+    if spec.kind == "weight":
+        out += ["-1", "-1e-9", "inf", "-inf", _lst(-1, *([ok] * (spec.nu - 1))), _lst("inf", *([ok] * (spec.nu - 1)))]
+    else:
+        out += ["0", "-1", "-inf", _lst(0, *([ok] * (spec.nu - 1))), _lst("-inf", *([ok] * (spec.nu - 1)))]
+    return out
+
+
 def key_values(spec: object) -> list[str]:
     if spec == TABLE5:
         return TABLE_VALUES
+    if spec == REFERENCE:
+        return ["foo", "", " ", "Zero", "GRAVITY", "0", "[zero]", "zero,gravity", "'zero'", "none"]
+    if isinstance(spec, PerInput):
+        return _per_input_values(spec)
     if isinstance(spec, Vec):
         return _vector_values(spec)
     return _scalar_values(str(spec))

@@ -3,7 +3,9 @@ eadbe4e): the same states and inputs to 1e-12, for every controller and MPC mode
 and for joint limits, a moving reference, a URDF robot and the Panda.
 
 The recordings (tests/data/closed_loops_before_restructure.npz) hold x and u at every control step;
-runs are deterministic (the same command twice gives the same numbers bit for bit)."""
+runs are deterministic (the same command twice gives the same numbers bit for bit). Every run sets
+the paper's formulation (no input-rate term, the pointwise CLF-QP's u_ref = 0), whatever the
+problem's defaults: ``rate_weight=0`` must give the closed loops of before the rate term existed."""
 
 from pathlib import Path
 
@@ -14,6 +16,7 @@ import lexmpc as lm
 
 RECORDED = np.load(Path(__file__).parent / "data" / "closed_loops_before_restructure.npz")
 LIMITS = ["q_min=[-inf, pi/6-0.05, -inf]"]
+PAPER = ["rate_weight=0", "pointwise_reference=zero"]
 
 #: name: (problem, overrides, controller, options, duration [s])
 CASES = {
@@ -49,7 +52,7 @@ def _needs(problem: str) -> None:
 def test_closed_loop_equals_the_recording(case):
     name, overrides, controller, options, duration = CASES[case]
     _needs(name)
-    problem = lm.load_problem(name, overrides)
+    problem = lm.load_problem(name, overrides + PAPER)
     log = problem.simulate(problem.controller(controller, **options), duration=duration, progress=False)
     x, u = RECORDED[case + "/x"], RECORDED[case + "/u"]
     assert log.x.shape == x.shape and log.fallbacks == 0

@@ -118,6 +118,8 @@ class LevelReport:
         restored_alpha: the step back to the warm start that restored the terminal bounds (MPC),
             None when not needed.
         qp_time: the time spent in the level's QP solves [s].
+        rate_conflict: the level's hard rows could not be met within the rate bounds and were
+            relaxed to the least violation (lexmpc/controllers/rates.py).
     """
 
     level: int
@@ -134,6 +136,7 @@ class LevelReport:
     merits: tuple[float, ...] = ()
     restored_alpha: float | None = None
     qp_time: float = 0.0
+    rate_conflict: bool = False
 
 
 @dataclass
@@ -151,8 +154,8 @@ class StepResult:
         conditioning: per level, the smallest eigenvalue of W_p relative to its largest
             (closed-form laws; small near a singularity).
         solver_failures: every failed QP solve of the step: the levels' and the safety filters'.
-        bound_excess: how far the controller's input went past the input bounds before it was
-            clipped to them (0 when inside; solvers' round-off is of order 1e-6).
+        bound_excess: how far the controller's input went past the input bounds (and the rate
+            bounds) before it was clipped to them (0 when inside; solvers' round-off is of order 1e-6).
     """
 
     u: np.ndarray
@@ -175,6 +178,11 @@ class StepResult:
     def qp_time(self) -> float:
         """Time in the QP solves of all levels [s]."""
         return float(sum(lv.qp_time for lv in self.levels))
+
+    @property
+    def rate_conflicts(self) -> int:
+        """Levels whose hard rows were relaxed to meet the rate bounds in this step."""
+        return sum(lv.rate_conflict for lv in self.levels)
 
 
 #: an input past its bounds by more than this (absolute) after a solve is reported, not only clipped

@@ -31,6 +31,9 @@ class ControllerEntry:
         return getattr(importlib.import_module(self.module), self.cls)
 
 
+#: the references u_ref of the pointwise CLF-QP's cost |u - u_ref|^2 (its option ``reference``)
+POINTWISE_REFERENCES = ("zero", "gravity", "nominal")
+
 #: name -> entry, in the order of the paper's comparison
 CONTROLLERS: dict[str, ControllerEntry] = {
     "pd": ControllerEntry("lexmpc.controllers.nominal", "PDLaw",

@@ -49,6 +49,17 @@ class FirstStepRows:
         """G_s u - h_s: the slack each soft row needs (> 0) or its margin (<= 0)."""
         return self.Gs @ u - self.hs
 
+    def unit_hard_rows(self) -> tuple[np.ndarray, np.ndarray]:
+        """The hard rows scaled to unit normals, D G_h u <= D h_h with D = diag(1 / |G_h,i|) (rows
+        with |G_h,i| < 1e-12 as they are): the same set of inputs, with multipliers of order one.
+
+        Near convergence L_g V_i -> 0, and a priority row (16) that the optimum presses against (the
+        input-rate term does) has a multiplier growing as 1 / |L_g V_i|, which stalls OSQP.
+        """
+        norm = np.linalg.norm(self.Gh, axis=1)
+        scale = 1.0 / np.where(norm > 1e-12, norm, 1.0)
+        return self.Gh * scale[:, None], self.hh * scale
+
 
 def first_step_rows(ts: TaskSpace, hierarchy: Hierarchy, p: int, u_prev: np.ndarray | None,
                     barriers: JointLimits | None = None) -> FirstStepRows:

@@ -50,13 +50,16 @@ class SafetyFilter:
         u_max: upper input bounds (inf: none).
         solver: its QP solver (default: :func:`lexmpc.qp.filter_solver`, its own, so that the counts
             of the controller's level solvers stay theirs).
+        variable_box: the box is given at every projection (``box=``) instead of U (rate bounds
+            narrow it step by step); U then only says which entries are bounded at all.
 
     Attributes:
         counts: how many inputs were filtered, least-violating, or failed.
         failures: failed projections (the QP failed, or its data or solution were not finite).
     """
 
-    def __init__(self, nu: int, n_rows: int, u_min: np.ndarray, u_max: np.ndarray, solver: QPSolver | None = None):
+    def __init__(self, nu: int, n_rows: int, u_min: np.ndarray, u_max: np.ndarray, solver: QPSolver | None = None,
+                 variable_box: bool = False):
         self.u = cp.Variable(nu, name="u")
         self.G = cp.Parameter((n_rows, nu), name="Gb")
         self.h = cp.Parameter(n_rows, name="hb")
@@ -64,7 +67,13 @@ class SafetyFilter:
         self.s = cp.Variable(n_rows, name="s")
         cost = cp.sum_squares(self.u - self.u_ref) + LEAST_VIOLATION_WEIGHT * cp.sum(self.s)
         cons = [self.G @ self.u - self.s <= self.h, self.s >= 0]
-        cons += input_box(self.u, u_min, u_max).values()
+        self.lo: cp.Parameter | None = None
+        self.hi: cp.Parameter | None = None
+        if variable_box:
+            self.lo, self.hi = cp.Parameter(nu, name="box_lo"), cp.Parameter(nu, name="box_hi")
+            cons += [self.u >= self.lo, self.u <= self.hi]
+        else:
+            cons += input_box(self.u, u_min, u_max).values()
         self.cvxpy_problem = cp.Problem(cp.Minimize(cost), cons)
         self.solver = solver or filter_solver()
         self._backend: QPBackend | None = None
@@ -76,17 +85,19 @@ class SafetyFilter:
         """True when G u <= h + tol (1 + |h|)."""
         return bool(np.all(G @ u <= h + tol * (1.0 + np.abs(h))))
 
-    def project(self, G: np.ndarray, h: np.ndarray, u_ref: np.ndarray) -> np.ndarray | None:
+    def project(self, G: np.ndarray, h: np.ndarray, u_ref: np.ndarray,
+                box: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray | None:
         """The filtered input u_f, or None when the projection fails (counted in ``failures``).
 
         See :meth:`_project`.
         """
-        u = self._project(G, h, u_ref)
+        u = self._project(G, h, u_ref, box)
         if u is None:
             self.failures += 1
         return u
 
-    def _project(self, G: np.ndarray, h: np.ndarray, u_ref: np.ndarray) -> np.ndarray | None:
+    def _project(self, G: np.ndarray, h: np.ndarray, u_ref: np.ndarray,
+                 box: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray | None:
         """The filtered input u_f, or None when the QP fails.
 
         Every row is scaled to a unit normal first, D = diag(1 / |G_i|) (rows G_i = 0 as they are), so
@@ -96,6 +107,7 @@ class SafetyFilter:
             G: rows, shape (n_rows, nu).
             h: bounds, shape (n_rows,).
             u_ref: the input to filter.
+            box: (lo, hi), finite, for a filter with ``variable_box``.
 
         Returns:
             u_f, shape (nu,), or None.
@@ -103,8 +115,12 @@ class SafetyFilter:
         norm = np.linalg.norm(G, axis=1)
         scale = np.where(norm > 1e-12, 1.0 / np.where(norm > 1e-12, norm, 1.0), 1.0)
         G, h = G * scale[:, None], h * scale
-        values = ((self.G, G), (self.h, h), (self.u_ref, u_ref))
-        if not (np.all(np.isfinite(G)) and np.all(np.isfinite(h)) and np.all(np.isfinite(u_ref))):
+        values: tuple[tuple[cp.Parameter, np.ndarray], ...] = ((self.G, G), (self.h, h), (self.u_ref, u_ref))
+        if self.lo is not None and self.hi is not None:
+            if box is None:
+                raise ValueError("SafetyFilter.project: this filter's box is given at every projection (box=)")
+            values += ((self.lo, np.asarray(box[0], float)), (self.hi, np.asarray(box[1], float)))
+        if not all(np.all(np.isfinite(value)) for _, value in values):
             return None
         try:
             if self._backend is None:

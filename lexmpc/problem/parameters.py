@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from ..controllers.registry import POINTWISE_REFERENCES
 from ..exceptions import SpecError, UnknownNameError
 from ..validation import MAX_WHOLE
 
@@ -49,6 +50,9 @@ class Rule:
         maximum: the largest value allowed (None: no bound).
         integer: a whole number (stored as int).
         infinite: infinite entries are allowed (and say "no bound"), whatever the default holds.
+        vector: a number, or a list of numbers of any length (one per input, say: the controller
+            checks the length); each entry meets the rule.
+        choices: the texts allowed (a parameter whose default is a text).
     """
 
     minimum: float | None = None
@@ -56,9 +60,13 @@ class Rule:
     maximum: float | None = None
     integer: bool = False
     infinite: bool = False
+    vector: bool = False
+    choices: tuple[str, ...] = ()
 
     def describe(self) -> str:
         """What the rule asks, in words."""
+        if self.choices:
+            return "one of " + ", ".join(self.choices)
         bounds = []
         if self.minimum is not None:
             bounds.append(f"{'>' if self.exclusive else '>='} {self.minimum:g}")
@@ -87,7 +95,30 @@ STANDARD_RULES: dict[str, Rule] = {
     "phi": POSITIVE, "kp": POSITIVE, "kd": POSITIVE,
     "eps.*": POSITIVE, "weight.*": POSITIVE, "nu.*": POSITIVE,
     "u_max": POSITIVE_OR_NONE, "dq_max": POSITIVE_OR_NONE,
+    "rate_weight": Rule(minimum=0.0, vector=True), "rate_max": Rule(minimum=0.0, exclusive=True, infinite=True,
+                                                                    vector=True),
+    "pointwise_reference": Rule(choices=POINTWISE_REFERENCES),
 }
+
+
+def smoothing_defaults(rate_weight: float = 0.0, pointwise_reference: str = "zero") -> tuple[dict, dict]:
+    """The keys of the input-smoothing options every plugin declares, with their docs.
+
+    Args:
+        rate_weight: the plugin's default rate weight of the MPC (docs/mpc.md, section 8).
+        pointwise_reference: the plugin's default u_ref of the pointwise CLF-QP.
+
+    Returns:
+        ``(defaults, docs)``.
+    """
+    defaults = {"rate_weight": rate_weight, "rate_max": np.inf, "pointwise_reference": pointwise_reference}
+    docs = {"rate_weight": "input-rate weight w of |u_0 - u_prev|^2/dt + sum |u_k+1 - u_k|^2/h (mpc, pointwise); "
+                           "a number or one per input; 0: the paper's formulation",
+            "rate_max": "input-rate bounds |du/dt| <= rate_max [units of u per s] (mpc, pointwise); a number or "
+                        "one per input; inf: none",
+            "pointwise_reference": "u_ref of the pointwise CLF-QP's cost |u - u_ref|^2: zero (the paper's), "
+                                   "gravity (G(q)) or nominal (the nominal law's input)"}
+    return defaults, docs
 
 
 def parse_value(text: str, field: str) -> Any:
@@ -161,9 +192,20 @@ def check_value(field: str, default: Any, value: Any, rule: Rule | None = None) 
     Returns:
         The value as a float (an int for a whole-number rule) or a (nested) list of floats.
     """
+    if isinstance(default, str):
+        choices = rule.choices if rule is not None and rule.choices else (default,)
+        text = value.strip() if isinstance(value, str) else None
+        if text not in choices:
+            raise SpecError(field, f"expected one of {', '.join(choices)}, got {value!r}")
+        return text
     _no_bools(field, value)
     scalar = default is None or (isinstance(default, (int, float)) and not isinstance(default, bool))
-    if scalar:
+    if scalar and rule is not None and rule.vector and isinstance(value, (list, tuple, np.ndarray)):
+        arr = _as_float_array(field, value, default)       # one entry per input: a number or a list
+        if arr.ndim != 1 or arr.size == 0:
+            raise SpecError(field, f"expected a number or a list of numbers, got {np.asarray(value).tolist()}")
+        scalar = False
+    elif scalar:
         if not isinstance(value, (int, float, np.integer, np.floating)):
             raise SpecError(field, f"expected a number, got {value!r}")
         arr = _as_float_array(field, value, default)
@@ -245,7 +287,7 @@ class Parameters:
         """Override ``key`` (a value, or text parsed by :func:`parse_value`), checked before it is kept."""
         if not isinstance(key, str) or key not in self.defaults:
             raise UnknownNameError(str(key), str(key), self.defaults)
-        if isinstance(value, str):
+        if isinstance(value, str) and not isinstance(self.defaults[key], str):
             value = parse_value(value, key)
         self.values[key] = check_value(key, self.defaults[key], value, self.rule(key))
         if key not in self.overridden:

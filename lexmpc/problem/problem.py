@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from ..controllers.base import Controller
+from ..controllers.rates import InputRates
 from ..controllers.registry import CONTROLLERS, make_controller
 from ..exceptions import SpecError, UnknownNameError
 from ..limits.joint_limits import JointLimits
@@ -62,7 +63,10 @@ class Scenario:
 
 
 #: controller options a problem's parameters supply when they declare them: (controller, option, key)
-PARAMETER_OPTIONS = (("pd", "kp", "kp"), ("pd", "kd", "kd"), ("mpc", "input_weight", "phi"))
+PARAMETER_OPTIONS = (("pd", "kp", "kp"), ("pd", "kd", "kd"), ("mpc", "input_weight", "phi"),
+                     ("mpc", "rate_weight", "rate_weight"), ("mpc", "rate_max", "rate_max"),
+                     ("pointwise", "rate_weight", "rate_weight"), ("pointwise", "rate_max", "rate_max"),
+                     ("pointwise", "reference", "pointwise_reference"))
 
 
 @dataclass
@@ -94,7 +98,8 @@ class Problem:
 
     def controller_options(self, name: str, **options: Any) -> dict[str, Any]:
         """The options of controller ``name`` on this problem: the caller's, then the problem's own
-        defaults, then the parameters it declares (kp, kd, phi), then its joint limits.
+        defaults, then the parameters it declares (kp, kd, phi, the input rates, the pointwise
+        reference), then its joint limits.
         """
         if name not in CONTROLLERS:
             raise UnknownNameError("controller", name, CONTROLLERS)
@@ -182,6 +187,8 @@ class ProblemPlugin:
         if problem.barriers is None and all(k in params for k in ("q_min", "q_max", "dq_max")):
             lim = JointLimits(problem.system.n, params["q_min"], params["q_max"], params["dq_max"])
             problem.barriers = lim if lim.count else None
+        if "rate_weight" in params or "rate_max" in params:     # one entry per input, whichever controller runs
+            InputRates.build(problem.system.nu, params.get("rate_weight", 0.0), params.get("rate_max"))
         check_model_at_start(problem)
         return problem
 

@@ -66,6 +66,19 @@ def failed(status: str, t0: float, reason: str) -> SolveOutcome:
     return SolveOutcome(False, status, time.perf_counter() - t0, reason)
 
 
+#: the tolerance of the re-solve after OSQP's polishing failed (``repolish``)
+REPOLISH_EPS = 1e-9
+
+
+def _osqp_polished(problem: cp.Problem) -> bool:
+    """Did OSQP's polishing succeed in the last solve of ``problem``? (True when it cannot tell.)"""
+    try:
+        stats: Any = problem.solver_stats.extra_stats      # OSQP's results object
+        return int(stats.info.status_polish) == 1
+    except (AttributeError, TypeError, ValueError):
+        return True
+
+
 def _osqp_interrupted(problem: cp.Problem) -> bool:
     """Did OSQP stop its last solve of ``problem`` on Ctrl-C? (CVXPY reports it as a solver error.)"""
     cache = getattr(problem, "_solver_cache", None) or {}
@@ -85,12 +98,16 @@ class CvxpyBackend:
         settings: the solver's keyword settings.
         variables: the variables checked finite after a solve.
         warm_start: pass CVXPY's warm start on.
+        repolish: when OSQP's polishing fails, solve again tightly from its answer (as the direct path
+            always does), so that the rows hold to about 1e-9 rather than to eps.
     """
 
     def __init__(self, problem: cp.Problem, solver: str, settings: dict, variables: list[cp.Variable],
-                 warm_start: bool = True):
+                 warm_start: bool = True, repolish: bool = False):
         self.problem, self.solver, self.settings = problem, solver, settings
         self.variables, self.warm_start = variables, warm_start
+        self.repolish = repolish and solver == "OSQP" and bool(settings.get("polishing"))
+        self.repolished = 0            # solves whose polishing failed and were re-solved tightly
 
     def set(self, param: cp.Parameter, value: Any) -> None:
         """``param.value = value`` (CVXPY checks shape and sign)."""
@@ -110,6 +127,10 @@ class CvxpyBackend:
                 # an inaccurate solve is reported through the status below, and counted
                 warnings.filterwarnings("ignore", message="Solution may be inaccurate", category=UserWarning)
                 self.problem.solve(solver=self.solver, warm_start=self.warm_start, **self.settings)
+                if self.repolish and self.problem.status == cp.OPTIMAL and not _osqp_polished(self.problem):
+                    self.problem.solve(solver=self.solver, warm_start=True,
+                                       **{**self.settings, "eps_abs": REPOLISH_EPS, "eps_rel": REPOLISH_EPS})
+                    self.repolished += 1
             status = self.problem.status
         except cp.error.SolverError as exc:
             if self.solver == "OSQP" and _osqp_interrupted(self.problem):

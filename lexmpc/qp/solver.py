@@ -95,13 +95,15 @@ class QPSolver:
         return self.path == "codegen"
 
     def make_backend(self, problem: cp.Problem, variables: list[cp.Variable],
-                     constraints: list[cp.Constraint] | None = None) -> QPBackend:
+                     constraints: list[cp.Constraint] | None = None, repolish: bool = False) -> QPBackend:
         """The backend of ``problem`` on this solver's path.
 
         Args:
             problem: the DPP problem; for the direct and codegen paths its Parameters must be valued.
             variables: the variables to check finite (cvxpy path).
             constraints: the problem's constraints in order (codegen path: its multipliers' names).
+            repolish: on the cvxpy path, re-solve OSQP tightly when its polishing fails (the direct
+                path always does).
 
         Returns:
             A :class:`lexmpc.qp.backend.QPBackend`.
@@ -119,7 +121,7 @@ class QPSolver:
             reason = f"the {self.path} path could not be built ({describe(exc)}); solving through CVXPY"
             log.warning("%s", reason)
             self.fallbacks.append(reason)
-        return CvxpyBackend(problem, self.name, self.settings, variables, self.warm_start)
+        return CvxpyBackend(problem, self.name, self.settings, variables, self.warm_start, repolish)
 
     def solve(self, backend: QPBackend) -> SolveOutcome:
         """Solve through ``backend``; never raises on a solver failure, counts the failures.

@@ -22,11 +22,18 @@ rows. The nominal rollout passes each nominal input through the safety filter, a
 start u_0 is projected onto its hard rows (barrier and CLF rows, input bounds); when no input meets
 them all, level 1 conflicts with the limits: the step reports it (status BARRIER_CONFLICT, counted as
 a failure) and applies the filtered nominal input.
+
+Input rates (``rate_weight``, ``rate_max``; lexmpc/controllers/rates.py, docs/mpc.md, section 8): the
+rate cost enters every level's cost, and the rate bounds are hard in every level and limit the
+nominal rollout. Where level 1's CLF rows cannot be met within the rate bounds, they are relaxed to
+the least violation (``LevelReport.rate_conflict``, counted in ``summary.json``). The applied input
+always meets the rate bounds from the previous step's input (a fallback's input is clipped to them).
 """
 
 from __future__ import annotations
 
 import time
+from typing import Any
 
 import numpy as np
 
@@ -53,6 +60,7 @@ from ..base import (
     clip_to_bounds,
 )
 from ..nominal import MinNormLaw
+from ..rates import InputMemory, InputRates, StepRates
 from .horizon import Grid, nominal_rollout
 from .level import MPCLevel, Plan
 from .modes import MODES, SQPSettings
@@ -79,6 +87,10 @@ class LexMPC(Controller):
         deadline: a per-step time budget [s]; when it runs out the best feasible input so far is used.
         barriers: joint limits, hard at the first step of every level and along the horizon (not in
             the ``codegen`` mode).
+        rate_weight: w of the rate cost |u_0 - u_prev|_W^2 / dt + sum_k |u_{k+1} - u_k|_W^2 / h in
+            every level (a number or one per input; 0: the paper's formulation).
+        rate_max: rate bounds [units of u per second], a number or one per input (inf or None: none),
+            hard in every level (lexmpc/controllers/rates.py).
     """
 
     name = "mpc"
@@ -87,7 +99,8 @@ class LexMPC(Controller):
                  input_weight: float = 0.1, solver: str | None = None, sqp_iterations: int | None = None,
                  sqp_tol: float | None = None, model_substeps: int = 1, mode: str = "default",
                  settings: dict | None = None, shift_warm_start: bool = True, direct: bool | None = None,
-                 deadline: float | None = None, barriers: JointLimits | None = None):
+                 deadline: float | None = None, barriers: JointLimits | None = None, rate_weight: Any = 0.0,
+                 rate_max: Any = None):
         check_binding(system, hierarchy, barriers)
         if not isinstance(mode, str) or mode not in MODES:
             raise SpecError("mode", f"unknown {mode!r}; valid modes: {', '.join(MODES)}")
@@ -116,22 +129,30 @@ class LexMPC(Controller):
         self.shift_warm_start = shift_warm_start
         self.nominal = MinNormLaw(system, hierarchy)
         self.u_min, self.u_max = system.input_bounds()
+        #: the input rates (cost and bounds), or None
+        self.rates = InputRates.build(system.nu, rate_weight, rate_max)
+        self._inputs = InputMemory()
+        bounded = self.rates is not None and self.rates.has_bounds
         #: the law rolled out for the warm starts: kappa, through the safety filter with joint limits
         self.warm_law = self.nominal if self.barriers is None else MinNormLaw(system, hierarchy, barriers=self.barriers)
         first_filter = None
-        if self.barriers is not None:
-            # level 1's warm-start input projected onto all its hard rows (barrier and CLF rows, U),
-            # by the least-violation projection: a conflict is a result that still breaks a row
-            u_min, u_max = system.input_bounds()
-            first_filter = SafetyFilter(system.nu, self.barriers.count + len(hierarchy.hard_tasks(1)), u_min, u_max)
+        if self.barriers is not None or bounded:
+            # level 1's warm-start input projected onto all its hard rows (barrier and CLF rows, U and
+            # the rate bounds) by the least-violation projection: a conflict is a result that still
+            # breaks a row
+            n_bar = self.barriers.count if self.barriers is not None else 0
+            first_filter = SafetyFilter(system.nu, n_bar + len(hierarchy.hard_tasks(1)), self.u_min, self.u_max,
+                                        variable_box=bounded)
         self.levels = [MPCLevel(p, system, hierarchy, self.N, self.h, self.phi, self.substeps, self.warm_law.kappa,
-                                self.barriers, shift_warm_start, warm_filter=first_filter if p == 1 else None)
+                                self.barriers, shift_warm_start, warm_filter=first_filter if p == 1 else None,
+                                rates=self.rates)
                        for p in range(1, hierarchy.solved_levels + 1)]
 
     def reset(self) -> None:
-        """Forget the shifted warm starts and multipliers of earlier steps."""
+        """Forget the shifted warm starts, multipliers and previous input of earlier steps."""
         for level in self.levels:
             level.forget()
+        self._inputs.forget()
 
     def step(self, t: float, x: np.ndarray, references: References) -> StepResult:
         """One step of Algorithm 1 (module docstring); never raises on a numerical failure.
@@ -145,22 +166,35 @@ class LexMPC(Controller):
         t = check_time(t)
         check_references(references)
         check_outputs_once(self.system, self.hierarchy, x)
+        rates = self._step_rates(t)
         try:
-            return self._step(start, t, x, references)
+            result = self._step(start, t, x, references, rates)
         except SpecError:
             raise
         except (ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
             self.reset()
-            u, _ = clip_to_bounds(self.system.gravity(x[: self.system.n]), self.u_min, self.u_max)
-            return StepResult(u=u, status=(Status.FAILED,), failures=1, solve_time=time.perf_counter() - start,
-                              fallback=Fallback(FallbackKind.GRAVITY, cause=f"the MPC failed ({describe(exc)})"))
+            lo, hi = (self.u_min, self.u_max) if rates is None else rates.first_box()
+            u, _ = clip_to_bounds(self.system.gravity(x[: self.system.n]), lo, hi)
+            result = StepResult(u=u, status=(Status.FAILED,), failures=1, solve_time=time.perf_counter() - start,
+                                fallback=Fallback(FallbackKind.GRAVITY, cause=f"the MPC failed ({describe(exc)})"))
+        if self.rates is not None:
+            self._inputs.remember(t, result.u)
+        return result
 
-    def _step(self, start: float, t: float, x: np.ndarray, references: References) -> StepResult:
+    def _step_rates(self, t: float) -> StepRates | None:
+        """The rates at a step at t: the options with the previous input (None without rates)."""
+        if self.rates is None:
+            return None
+        u_prev, dt = self._inputs.previous(t)
+        return StepRates(self.rates, u_prev, dt, self.h, self.u_min, self.u_max)
+
+    def _step(self, start: float, t: float, x: np.ndarray, references: References,
+              rates: StepRates | None) -> StepResult:
         filters = self._filter_failures()
         until = None if self.deadline is None else start + self.deadline
         grid = Grid.build(t, self.h, self.N, references, self.hierarchy.names)
         ts = TaskSpace(self.system, self.hierarchy, t, x, references.at(t))
-        X, U = nominal_rollout(self.system, self.warm_law.kappa, x, grid, references, self.substeps)
+        X, U = nominal_rollout(self.system, self.warm_law.kappa, x, grid, references, self.substeps, rates)
         plan = Plan(U, X)                                                   # 1. the nominal plan
         reports: list[LevelReport] = []
         fallback, deadline_hit, stopped = None, False, None
@@ -169,7 +203,7 @@ class LexMPC(Controller):
                 reports += [LevelReport(lv.p, Status.SKIPPED) for lv in self.levels[level.p - 1:]]
                 deadline_hit, stopped = True, level.p
                 break
-            outcome = level.run(ts, grid, x, plan, references, self.solver, self.sqp, t, deadline=until)
+            outcome = level.run(ts, grid, x, plan, references, self.solver, self.sqp, t, deadline=until, rates=rates)
             reports.append(outcome.report)
             deadline_hit |= outcome.report.status is Status.DEADLINE
             plan = outcome.plan
@@ -179,7 +213,8 @@ class LexMPC(Controller):
         if stopped is not None:
             for lv in self.levels[stopped - 1:]:
                 lv.forget()                 # levels not solved this step: their memory would be stale
-        u, excess = clip_to_bounds(plan.U[0].copy(), self.u_min, self.u_max)     # 4. apply u*_{k-1}(t)
+        lo, hi = (self.u_min, self.u_max) if rates is None else rates.first_box()
+        u, excess = clip_to_bounds(plan.U[0].copy(), lo, hi)                      # 4. apply u*_{k-1}(t)
         return StepResult(u=u, status=tuple(r.status for r in reports), fallback=fallback,
                           failures=sum(not (r.status.usable or r.status is Status.SKIPPED) for r in reports),
                           solve_time=time.perf_counter() - start, levels=tuple(reports), deadline_hit=deadline_hit,

@@ -19,6 +19,7 @@ from ...model.discretization import rk4_zoh
 from ...model.system import System
 from ...tasks.references import References, Setpoint
 from ...tasks.task import Task
+from ..rates import StepRates
 
 #: a law evaluated along a rollout: (t, x, setpoints at t) -> u
 Law = Callable[[float, np.ndarray, dict[str, Setpoint]], np.ndarray]
@@ -69,14 +70,21 @@ def rollout(system: System, x0: np.ndarray, U: np.ndarray, h: float, substeps: i
 
 
 def nominal_rollout(system: System, law: Law, x0: np.ndarray, grid: Grid, refs: References,
-                    substeps: int) -> tuple[np.ndarray, np.ndarray]:
-    """(X, U) of the closed loop of the nominal law kappa over the horizon (Algorithm 1, first line)."""
+                    substeps: int, rates: StepRates | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(X, U) of the closed loop of the nominal law kappa over the horizon (Algorithm 1, first line).
+
+    With rate bounds each u_k is clipped to them (from u_{k-1}, or the previous input for k = 0), so
+    that the rollout is a feasible point of every level.
+    """
     N = grid.N
     X = np.empty((N + 1, x0.size))
     U = np.empty((N, system.nu))
     X[0] = x0
+    bounded = rates is not None and rates.rates.has_bounds
     for k in range(N):
         U[k] = law(grid.t[k], X[k], refs.at(grid.t[k]))
+        if bounded and rates is not None:
+            U[: k + 1] = rates.limit(U[: k + 1], start=k)
         X[k + 1] = rk4_zoh(system, X[k], U[k], grid.h, substeps)
     return X, U
 

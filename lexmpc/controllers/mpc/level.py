@@ -8,9 +8,12 @@ Level p (1-based) of a step at time t with state x(t), given the plan (U*, X*) o
               against u*_{p-1}(t) (p >= 2), hard; the next level's CLF rows, slacked
     NLP       (17) / (18) on the horizon with the terminal bounds V_l(x_N) <= V_l(x*_N) of the plan
     warm      the plan itself (feasible by construction), or the previous step's solution of this
-              level shifted by one interval when it is feasible and cheaper; with joint limits, level
-              1's plan has its u_0 projected onto the level's hard rows first (a conflict when none
-              meets them)
+              level shifted by one interval when it is feasible and cheaper; with joint limits or
+              rate bounds, level 1's plan has its u_0 projected onto the level's hard rows first
+              (within the rate bounds; a conflict when none meets them)
+    rates     with input rates (lexmpc/controllers/rates.py) the rate cost in every level's cost,
+              the rate bounds hard in every level; where level 1's CLF rows cannot be met within
+              the rate bounds they are relaxed to the least violation (reported, counted)
     solve     the SQP (lexmpc/controllers/mpc/sqp.py); a result that breaks a terminal bound goes back
               towards the warm start (restore_feasibility)
 
@@ -34,6 +37,7 @@ from ...tasks.hierarchy import Hierarchy
 from ...tasks.references import References
 from ...tasks.taskspace import TaskSpace
 from ..base import Fallback, FallbackKind, LevelReport, Status
+from ..rates import InputRates, StepRates
 from ..rows import FirstStepRows, first_step_rows
 from .horizon import Grid, Law, rollout, terminal_values
 from .level_nlp import LevelNLP, restore_feasibility
@@ -110,16 +114,20 @@ class MPCLevel:
         barriers: joint limits (their rows first among the hard rows), or None.
         shift_warm_start: try the previous step's solution shifted by one interval.
         warm_filter: projects the first input of the plan above onto the level's hard rows (level 1
-            with joint limits: the filtered nominal input may break its CLF rows), or None.
+            with joint limits or rate bounds: the filtered or rate-limited nominal input may break
+            its CLF rows), or None.
+        rates: the input rates, or None.
     """
 
     def __init__(self, p: int, system: System, hierarchy: Hierarchy, N: int, h: float, phi: float,
                  substeps: int, warm_law: Law, barriers: JointLimits | None = None,
-                 shift_warm_start: bool = True, warm_filter: SafetyFilter | None = None):
+                 shift_warm_start: bool = True, warm_filter: SafetyFilter | None = None,
+                 rates: InputRates | None = None):
         self.p, self.system, self.hierarchy = p, system, hierarchy
         self.N, self.h, self.phi, self.substeps = N, h, phi, substeps
         self.warm_law, self.barriers, self.shift_warm_start = warm_law, barriers, shift_warm_start
         self.warm_filter = warm_filter
+        self.rates = rates
         self.cost_tasks = hierarchy.cost_tasks(p)
         self.tasks = hierarchy.tasks
         #: nu_j of the soft rows (the next level's tasks)
@@ -131,7 +139,7 @@ class MPCLevel:
         self.qp = LevelQP(system.nx, system.nu, N, sum(2 * t.dim for t in self.cost_tasks), len(self.tasks),
                           sum(2 * t.dim for t in self.tasks), n_bar + len(hierarchy.hard_tasks(p)),
                           self.slack_weights, phi * h, self.u_min, self.u_max,
-                          limits=None if self.limits is None else self.limits[0])
+                          limits=None if self.limits is None else self.limits[0], rates=rates, h=h)
         self._memory: _Memory | None = None
 
     # ----- the pieces --------------------------------------------------------------------------
@@ -143,32 +151,42 @@ class MPCLevel:
         """sum_j nu_j max(0, G_s u0 - h_s)_j^2: the price of the slacked rows at u0."""
         return float(np.sum(self.slack_weights * np.maximum(rows.Gs @ u0 - rows.hs, 0.0) ** 2))
 
-    def nlp(self, grid: Grid, x0: np.ndarray, above: Plan) -> LevelNLP:
+    def nlp(self, grid: Grid, x0: np.ndarray, above: Plan, rates: StepRates | None = None) -> LevelNLP:
         """The level's NLP, with the terminal bounds of the plan ``above``."""
         return LevelNLP(self.system, self.cost_tasks, self.tasks, grid, x0, self.phi, self.substeps,
-                        V_bound=terminal_values(self.system, self.tasks, above.X[-1], grid), limits=self.limits)
+                        V_bound=terminal_values(self.system, self.tasks, above.X[-1], grid), limits=self.limits,
+                        rates=rates)
 
     # ----- one step -----------------------------------------------------------------------------
     def run(self, ts: TaskSpace, grid: Grid, x0: np.ndarray, above: Plan, references: References,
-            solver: QPSolver, sqp: SQPSettings, t: float, deadline: float | None = None) -> LevelOutcome:
+            solver: QPSolver, sqp: SQPSettings, t: float, deadline: float | None = None,
+            rates: StepRates | None = None) -> LevelOutcome:
         """The level at this step: rows, warm start, SQP (the arguments of :meth:`build` and :meth:`solve`).
 
         Returns:
             The :class:`LevelOutcome`.
         """
         rows = self.rows(ts, above.U[0])
+        relaxed = False
         if self.warm_filter is not None:
-            projected = self._project_warm_start(self.warm_filter, rows, above)
-            if projected is None:           # no input meets the barrier rows, the level's CLF rows and U
+            projected = self._project_warm_start(self.warm_filter, rows, above, rates)
+            if projected is None:           # the projection failed, or no input meets the barrier rows
                 self.forget()
-                return LevelOutcome(LevelReport(self.p, Status.BARRIER_CONFLICT), above,
-                                    Fallback(FallbackKind.NOMINAL_INPUT, self.p, "conflicts with the joint limits",
-                                             filtered=True))
-            above = projected
-        return self.solve(self.build(ts, grid, x0, above, references, rows), solver, sqp, t, deadline)
+                bounded = rates is not None and rates.rates.has_bounds
+                status = Status.SOLVER_FAILED if bounded else Status.BARRIER_CONFLICT
+                cause = "the warm start's projection failed" if bounded else "conflicts with the joint limits"
+                return LevelOutcome(LevelReport(self.p, status), above,
+                                    Fallback(FallbackKind.NOMINAL_INPUT, self.p, cause,
+                                             filtered=self.barriers is not None))
+            above, rows, relaxed = projected
+        data = self.build(ts, grid, x0, above, references, rows, rates)
+        outcome = self.solve(data, solver, sqp, t, deadline)
+        if relaxed:
+            outcome.report.rate_conflict = True
+        return outcome
 
     def build(self, ts: TaskSpace, grid: Grid, x0: np.ndarray, above: Plan, references: References,
-              rows: FirstStepRows | None = None) -> LevelData:
+              rows: FirstStepRows | None = None, rates: StepRates | None = None) -> LevelData:
         """The level's data at this step: rows, NLP and the warm start.
 
         Args:
@@ -178,12 +196,13 @@ class MPCLevel:
             above: the plan of the level above (the nominal rollout for level 1), feasible here.
             references: the set-points (for the shifted warm start's last input).
             rows: the rows, when the caller has them already.
+            rates: the step's input rates, or None.
 
         Returns:
             The :class:`LevelData`.
         """
         rows = self.rows(ts, above.U[0]) if rows is None else rows
-        nlp = self.nlp(grid, x0, above)
+        nlp = self.nlp(grid, x0, above, rates)
         warm, shifted = self._pick_warm_start(above, nlp, rows, x0, grid, references)
         return LevelData(rows, nlp, above, warm, shifted)
 
@@ -229,21 +248,36 @@ class MPCLevel:
         self._memory = None
 
     # ----- helpers ------------------------------------------------------------------------------
-    def _project_warm_start(self, warm_filter: SafetyFilter, rows: FirstStepRows, plan: Plan) -> Plan | None:
-        """``plan`` with u_0 moved to the nearest input meeting the level's hard rows and U, or None
-        when there is none (a conflict).
+    def _project_warm_start(self, warm_filter: SafetyFilter, rows: FirstStepRows, plan: Plan,
+                            rates: StepRates | None) -> tuple[Plan, FirstStepRows, bool] | None:
+        """``plan`` with u_0 moved to the nearest input meeting the level's hard rows, U and the rate
+        bounds; the rows (relaxed where no input meets them within the rate bounds); whether they were
+        relaxed. None when the projection failed, or (joint limits without rate bounds) when no input
+        meets the rows (a conflict).
 
-        The nominal rollout's filter keeps the barrier rows at every step, but the filtered u_0 may
-        break the CLF rows of level 1; the SQP needs a warm start meeting all first-step rows (its
-        iterates are convex combinations of points that meet them, so they hold at every iterate).
+        The nominal rollout's filter keeps the barrier rows at every step and its rate limiter the
+        rate bounds, but its u_0 may break the CLF rows of level 1; the SQP needs a warm start meeting
+        all first-step rows (its iterates are convex combinations of points that meet them, so they
+        hold at every iterate). With rate bounds the rows are relaxed to the least violation, h_h :=
+        max(h_h, G_h u_0): rate bounds are physical, the top task's decrease gives way.
         """
         if SafetyFilter.meets(rows.Gh, rows.hh, plan.U[0]):
-            return plan
-        u0 = warm_filter.project(rows.Gh, rows.hh, plan.U[0])
-        if u0 is None or not SafetyFilter.meets(rows.Gh, rows.hh, u0, MEETS_TOL):
+            return plan, rows, False
+        bounded = rates is not None and rates.rates.has_bounds
+        box = rates.first_box_finite() if bounded and rates is not None else None
+        u0 = warm_filter.project(rows.Gh, rows.hh, plan.U[0], box=box)
+        if u0 is None:
             return None
+        relaxed = False
+        if not SafetyFilter.meets(rows.Gh, rows.hh, u0, MEETS_TOL):
+            if not bounded:
+                return None
+            hh = np.maximum(rows.hh, rows.Gh @ u0) + MEETS_TOL * (1.0 + np.abs(rows.hh))
+            rows, relaxed = FirstStepRows(rows.Gh, hh, rows.Gs, rows.hs), True
         U = np.vstack([u0[None, :], plan.U[1:]])
-        return Plan(U, rollout(self.system, plan.X[0], U, self.h, self.substeps))
+        if bounded and rates is not None:
+            U = rates.limit(U, start=1)
+        return Plan(U, rollout(self.system, plan.X[0], U, self.h, self.substeps)), rows, relaxed
 
     def _report(self, sol: LevelSolution, rows: FirstStepRows, nlp: LevelNLP, alpha: float | None) -> LevelReport:
         u0 = sol.U[0]
@@ -254,26 +288,32 @@ class MPCLevel:
                            step_norms=tuple(sol.step_norms), merits=tuple(sol.merits), restored_alpha=alpha,
                            qp_time=sol.qp_time)
 
-    def _shifted(self, x0: np.ndarray, grid: Grid, references: References) -> Plan | None:
-        """The previous step's U of this level shifted by one interval, the nominal input appended, and
-        its rollout (when exactly one interval has passed since that step).
+    def _shifted(self, x0: np.ndarray, grid: Grid, references: References,
+                 rates: StepRates | None = None) -> Plan | None:
+        """The previous step's U of this level shifted by one interval, the nominal input appended
+        (within the rate bounds), and its rollout (when exactly one interval has passed since that step).
         """
         memory = self._memory
         if memory is None or not self.shift_warm_start or abs(grid.t[0] - memory.t - self.h) > 1e-9:
             return None
         X = rollout(self.system, x0, memory.U[1:], self.h, self.substeps)          # x_0 .. x_{N-1}
         tail = self.warm_law(grid.t[-2], X[-1], references.at(grid.t[-2]))
-        x_N = rk4_zoh(self.system, X[-1], tail, self.h, self.substeps)
-        return Plan(np.vstack([memory.U[1:], tail[None, :]]), np.vstack([X, x_N[None, :]]))
+        U = np.vstack([memory.U[1:], tail[None, :]])
+        if rates is not None and rates.rates.has_bounds:
+            U = rates.limit(U, start=U.shape[0] - 1)
+        x_N = rk4_zoh(self.system, X[-1], U[-1], self.h, self.substeps)
+        return Plan(U, np.vstack([X, x_N[None, :]]))
 
     def _pick_warm_start(self, feasible: Plan, nlp: LevelNLP, rows: FirstStepRows, x0: np.ndarray, grid: Grid,
                          references: References) -> tuple[Plan, bool]:
         """The feasible plan, or the shifted previous solution if it is feasible and cheaper."""
-        shifted = self._shifted(x0, grid, references)
+        shifted = self._shifted(x0, grid, references, nlp.rates)
         if shifted is None:
             return feasible, False
         u0 = shifted.U[0]
         if np.any(rows.Gh @ u0 > rows.hh) or np.any(u0 < self.u_min) or np.any(u0 > self.u_max):
+            return feasible, False
+        if nlp.rates is not None and not nlp.rates.meets(shifted.U, tol=0.0):
             return feasible, False
         if np.max(nlp.violation(shifted.X), initial=0.0) > 0.0:
             return feasible, False

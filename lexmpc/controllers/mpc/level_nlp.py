@@ -4,6 +4,8 @@ With the grid t_k = t + k h (k = 0..N), x_0 = x(t) measured and X the model roll
 
     cost(U)  = h phi sum_{k=0}^{N-1} |u_k|^2 + h sum_{k=1}^{N} sum_{i in I_p u J_p} lambda_i |eta_i(x_k)|^2   (62)
     terminal V_l(x_N) <= Vbar_l for every task l, Vbar_l = V*_l + TERMINAL_TOL_ABS + TERMINAL_TOL_REL V*_l
+    rates    + |u_0 - u_prev|_W^2 / dt + sum_k |u_{k+1} - u_k|_W^2 / h in the cost, and the rate bounds
+             (with input rates, lexmpc/controllers/rates.py)
     limits   S x_k <= b, k = 1..N (joint limits along the horizon, if any)
 
 :class:`LevelNLP` evaluates these (for one trajectory or a batch) and linearizes them around an iterate
@@ -21,6 +23,7 @@ import numpy as np
 from ...model.discretization import rk4_zoh_jacobians
 from ...model.system import System
 from ...tasks.task import Task
+from ..rates import StepRates
 from .horizon import Grid, rollout, task_eta, task_eta_jacobian, terminal_values
 
 #: the terminal bounds V_l(x_N) <= V*_l are relaxed to V*_l + TERMINAL_TOL_ABS + TERMINAL_TOL_REL V*_l:
@@ -71,12 +74,14 @@ class LevelNLP:
         substeps: RK4 steps per interval of the model.
         V_bound: V*_l, the terminal values to stay below (relaxed, see the module docstring).
         limits: (S, b) of the joint limits along the horizon, or None.
+        rates: the step's input rates, or None.
     """
 
     def __init__(self, system: System, cost_tasks: list[Task], terminal_tasks: list[Task], grid: Grid,
                  x0: np.ndarray, phi: float, substeps: int, V_bound: np.ndarray,
-                 limits: tuple[np.ndarray, np.ndarray] | None = None):
+                 limits: tuple[np.ndarray, np.ndarray] | None = None, rates: StepRates | None = None):
         self.system, self.grid, self.x0, self.substeps = system, grid, x0, substeps
+        self.rates = rates
         #: (S, b): joint limits S x_k <= b along the horizon (k = 1..N), or None
         self.limits = limits
         self.cost_tasks, self.terminal_tasks = cost_tasks, terminal_tasks
@@ -92,12 +97,15 @@ class LevelNLP:
         return rollout(self.system, self.x0, U, self.grid.h, self.substeps)
 
     def stage_cost(self, X: np.ndarray, U: np.ndarray) -> np.ndarray | float:
-        """H sum_k phi |u_k|^2 + h sum_{k>=1} sum_i lambda_i |eta_i(x_k)|^2 over the cost tasks.
+        """H sum_k phi |u_k|^2 + h sum_{k>=1} sum_i lambda_i |eta_i(x_k)|^2 over the cost tasks, plus
+        the rate cost with input rates.
 
         X (..., N+1, nx) and U (..., N, nu): one cost per leading index (a float for one trajectory).
         """
         g = self.grid
         c = self.phi_h * np.sum(U**2, axis=(-2, -1))
+        if self.rates is not None:
+            c = c + self.rates.cost(U)
         for t in self.cost_tasks:
             eta = task_eta(self.system, t, X[..., 1:, :], g.yd[t.name][1:], g.dyd[t.name][1:])
             c = c + t.cost_weight * g.h * np.sum(eta**2, axis=(-2, -1))

@@ -12,6 +12,11 @@ delta (next level's tasks, first step only). With h = T / N:
           u_min <= u_k <= u_max
           S x_k <= b_k,  k = 1..N                         (joint limits along the horizon, if any)
 
+with input rates (lexmpc/controllers/rates.py) the cost adds |s_0 * u_0 - r_0|^2 (s_0 = sqrt(w / dt),
+r_0 = s_0 * u_prev: |u_0 - u_prev|_W^2 / dt as Parameters, zero without a previous input) and the
+constant |D u|^2 with D the differences sqrt(w / h) (u_{k+1} - u_k); the rate bounds are
+lo_0 <= u_0 <= hi_0 (Parameters) and |u_{k+1} - u_k| <= r h (constant).
+
 with ``limits=S`` from :meth:`lexmpc.limits.JointLimits.state_rows` and the Parameter b_k =
 max(b, S xbar_k) (:meth:`lexmpc.controllers.mpc.level_nlp.LevelNLP.limit_bounds`); their first-step
 barrier rows are among G_h.
@@ -35,6 +40,7 @@ import scipy.sparse as sp
 from ...exceptions import MissingExtraError, describe
 from ...qp import BlockParameter, QPBackend, QPSolver, SolveOutcome, input_box
 from ...qp.backend import failed
+from ..rates import InputRates, StepRates
 from ..rows import FirstStepRows
 from .level_nlp import Linearization
 
@@ -55,11 +61,13 @@ class LevelQP:
         u_min: lower input bounds.
         u_max: upper input bounds.
         limits: S of the joint limits along the horizon, or None.
+        rates: the input rates (cost and bounds), or None (the paper's formulation).
+        h: the interval of the horizon [s] (with ``rates``).
     """
 
     def __init__(self, nx: int, nu: int, N: int, n_eta: int, n_terminal: int, n_curv: int,
                  n_hard: int, slack_weights: np.ndarray, phi_h: float, u_min: np.ndarray, u_max: np.ndarray,
-                 limits: np.ndarray | None = None):
+                 limits: np.ndarray | None = None, rates: InputRates | None = None, h: float = 1.0):
         self.nx, self.nu, self.N = nx, nu, N
         self.x = cp.Variable(N * nx, name="x")
         self.u = cp.Variable(N * nu, name="u")
@@ -93,6 +101,9 @@ class LevelQP:
         self.bl: cp.Parameter | None = None
         if limits is not None:
             self._limit_rows(limits)
+        self.rates = rates
+        if rates is not None:
+            cost = cost + self._rate_terms(rates, h)
         self.constraints.update(input_box(self.u, np.tile(u_min, N), np.tile(u_max, N)))
         self.cvxpy_problem = cp.Problem(cp.Minimize(cost), list(self.constraints.values()))
         self._values: list[tuple[Any, Any, bool]] = []
@@ -113,22 +124,63 @@ class LevelQP:
         S_all = sp.kron(sp.eye(self.N), sp.csr_array(S), format="csr")
         self.constraints["limits"] = S_all @ self.x <= self.bl
 
+    def _rate_terms(self, rates: InputRates, h: float) -> cp.Expression:
+        """The rate cost (returned) and the rate bounds (added to the constraints)."""
+        N, nu = self.N, self.nu
+        u0 = self.u[:nu]
+        diff = sp.kron(sp.diags([-np.ones(N - 1), np.ones(N - 1)], [0, 1], shape=(N - 1, N)), sp.eye(nu),
+                       format="csr") if N > 1 else None
+        cost: cp.Expression = cp.Constant(0.0)
+        self.s0: cp.Parameter | None = None
+        if rates.has_cost:
+            self.s0, self.r0 = cp.Parameter(nu, name="s0"), cp.Parameter(nu, name="r0")
+            cost = cp.sum_squares(cp.multiply(self.s0, u0) - self.r0)
+            if diff is not None:
+                scale = sp.diags(np.tile(np.sqrt(rates.weight / h), N - 1))
+                cost = cost + cp.sum_squares((scale @ diff) @ self.u)
+        self.lo0: cp.Parameter | None = None
+        if rates.has_bounds:
+            idx = np.nonzero(rates.bounded)[0]
+            self.lo0, self.hi0 = cp.Parameter(idx.size, name="lo0"), cp.Parameter(idx.size, name="hi0")
+            self.constraints["rate_first_lo"] = u0[idx] >= self.lo0
+            self.constraints["rate_first_hi"] = u0[idx] <= self.hi0
+            if diff is not None:
+                rows = np.nonzero(np.tile(rates.bounded, N - 1))[0]
+                step = np.tile(rates.max * h, N - 1)[rows]
+                D = diff[rows]
+                self.constraints["rate_horizon_lo"] = D @ self.u >= -step
+                self.constraints["rate_horizon_hi"] = D @ self.u <= step
+        return cost
+
     def is_dpp(self) -> bool:
         """True when the problem follows CVXPY's DPP rules (it is built once, then re-parameterized)."""
         return self.cvxpy_problem.is_dpp()
 
-    def set(self, lin: Linearization, rows: FirstStepRows) -> None:
-        """Take a linearization and the first-step rows for the next solve."""
+    def set(self, lin: Linearization, rows: FirstStepRows, rates: StepRates | None = None) -> None:
+        """Take a linearization, the first-step rows and the step's rates for the next solve."""
+        # with input rates the hard rows go in scaled to unit normals (FirstStepRows.unit_hard_rows);
+        # the paper's formulation keeps them as they are (its closed loops stay those recorded)
+        Gh, hh = (rows.Gh, rows.hh) if self.rates is None else rows.unit_hard_rows()
         out: list[tuple[Any, Any, bool]] = [
             (self.B, lin.B, True), (self.c, lin.c, False), (self.E, lin.E, True), (self.e, lin.e, False),
             (self.R, lin.R, False), (self.r, lin.r, False), (self.Gt, lin.Gt, False), (self.ht, lin.ht, False),
-            (self.Gh, rows.Gh, False), (self.hh, rows.hh, False)]
+            (self.Gh, Gh, False), (self.hh, hh, False)]
         if self.A is not None:
             out.append((self.A, lin.A, True))
         if self.delta is not None:
             out += [(self.Gs, rows.Gs, False), (self.hs, rows.hs, False)]
         if self.bl is not None:
             out.append((self.bl, lin.bl, False))
+        if self.rates is not None:
+            if rates is None:
+                raise ValueError("LevelQP.set: this level has input rates; give the step's StepRates")
+            if self.s0 is not None:
+                s0 = rates.first_weight()
+                out += [(self.s0, s0, False), (self.r0, s0 * (0.0 if rates.u_prev is None else rates.u_prev), False)]
+            if self.lo0 is not None:
+                lo, hi = rates.first_box_finite()
+                mask = self.rates.bounded
+                out += [(self.lo0, lo[mask], False), (self.hi0, hi[mask], False)]
         self._values = out
 
     def backend(self, solver: QPSolver) -> QPBackend:
@@ -140,7 +192,9 @@ class LevelQP:
                     target.set(value)
                 else:
                     target.value = value
-            backend = solver.make_backend(self.cvxpy_problem, [self.u, self.x], list(self.constraints.values()))
+            # with input rates OSQP's polishing fails in about one solve of five: re-solve those tightly
+            backend = solver.make_backend(self.cvxpy_problem, [self.u, self.x], list(self.constraints.values()),
+                                          repolish=self.rates is not None)
             self._backends[solver.key] = backend
         return backend
 

@@ -115,7 +115,7 @@ def solve_sqp(qp: LevelQP, solver: QPSolver, nlp: LevelNLP, rows: FirstStepRows,
         if deadline is not None and it > 1 and t_it + last > deadline:
             status, it = Status.DEADLINE, it - 1
             break
-        qp.set(nlp.linearize(X, U, mu), rows)
+        qp.set(nlp.linearize(X, U, mu), rows, nlp.rates)
         out = qp.solve(solver)
         qp_time += out.time
         if not out.ok:
