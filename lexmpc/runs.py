@@ -242,7 +242,7 @@ def summarize(problem: Problem, log: Log, controller_options: dict | None = None
             "controller_options": dict(controller_options or {}), "labels": problem.labels,
             "metrics": log.metrics(p.get("phi", 0.1)), "timing": timing(log.step_time),
             "failures": int(log.failures), "fallbacks": int(log.fallbacks),
-            "deadline_hits": int(log.deadline_hits),
+            "deadline_hits": int(log.deadline_hits), "rate_conflicts": int(log.rate_conflicts),
             "diverged": bool(log.diverged), "interrupted": bool(log.interrupted), "stop_reason": log.stop_reason,
             "steps": int(len(log.t)), "iterations": iteration_stats(log.iterations),
             "solver_failures": solver_failures(log), "input_bounds": input_bounds(log)}

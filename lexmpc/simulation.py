@@ -105,6 +105,11 @@ class Log:
         return sum(r.fallback is not None for r in self.results)
 
     @property
+    def rate_conflicts(self) -> int:
+        """Levels whose hard rows were relaxed to meet the rate bounds, over the run."""
+        return sum(r.rate_conflicts for r in self.results)
+
+    @property
     def deadline_hits(self) -> int:
         """Steps whose time budget ran out (the MPC's ``deadline``): the best feasible input was used."""
         return sum(r.deadline_hit for r in self.results)

@@ -78,7 +78,9 @@ DEFAULTS = {
     "nu.position": 1e3, "nu.orientation": 1e3, "nu.posture": 1e3,
     "kp": 16.0, "kd": 8.0, "phi": 0.1,
 }
-SMOOTHING, SMOOTHING_DOCS = smoothing_defaults(rate_weight=0.0, pointwise_reference="zero")
+#: measured (docs/mpc.md, section 8): over 5 s rate_weight = 0.01 cuts the MPC's total variation 7x
+#: for 2% more J (still 38% below PD's); u_ref = G(q): pointwise J 306 where u_ref = 0 gives 4858
+SMOOTHING, SMOOTHING_DOCS = smoothing_defaults(rate_weight=0.01, pointwise_reference="gravity")
 DEFAULTS.update(SMOOTHING)
 DOCS = {
     "q0": "initial joint angles [rad] (example-robot-data's reference posture)", "dq0": "initial joint rates",
@@ -122,9 +124,10 @@ def build(params) -> Problem:
               "titles": {"position": "Hand position (level 1)", "orientation": "Hand orientation error (level 2)",
                          "posture": "Posture (level 3)"},
               "inputs": [f"tau{k + 1} [N m]" for k in range(7)]}
-    # OSQP reaches its iteration limit on this robot's MPC levels (light wrist, 7 joints); CLARABEL does not
+    # OSQP reaches its iteration limit on this robot's MPC and pointwise levels (light wrist, 7 joints);
+    # CLARABEL does not (pointwise with u_ref = G(q), 5 s: 149 of 250 steps fail on OSQP, none on CLARABEL)
     return Problem("panda", robot, hierarchy, scenario, params, labels,
-                   controller_defaults={"mpc": {"solver": "CLARABEL"}})
+                   controller_defaults={"mpc": {"solver": "CLARABEL"}, "pointwise": {"solver": "CLARABEL"}})
 
 
 def _tool_rotation(robot: PinocchioSystem, q: np.ndarray) -> np.ndarray:

@@ -100,7 +100,7 @@ def main(argv: list[str] | None = None) -> int:
                   "extra": [f"pointwise_reference={ref}"]} for ref in ("zero", "gravity", "nominal")]
     mode = {} if args.mode == "default" else {"mode": args.mode}
     for extra in [[]] + [[s] for s in args.set_rate]:
-        for w in args.weights.split(","):
+        for w in [w for w in args.weights.split(",") if w]:
             label = f"mpc{'' if not mode else ' ' + args.mode} rate_weight={w}" + "".join(f" {e}" for e in extra)
             jobs.append({**base, "label": label, "controller": "mpc", "options": mode,
                          "extra": [f"rate_weight={w}", *extra]})

@@ -39,8 +39,9 @@ def test_a_position_limit_beyond_the_set_point_holds_and_the_conflict_is_reporte
 def test_joint_limits_on_the_case_study():
     """theta1 may not rise above 0.1 rad over its start; the scenario's tasks would take it there."""
     limit = np.pi / 6 + 0.1
-    free = load_problem("cart-arm", {"duration": 15.0})
-    bounded = load_problem("cart-arm", {"duration": 15.0, "q_max": [np.inf, limit, np.inf]})
+    paper = {"duration": 15.0, "pointwise_reference": "zero"}       # the paper's u^T u: it overshoots
+    free = load_problem("cart-arm", paper)
+    bounded = load_problem("cart-arm", {**paper, "q_max": [np.inf, limit, np.inf]})
     log_free = free.simulate(free.controller("pointwise"), progress=False)
     log = bounded.simulate(bounded.controller("pointwise"), progress=False)
     assert np.max(log_free.x[:, 1]) > limit + 0.05                 # without the rows it goes beyond
@@ -130,7 +131,7 @@ def test_mpc_keeps_a_velocity_limit():
 
 def test_mpc_without_limits_is_unchanged():
     """No limits (None, or a JointLimits with none finite) build nothing: the inputs are bit-identical."""
-    problem = load_problem("point-mass", {"duration": 0.3})
+    problem = load_problem("point-mass", {"duration": 0.3, "rate_weight": 0.0})
     assert problem.barriers is None
     runs = [problem.simulate(c, progress=False).u for c in (
         LexMPC(problem.system, problem.hierarchy, input_weight=problem.params["phi"], **FAST),

@@ -308,6 +308,22 @@ for key, values in [("horizon", [0, -1, NAN, INF, None, "abc", True]), ("interva
 for value in ["foo", "", None, 5, "GLPK"]:
     case(f"PointwiseCLFQP(solver={value!r})", lambda value=value: PointwiseCLFQP(ARM, SPEC, solver=value), "solver")
 
+# input rates and the pointwise reference
+for make, name in [(LexMPC, "LexMPC"), (PointwiseCLFQP, "PointwiseCLFQP")]:
+    for key, values in [("rate_weight", [-1, NAN, INF, -INF, "abc", True, [0.1, 0.1], [0.1] * 4, [[0.1] * 3],
+                                         [0.1, NAN, 0.1], [True, 0.1, 0.1]]),
+                        ("rate_max", [0, -1, NAN, -INF, "abc", True, [1.0, 1.0], [1.0, 0.0, 1.0], [[1.0] * 3]])]:
+        for value in values:
+            case(f"{name}({key}={value!r})", lambda make=make, key=key, value=value: make(ARM, SPEC, **{key: value}),
+                 key)
+for value in ["foo", "", None, 5, "Gravity", ["zero"]]:
+    case(f"PointwiseCLFQP(reference={value!r})", lambda value=value: PointwiseCLFQP(ARM, SPEC, reference=value),
+         "reference")
+for label, t, u, field in [("NaN time", NAN, [0.0] * 3, "t"), ("short input", 0.0, [0.0] * 2, "u"),
+                           ("NaN input", 0.0, [NAN, 0.0, 0.0], "u"), ("text input", 0.0, "abc", "u")]:
+    case(f"LexMPC.set_previous_input({label})",
+         lambda t=t, u=u: LexMPC(ARM, SPEC, rate_weight=0.01).set_previous_input(t, u), field)
+
 # controller.step
 for name in ("pd", "nominal", "pointwise", "mpc"):
     for label, t, x, refs, field in [("NaN state", 0.0, np.full(6, NAN), REFS, "x"),

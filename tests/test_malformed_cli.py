@@ -151,13 +151,13 @@ TABLE_VALUES = [
 def _per_input_values(spec: PerInput) -> list[str]:
     """Texts that break a per-input key: NaN, booleans, overflow, texts, shapes, the wrong length."""
     ok = 0.01 if spec.kind == "weight" else 100.0
-    out = ["nan", "True", "False", "10**400", "1e400", "None", "'abc'", "[]", f"[[{ok}]]", _lst(*([ok] * (spec.nu + 1))),
-           _lst(*([ok] * (spec.nu - 1))) if spec.nu > 1 else _lst(ok, ok, ok), _lst("nan", *([ok] * (spec.nu - 1))),
-           _lst("True", *([ok] * (spec.nu - 1)))]
+    rest = [ok] * (spec.nu - 1)
+    out = ["nan", "True", "False", "10**400", "1e400", "None", "'abc'", "[]", f"[[{ok}]]", _lst(*rest, ok, ok),
+           _lst(*rest) if spec.nu > 1 else _lst(ok, ok, ok), _lst("nan", *rest), _lst("True", *rest)]
     if spec.kind == "weight":
-        out += ["-1", "-1e-9", "inf", "-inf", _lst(-1, *([ok] * (spec.nu - 1))), _lst("inf", *([ok] * (spec.nu - 1)))]
+        out += ["-1", "-1e-9", "inf", "-inf", _lst(-1, *rest), _lst("inf", *rest)]
     else:
-        out += ["0", "-1", "-inf", _lst(0, *([ok] * (spec.nu - 1))), _lst("-inf", *([ok] * (spec.nu - 1)))]
+        out += ["0", "-1", "-inf", _lst(0, *rest), _lst("-inf", *rest)]
     return out
 
 

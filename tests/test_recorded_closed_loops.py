@@ -1,12 +1,20 @@
-"""Closed loops against trajectories recorded before the package was regrouped into layers (commit
-eadbe4e): the same states and inputs to 1e-12, for every controller and MPC mode on the case study,
-and for joint limits, a moving reference, a URDF robot and the Panda.
+"""Closed loops against trajectories recorded with older code: the same states and inputs to 1e-12, for
+every controller and MPC mode on the case study, and for joint limits, a moving reference, a URDF
+robot and the Panda.
 
-The recordings (tests/data/closed_loops_before_restructure.npz) hold x and u at every control step;
-runs are deterministic (the same command twice gives the same numbers bit for bit). Every run sets
-the paper's formulation (no input-rate term, the pointwise CLF-QP's u_ref = 0), whatever the
-problem's defaults: ``rate_weight=0`` must give the closed loops of before the rate term existed."""
+The recording (tests/data/closed_loops.npz, made by scripts/record_closed_loops.py) holds x and u at
+every control step, made with commit 282d870, the last before the input-rate term (its closed loops
+equal those of eadbe4e, before the package was regrouped into layers). Runs are deterministic (the
+same command twice gives the same numbers bit for bit). Every run sets the paper's formulation (no
+input-rate term, the pointwise CLF-QP's u_ref = 0), whatever the problem's defaults: ``rate_weight=0``
+must give the closed loops of before the rate term existed.
 
+The last digits depend on the numerical libraries: where the installed numpy, scipy, CVXPY, OSQP,
+CLARABEL or Pinocchio differ from the recording's, the first :data:`EARLY` steps are compared at
+1e-6 instead (a chaotic closed loop parts ways later) and the test says so.
+"""
+
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +22,11 @@ import pytest
 
 import lexmpc as lm
 
-RECORDED = np.load(Path(__file__).parent / "data" / "closed_loops_before_restructure.npz")
+RECORDED = np.load(Path(__file__).parent / "data" / "closed_loops.npz")
+#: the libraries the recording was made with, and its commit
+MADE_WITH = dict(item.split("=", 1) for item in RECORDED["versions"])
+#: steps compared when the libraries differ from the recording's
+EARLY = 10
 LIMITS = ["q_min=[-inf, pi/6-0.05, -inf]"]
 PAPER = ["rate_weight=0", "pointwise_reference=zero"]
 
@@ -56,5 +68,27 @@ def test_closed_loop_equals_the_recording(case):
     log = problem.simulate(problem.controller(controller, **options), duration=duration, progress=False)
     x, u = RECORDED[case + "/x"], RECORDED[case + "/u"]
     assert log.x.shape == x.shape and log.fallbacks == 0
-    assert np.max(np.abs(log.x - x)) <= 1e-12
-    assert np.max(np.abs(log.u - u)) <= 1e-12
+    if _same_libraries():
+        assert np.max(np.abs(log.x - x)) <= 1e-12
+        assert np.max(np.abs(log.u - u)) <= 1e-12
+    else:
+        assert np.max(np.abs(log.x[:EARLY] - x[:EARLY])) <= 1e-6
+        assert np.max(np.abs(log.u[:EARLY] - u[:EARLY])) <= 1e-6
+        warnings.warn(f"compared the first {EARLY} steps at 1e-6 only: the recording was made with "
+                      f"{MADE_WITH}; re-record with scripts/record_closed_loops.py", stacklevel=1)
+
+
+def _same_libraries() -> bool:
+    """Whether the installed numerical libraries are those of the recording."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    for name, made in MADE_WITH.items():
+        if name == "commit":
+            continue
+        try:
+            installed = version(name)
+        except PackageNotFoundError:
+            installed = "-"
+        if installed != made:
+            return False
+    return True

@@ -39,6 +39,7 @@ from ..tasks.binding import check_outputs_once
 from ..tasks.hierarchy import Hierarchy
 from ..tasks.references import References
 from ..tasks.taskspace import TaskSpace
+from ..validation import finite_vector
 from .base import (
     Controller,
     Fallback,
@@ -78,6 +79,9 @@ class PointwiseLevel:
         self.Gh = cp.Parameter((n_hard, nu), name="Gh")
         self.hh = cp.Parameter(n_hard, name="hh")
         self.u_ref = cp.Parameter(nu, name="u_ref") if reference else None
+        #: the hard rows go in scaled to unit normals (FirstStepRows.unit_hard_rows) except in the
+        #: paper's formulation (u_ref = 0, no rates), whose closed loops stay those recorded
+        self.unit_rows = reference or rates is not None
         cost = cp.sum_squares(self.u if self.u_ref is None else self.u - self.u_ref)
         cons = [self.Gh @ self.u <= self.hh]
         self.s: cp.Parameter | None = None
@@ -108,8 +112,7 @@ class PointwiseLevel:
         Returns:
             ``(outcome, u)``; u is None when the solve failed.
         """
-        # with input rates the hard rows go in scaled to unit normals (FirstStepRows.unit_hard_rows)
-        Gh, hh = (rows.Gh, rows.hh) if rates is None else rows.unit_hard_rows()
+        Gh, hh = rows.unit_hard_rows() if self.unit_rows else (rows.Gh, rows.hh)
         values = [(self.Gh, Gh), (self.hh, hh)]
         if self.delta is not None:
             values += [(self.Gs, rows.Gs), (self.hs, rows.hs)]
@@ -196,6 +199,10 @@ class PointwiseCLFQP(Controller):
         """Forget the previous input (the rate terms start again)."""
         self._inputs.forget()
 
+    def set_previous_input(self, t: float, u: np.ndarray) -> None:
+        """The input applied at time t before the next step: the first step's rate terms start from it."""
+        self._inputs.remember(check_time(t), finite_vector("u", u, self.system.nu))
+
     def step(self, t: float, x: np.ndarray, references: References) -> StepResult:
         """Levels 1..k-1 in order; a failed level falls back (module docstring)."""
         t0 = time.perf_counter()
@@ -261,6 +268,9 @@ class PointwiseCLFQP(Controller):
                     rows, conflict = relaxed, True
                     retry, u = level.solve(rows, self.solver, u_ref, rates)
                     out = SolveOutcome(retry.ok, retry.status, out.time + retry.time, retry.reason)
+            if u is not None and rates is not None and rates.rates.has_bounds:
+                u = np.clip(u, *rates.first_box())      # the solver's round-off: the next level's rows
+                                                        # are then met by a point inside the rate bounds
             if u is not None:
                 u_above = u
                 reports.append(LevelReport(p, Status.OK, iterations=1, u0=u, hard_residual=rows.hard_residual(u),

@@ -1,9 +1,12 @@
 """The README's main job: the paper's case study (Section V) with every controller, figures and a table.
 
-``reproduce(out)`` runs each controller of :data:`PAPER_CONTROLLERS` that is available on the default
-cart-arm scenario (50 s), writes one run directory per controller, the comparison figures (the
-paper's figures 1-8 where the MPC is available: MPC against the nominal law, MPC against PD), a
-Markdown table ``table.md`` and ``results.json``.
+``reproduce(out)`` runs each run of :data:`PAPER_RUNS` on the default cart-arm scenario (50 s): the
+four controllers as the paper states them (its formulation: no input-rate term, the pointwise
+CLF-QP's cost u^T u), then the MPC and the pointwise CLF-QP with the problem's recommended settings
+(the rate term of docs/mpc.md, section 8; u_ref = G(q)). It writes one run directory per run, the
+comparison figures (the paper's figures 1-8: MPC against the nominal law, MPC against PD, each with
+the recommended MPC beside the paper's), a Markdown table ``table.md`` and ``results.json``, and
+evaluates the paper's three claims on both MPCs.
 """
 
 from __future__ import annotations
@@ -18,11 +21,17 @@ from ..plotting import save_all
 from ..runs import load_run, run_and_write, summary_line
 from .claims import evaluate, report
 
-#: controllers of the comparison, in the order of the table
+#: controllers of the comparison as the paper states them, in the order of the table
 PAPER_CONTROLLERS = ["mpc", "nominal", "pd", "pointwise"]
-#: (figure folder, controllers compared) as in the paper: figs 1-4 and 5-8
-COMPARISONS = [("mpc-vs-nominal", ["mpc", "nominal"]), ("mpc-vs-pd", ["mpc", "pd"]),
-               ("nominal-vs-pd", ["nominal", "pd"])]
+#: the paper's formulation, set on its runs unless the caller sets the key
+PAPER_FORMULATION = {"rate_weight": "0", "pointwise_reference": "zero"}
+#: (run folder, controller, as the paper states it) in the order of the table
+PAPER_RUNS = [*((name, name, True) for name in PAPER_CONTROLLERS),
+              ("mpc-recommended", "mpc", False), ("pointwise-recommended", "pointwise", False)]
+#: (figure folder, runs compared) as in the paper: figs 1-4 and 5-8, with the recommended MPC beside
+COMPARISONS = [("mpc-vs-nominal", ["mpc", "mpc-recommended", "nominal"]),
+               ("mpc-vs-pd", ["mpc", "mpc-recommended", "pd"]), ("nominal-vs-pd", ["nominal", "pd"]),
+               ("pointwise", ["pointwise", "pointwise-recommended", "nominal"])]
 
 
 def _fmt(v: float | None, digits: int = 3) -> str:
@@ -31,8 +40,18 @@ def _fmt(v: float | None, digits: int = 3) -> str:
     return f"{v:.{digits}f}"
 
 
+def run_label(folder: str, summary: dict) -> str:
+    """The run's name in the table: the folder, with the setting of a recommended run."""
+    params = summary.get("parameters", {})
+    if folder == "mpc-recommended":
+        return f"mpc, rate_weight = {params.get('rate_weight')}"
+    if folder == "pointwise-recommended":
+        return f"pointwise, u_ref = {params.get('pointwise_reference')}"
+    return folder
+
+
 def table(summaries: dict) -> str:
-    """A Markdown table of the metrics of every run ({controller: summary})."""
+    """A Markdown table of the metrics of every run ({run folder: summary})."""
     names = list(summaries)
     first = summaries[names[0]]
     tasks = list(first["metrics"]["iae"])
@@ -47,7 +66,7 @@ def table(summaries: dict) -> str:
             vals = [v for v in m["time_to_halve"].get(t, []) if v is not None]
             n_steps = len(m["time_to_halve"].get(t, []))
             halves.append(f"{sum(vals) / len(vals):.2f} ({len(vals)}/{n_steps})" if vals else "-")
-        rows.append("| " + " | ".join([name, _fmt(m["J"], 1), *[_fmt(m["iae"][t]) for t in tasks],
+        rows.append("| " + " | ".join([run_label(name, s), _fmt(m["J"], 1), *[_fmt(m["iae"][t]) for t in tasks],
                                        _fmt(m["effort"], 1), _fmt(max(m["max_abs_u"]), 2), *halves,
                                        _fmt(1e3 * tm["median_s"]), _fmt(1e3 * tm["p95_s"]),
                                        str(s["fallbacks"])]) + " |")
@@ -87,11 +106,13 @@ def reproduce(out: Path, overrides: Sequence[str] = (), duration: float | None =
     """
     out = Path(out)
     summaries = {}
-    for name in PAPER_CONTROLLERS:
-        if name not in CONTROLLERS:
+    given = {item.split("=", 1)[0].strip() for item in overrides if isinstance(item, str)}
+    paper = [f"{k}={v}" for k, v in PAPER_FORMULATION.items() if k not in given]
+    for name, controller, as_paper in PAPER_RUNS:
+        if controller not in CONTROLLERS:
             continue
-        summaries[name] = run_and_write("cart-arm", name, list(overrides), out / name, duration, quiet,
-                                        progress=progress)
+        summaries[name] = run_and_write("cart-arm", controller, list(overrides) + (paper if as_paper else []),
+                                        out / name, duration, quiet, progress=progress)
         print(summary_line(summaries[name], out / name))
         if summaries[name]["diverged"] or summaries[name]["interrupted"]:
             return {"summaries": summaries, "figures": {}}
@@ -101,10 +122,14 @@ def reproduce(out: Path, overrides: Sequence[str] = (), duration: float | None =
             figures[folder] = [str(p) for p in save_all([out / c for c in pair], out / "figures" / folder)]
     text = table(summaries)
     results = {"summaries": summaries, "figures": figures}
-    if all(c in summaries for c in ("mpc", "nominal", "pd")):
-        claims = evaluate(load_run(out / "mpc"), load_run(out / "nominal"), load_run(out / "pd"))
-        results["claims"] = claims
-        text += "\nThe paper's claims, measured on this run (lexmpc/experiments/claims.py says how):\n\n"
+    for mpc, key, what in (("mpc", "claims", "the paper's MPC"),
+                           ("mpc-recommended", "claims_recommended", run_label("mpc-recommended",
+                                                                                summaries.get("mpc-recommended", {})))):
+        if not all(c in summaries for c in (mpc, "nominal", "pd")):
+            continue
+        claims = evaluate(load_run(out / mpc), load_run(out / "nominal"), load_run(out / "pd"))
+        results[key] = claims
+        text += f"\nThe paper's claims, measured on {what} (lexmpc/experiments/claims.py says how):\n\n"
         lines = report(claims).splitlines()
         text += "\n".join(line if line.startswith("    ") else f"- {line}" for line in lines) + "\n"
     (out / "table.md").write_text(text)

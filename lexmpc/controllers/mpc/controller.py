@@ -46,7 +46,7 @@ from ...tasks.binding import check_outputs_once
 from ...tasks.hierarchy import Hierarchy
 from ...tasks.references import References
 from ...tasks.taskspace import TaskSpace
-from ...validation import positive, whole_number
+from ...validation import finite_vector, positive, whole_number
 from ..base import (
     Controller,
     Fallback,
@@ -154,6 +154,12 @@ class LexMPC(Controller):
             level.forget()
         self._inputs.forget()
 
+    def set_previous_input(self, t: float, u: np.ndarray) -> None:
+        """The input applied at time t before the next step (the actuators' present command when a loop
+        starts, say): the first step's rate terms start from it instead of from nothing.
+        """
+        self._inputs.remember(check_time(t), finite_vector("u", u, self.system.nu))
+
     def step(self, t: float, x: np.ndarray, references: References) -> StepResult:
         """One step of Algorithm 1 (module docstring); never raises on a numerical failure.
 
@@ -166,7 +172,7 @@ class LexMPC(Controller):
         t = check_time(t)
         check_references(references)
         check_outputs_once(self.system, self.hierarchy, x)
-        rates = self._step_rates(t)
+        rates = self.step_rates(t)
         try:
             result = self._step(start, t, x, references, rates)
         except SpecError:
@@ -181,8 +187,8 @@ class LexMPC(Controller):
             self._inputs.remember(t, result.u)
         return result
 
-    def _step_rates(self, t: float) -> StepRates | None:
-        """The rates at a step at t: the options with the previous input (None without rates)."""
+    def step_rates(self, t: float) -> StepRates | None:
+        """The rates of a step at t: the options with the previous input (None without rates)."""
         if self.rates is None:
             return None
         u_prev, dt = self._inputs.previous(t)

@@ -247,6 +247,11 @@ class MPCLevel:
         """Drop the memory of the last solve (a step that did not solve this level leaves it stale)."""
         self._memory = None
 
+    @property
+    def last_solution(self) -> tuple[np.ndarray, np.ndarray | None] | None:
+        """(U, terminal multipliers) of the level's last successful solve, or None (for analysis)."""
+        return None if self._memory is None else (self._memory.U.copy(), self._memory.multipliers)
+
     # ----- helpers ------------------------------------------------------------------------------
     def _project_warm_start(self, warm_filter: SafetyFilter, rows: FirstStepRows, plan: Plan,
                             rates: StepRates | None) -> tuple[Plan, FirstStepRows, bool] | None:
