@@ -23,7 +23,7 @@ def arm_defaults(n: int, cart: bool) -> dict:
            "duration": 6.0, "dt": 0.02, "substeps": 10, "kp": 1.0, "kd": 5.0, "phi": 0.1}
     if cart:
         out["m0"] = 2.0
-    # measured (docs/mpc.md, section 8): rate_weight = 0.01 cuts the MPC's total variation 18x
+    # measured (docs/mpc.md, section 7): rate_weight = 0.01 cuts the MPC's total variation 18x
     # (planar-arm; cart-chain: 18x) at a J below PD's; u_ref = G(q) below the nominal law's J
     return {**out, **smoothing_defaults(rate_weight=0.01, pointwise_reference="gravity")[0]}
 

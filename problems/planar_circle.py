@@ -78,10 +78,10 @@ DEFAULTS = {"n": 3, "m": 1.0, "L": 1.0, "g": 0.0, "centre": [1.2, 1.2], "radius"
             "phase": 0.0, "posture": list(POSTURE), "eps.ee": 0.5, "eps.posture": 0.5,
             "weight.ee": 5000.0, "weight.posture": 50.0, "duration": 8.0, "dt": 0.02, "substeps": 10, "kp": 1.0,
             "kd": 5.0, "phi": 0.1}
-#: measured (docs/mpc.md, section 8): on this moving reference every rate weight tried (3e-4 to 3e-2)
-#: raised the MPC's J by 56% or more for at most a 3x smaller total variation, so none by default;
-#: with g = 0, u_ref = G(q) is u_ref = 0
-SMOOTHING, SMOOTHING_DOCS = smoothing_defaults(rate_weight=0.0, pointwise_reference="gravity")
+#: measured (docs/mpc.md, section 7): on this moving reference the rate term raises the MPC's J 2.6x
+#: (w = 0.001) to 5x (w = 0.01) for at most a 2.2x smaller total variation, so none by default; with
+#: g = 0, u_ref = G(q) is u_ref = 0, and the nominal law's input gives the pointwise CLF-QP its lowest J
+SMOOTHING, SMOOTHING_DOCS = smoothing_defaults(rate_weight=0.0, pointwise_reference="nominal")
 DEFAULTS.update(SMOOTHING)
 
 DOCS = {"n": "number of links", "m": "mass of each link [kg]", "L": "length of each link [m]",

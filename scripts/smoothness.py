@@ -9,7 +9,8 @@ For every setting: J (62) over the run, the total variation of each input (sum o
 |u_k - u_{k-1}|), max |u|, the peak of max_j |u_j| in the first second after each set-point change,
 the largest first-step hard-row residual of any level at any step (the CLF rows of level 1 and the
 priority rows (16): <= 0 when exact), the largest rate |u_k - u_{k-1}| / dt and, with rate bounds,
-its excess over them, the rate conflicts, failures and fallbacks. Runs go to ``--jobs`` processes
+its excess over them at the steps that are not a reported conflict (max |u_k - u_{k-1}| - rate_max dt),
+the rate conflicts, failures and fallbacks. Runs go to ``--jobs`` processes
 (timings are not measured here).
 """
 
@@ -46,7 +47,11 @@ def run(job: dict) -> dict:
     residual = max((lv.hard_residual for r in log.results for lv in r.levels
                     if lv.u0 is not None and np.isfinite(lv.hard_residual)), default=float("-inf"))
     rate_max = np.asarray(options.get("rate_max", problem.params.values.get("rate_max", np.inf)), float)
-    rate_excess = float(np.max(du / dt - rate_max)) if np.any(np.isfinite(rate_max)) and len(du) else None
+    # |u_k - u_{k-1}| - rate_max dt at the steps that are not a reported conflict (<= 0: the bounds hold)
+    calm = np.array([r.rate_conflicts == 0 for r in log.results[1:]], bool)
+    bounded = np.isfinite(rate_max) & np.ones(u.shape[1], bool)
+    rate_excess = (float(np.max((du - np.where(bounded, rate_max, 0.0) * dt)[calm][:, bounded]))
+                   if np.any(bounded) and calm.any() else None)
     late = t >= job.get("late", 25.0)
     return {**{k: job[k] for k in ("label", "problem", "controller")}, "options": {k: v for k, v in options.items()},
             "extra": job["extra"], "steps": len(t), "diverged": log.diverged,
@@ -63,7 +68,7 @@ def run(job: dict) -> dict:
 def table(rows: list[dict]) -> str:
     """The rows as a markdown table."""
     head = ("| setting | J | total variation of u | max abs u | peaks after the steps | late RMS u | "
-            "max hard residual | max rate | conflicts | failures |")
+            "max hard residual | max rate | rate excess | conflicts | failures |")
     out = [head, "| " + " | ".join(["---"] * (head.count("|") - 1)) + " |"]
     for r in rows:
         tv = ", ".join(f"{v:.1f}" for v in r["tv"])
@@ -72,8 +77,9 @@ def table(rows: list[dict]) -> str:
         rate = ", ".join(f"{v:.0f}" for v in r["max_rate"])
         late = "" if r["late_rms_u"] is None else f"{r['late_rms_u']:.3f}"
         flag = " (diverged)" if r["diverged"] else ""
+        excess = "-" if r["rate_excess"] is None else f"{r['rate_excess']:.1e}"
         out.append(f"| {r['label']}{flag} | {r['J']:.1f} | {tv} | {mu} | {pk} | {late} | {r['hard_residual']:.1e} | "
-                   f"{rate} | {r['rate_conflicts']} | {r['failures']} |")
+                   f"{rate} | {excess} | {r['rate_conflicts']} | {r['failures']} |")
     return "\n".join(out)
 
 

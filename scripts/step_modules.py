@@ -1,6 +1,7 @@
 """Which lexmpc modules one control step of the MPC goes through (default mode, case study).
 
     python scripts/step_modules.py                   # this checkout
+    python scripts/step_modules.py --set rate_weight=0   # the paper's formulation
     git worktree add /tmp/lexmpc-old eadbe4e && PYTHONPATH=/tmp/lexmpc-old python scripts/step_modules.py --old
 
 One warm-up step, then a profiled step: the lexmpc modules whose functions it calls, the modules that
@@ -20,9 +21,10 @@ import numpy as np
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--old", action="store_true", help="the flat package's API (before the layers)")
+    ap.add_argument("--set", action="append", default=[], help="a cart-arm parameter, KEY=VALUE")
     args = ap.parse_args(argv)
     from lexmpc import load_problem
-    problem = load_problem("cart-arm")
+    problem = load_problem("cart-arm", args.set) if args.set else load_problem("cart-arm")
     if args.old:
         from lexmpc import make_controller
         mpc = make_controller("mpc", problem)

@@ -3,7 +3,7 @@
 ``reproduce(out)`` runs each run of :data:`PAPER_RUNS` on the default cart-arm scenario (50 s): the
 four controllers as the paper states them (its formulation: no input-rate term, the pointwise
 CLF-QP's cost u^T u), then the MPC and the pointwise CLF-QP with the problem's recommended settings
-(the rate term of docs/mpc.md, section 8; u_ref = G(q)). It writes one run directory per run, the
+(the rate term of docs/mpc.md, section 7; u_ref = G(q)). It writes one run directory per run, the
 comparison figures (the paper's figures 1-8: MPC against the nominal law, MPC against PD, each with
 the recommended MPC beside the paper's), a Markdown table ``table.md`` and ``results.json``, and
 evaluates the paper's three claims on both MPCs.

@@ -105,7 +105,7 @@ def smoothing_defaults(rate_weight: float = 0.0, pointwise_reference: str = "zer
     """The keys of the input-smoothing options every plugin declares, with their docs.
 
     Args:
-        rate_weight: the plugin's default rate weight of the MPC (docs/mpc.md, section 8).
+        rate_weight: the plugin's default rate weight of the MPC (docs/mpc.md, section 7).
         pointwise_reference: the plugin's default u_ref of the pointwise CLF-QP.
 
     Returns:

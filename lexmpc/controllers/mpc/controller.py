@@ -23,7 +23,7 @@ start u_0 is projected onto its hard rows (barrier and CLF rows, input bounds); 
 them all, level 1 conflicts with the limits: the step reports it (status BARRIER_CONFLICT, counted as
 a failure) and applies the filtered nominal input.
 
-Input rates (``rate_weight``, ``rate_max``; lexmpc/controllers/rates.py, docs/mpc.md, section 8): the
+Input rates (``rate_weight``, ``rate_max``; lexmpc/controllers/rates.py, docs/mpc.md, section 7): the
 rate cost enters every level's cost, and the rate bounds are hard in every level and limit the
 nominal rollout. Where level 1's CLF rows cannot be met within the rate bounds, they are relaxed to
 the least violation (``LevelReport.rate_conflict``, counted in ``summary.json``). The applied input

@@ -64,8 +64,9 @@ def rollout(system: System, x0: np.ndarray, U: np.ndarray, h: float, substeps: i
     N = U.shape[-2]
     X = np.empty(U.shape[:-2] + (N + 1, x0.size))
     X[..., 0, :] = x0
-    for k in range(N):
-        X[..., k + 1, :] = rk4_zoh(system, X[..., k, :], U[..., k, :], h, substeps)
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        for k in range(N):      # a trial step may blow the prediction up: its merit is then not finite
+            X[..., k + 1, :] = rk4_zoh(system, X[..., k, :], U[..., k, :], h, substeps)
     return X
 
 
@@ -81,11 +82,13 @@ def nominal_rollout(system: System, law: Law, x0: np.ndarray, grid: Grid, refs: 
     U = np.empty((N, system.nu))
     X[0] = x0
     bounded = rates is not None and rates.rates.has_bounds
-    for k in range(N):
-        U[k] = law(grid.t[k], X[k], refs.at(grid.t[k]))
-        if bounded and rates is not None:
-            U[: k + 1] = rates.limit(U[: k + 1], start=k)
-        X[k + 1] = rk4_zoh(system, X[k], U[k], grid.h, substeps)
+    # a plan that blows up ends in the MPC's numerical-failure fallback (gravity compensation, counted)
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        for k in range(N):
+            U[k] = law(grid.t[k], X[k], refs.at(grid.t[k]))
+            if bounded and rates is not None:
+                U[: k + 1] = rates.limit(U[: k + 1], start=k)
+            X[k + 1] = rk4_zoh(system, X[k], U[k], grid.h, substeps)
     return X, U
 
 
