@@ -199,3 +199,38 @@ def test_input_bounds_hold_exactly_in_every_controller_and_mode():
         worst[f"{name} {options}"] = float(np.max(np.abs(log.u) - 6.0))
         assert np.max(np.abs(log.u)) >= 6.0 - 1e-9, "the bounds are meant to bind in this scenario"
     assert max(worst.values()) <= 1e-12, worst
+
+
+@pytest.mark.parametrize("controller", ["mpc", "pointwise"])
+@pytest.mark.parametrize("rates", [[], ["rate_max=[2, 2, 2]"]])
+def test_a_numerical_failure_outside_the_qps_gives_gravity_within_the_bounds(controller, rates):
+    """An arithmetic error inside the step (here: the nominal law or u_ref failing at every call) is
+    one counted failure whose input is G(q), clipped into U (u_max = 6) and, with rate bounds, into
+    the first step's rate box; the controller keeps working at the next step."""
+    problem = lm.load_problem("cart-arm", ["u_max=6", *rates])
+    ctrl = problem.controller(controller, horizon=0.2, intervals=10) if controller == "mpc" \
+        else problem.controller(controller)
+    refs, x = problem.references(), np.concatenate([problem.scenario.q0, problem.scenario.dq0])
+    first = ctrl.step(0.0, x, refs)
+
+    def broken(*args, **kwargs):
+        raise ZeroDivisionError("injected")
+
+    if controller == "mpc":
+        ctrl.warm_law.kappa, kappa = broken, ctrl.warm_law.kappa
+    else:
+        ctrl.reference_input, kappa = broken, None
+    out = ctrl.step(0.02, x, refs)
+    assert out.failures == 1 and out.fallback is not None and out.fallback.kind is lm.FallbackKind.GRAVITY
+    assert "ZeroDivisionError" in out.fallback.cause
+    lo, hi = -6.0 * np.ones(3), 6.0 * np.ones(3)
+    if rates:
+        lo, hi = np.maximum(lo, first.u - 2 * 0.02), np.minimum(hi, first.u + 2 * 0.02)
+    assert np.all(out.u >= lo - 1e-15) and np.all(out.u <= hi + 1e-15)
+    expected = np.clip(problem.system.gravity(x[:3]), lo, hi)
+    assert np.allclose(out.u, expected, atol=1e-12)
+    if controller == "mpc":
+        ctrl.warm_law.kappa = kappa
+    else:
+        del ctrl.reference_input                  # the class's method again
+    assert ctrl.step(0.04, x, refs).fallback is None

@@ -222,6 +222,16 @@ def clip_to_bounds(u: np.ndarray, u_min: np.ndarray, u_max: np.ndarray) -> tuple
     return (np.clip(u, u_min, u_max) if excess > 0.0 else u), excess
 
 
+def gravity_fallback(system: System, x: np.ndarray, box: tuple[np.ndarray, np.ndarray], solve_time: float,
+                     cause: str) -> StepResult:
+    """The result of a step whose controller failed numerically: gravity compensation G(q), clipped
+    into ``box`` (U, or the first step's rate box), one counted failure and its cause.
+    """
+    u, _ = clip_to_bounds(system.gravity(x[: system.n]), *box)
+    return StepResult(u=u, status=(Status.FAILED,), failures=1, solve_time=solve_time,
+                      fallback=Fallback(FallbackKind.GRAVITY, cause=cause))
+
+
 class Controller:
     """The interface the simulator drives: ``step(t, x, references)`` returns a :class:`StepResult`.
 

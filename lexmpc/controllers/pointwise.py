@@ -51,6 +51,7 @@ from .base import (
     check_references,
     check_time,
     clip_to_bounds,
+    gravity_fallback,
 )
 from .nominal import MinNormLaw
 from .rates import InputMemory, InputRates, StepRates
@@ -219,10 +220,9 @@ class PointwiseCLFQP(Controller):
         except SpecError:
             raise
         except (ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
-            lo, hi = (self.u_min, self.u_max) if rates is None else rates.first_box()
-            u, _ = clip_to_bounds(self.system.gravity(x[: self.system.n]), lo, hi)
-            result = StepResult(u=u, status=(Status.FAILED,), failures=1, solve_time=time.perf_counter() - t0,
-                                fallback=Fallback(FallbackKind.GRAVITY, cause=f"the CLF-QP failed ({describe(exc)})"))
+            box = (self.u_min, self.u_max) if rates is None else rates.first_box()
+            result = gravity_fallback(self.system, x, box, time.perf_counter() - t0,
+                                      f"the CLF-QP failed ({describe(exc)})")
         if self.rates is not None:
             self._inputs.remember(t, result.u)
         return result

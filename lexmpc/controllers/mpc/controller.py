@@ -49,8 +49,6 @@ from ...tasks.taskspace import TaskSpace
 from ...validation import finite_vector, positive, whole_number
 from ..base import (
     Controller,
-    Fallback,
-    FallbackKind,
     LevelReport,
     Status,
     StepResult,
@@ -58,6 +56,7 @@ from ..base import (
     check_references,
     check_time,
     clip_to_bounds,
+    gravity_fallback,
 )
 from ..nominal import MinNormLaw
 from ..rates import InputMemory, InputRates, StepRates
@@ -179,10 +178,9 @@ class LexMPC(Controller):
             raise
         except (ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
             self.reset()
-            lo, hi = (self.u_min, self.u_max) if rates is None else rates.first_box()
-            u, _ = clip_to_bounds(self.system.gravity(x[: self.system.n]), lo, hi)
-            result = StepResult(u=u, status=(Status.FAILED,), failures=1, solve_time=time.perf_counter() - start,
-                                fallback=Fallback(FallbackKind.GRAVITY, cause=f"the MPC failed ({describe(exc)})"))
+            box = (self.u_min, self.u_max) if rates is None else rates.first_box()
+            result = gravity_fallback(self.system, x, box, time.perf_counter() - start,
+                                      f"the MPC failed ({describe(exc)})")
         if self.rates is not None:
             self._inputs.remember(t, result.u)
         return result
