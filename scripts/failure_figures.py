@@ -19,7 +19,6 @@ it ends (exit status or exception, and the message's first line).
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import signal
 import subprocess
@@ -185,8 +184,10 @@ def probes() -> None:
             calls["n"] += 1
             return real(backend)
         mpc.solver.solve = counted
-        with contextlib.suppress(lm.SpecError):
+        try:
             mpc.step(float("nan"), x0, refs)
+        except lm.SpecError as exc:                # refused: say so, with the solver calls made before
+            raise lm.SpecError(exc.field, f"{str(exc).split(': ', 1)[1]} ({calls['n']} solver calls)") from None
         return f"{calls['n']} solver calls"
 
     def trajectory(name):
@@ -218,9 +219,14 @@ def probes() -> None:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("tables", nargs="*", choices=["faults", "bounds", "probes"], default=[])
+    tables = ["faults", "bounds", "probes"]
+    # no choices= here: Python 3.11's argparse checks an empty nargs="*" against them and refuses it
+    ap.add_argument("tables", nargs="*", metavar="{faults,bounds,probes}", help="the tables (default: all)")
     args = ap.parse_args(argv)
-    for name in args.tables or ["faults", "bounds", "probes"]:
+    unknown = [name for name in args.tables if name not in tables]
+    if unknown:
+        ap.error(f"unknown table {unknown[0]!r}; choose from {', '.join(tables)}")
+    for name in args.tables or tables:
         print(f"\n## {name}\n")
         {"faults": faults, "bounds": bounds, "probes": probes}[name]()
     return 0
