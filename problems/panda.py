@@ -79,7 +79,7 @@ DEFAULTS = {
     "kp": 16.0, "kd": 8.0, "phi": 0.1,
 }
 #: measured (docs/mpc.md, section 7): over 5 s rate_weight = 0.01 cuts the MPC's total variation 7x
-#: for 2% more J (still 38% below PD's); u_ref = G(q): pointwise J 306 where u_ref = 0 gives 4858
+#: for 2% more J (still 38% below PD's); u_ref = G(q): pointwise J 306 where u_ref = 0 gives 4555
 SMOOTHING, SMOOTHING_DOCS = smoothing_defaults(rate_weight=0.01, pointwise_reference="gravity")
 DEFAULTS.update(SMOOTHING)
 DOCS = {

@@ -24,7 +24,7 @@ def arm_defaults(n: int, cart: bool) -> dict:
     if cart:
         out["m0"] = 2.0
     # measured (docs/mpc.md, section 7): rate_weight = 0.01 cuts the MPC's total variation 18x
-    # (planar-arm; cart-chain: 18x) at a J below PD's; u_ref = G(q) below the nominal law's J
+    # (planar-arm; cart-chain: 17x) at a J below PD's; u_ref = G(q): J within 2% of the lowest
     return {**out, **smoothing_defaults(rate_weight=0.01, pointwise_reference="gravity")[0]}
 
 

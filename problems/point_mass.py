@@ -49,8 +49,8 @@ DEFAULTS = {"m": 1.0, "q0": [0.0, 0.0], "dq0": [0.0, 0.0], "x_goal": 1.0, "posit
             "nu.x": 1e3, "nu.position": 1e3, "duration": 8.0, "dt": 0.02, "substeps": 4,
             "kp": 1.0, "kd": 2.0, "phi": 0.1,
             "q_min": [-np.inf, -np.inf], "q_max": [np.inf, np.inf], "dq_max": [np.inf, np.inf]}
-#: measured (docs/mpc.md, section 7): rate_weight = 0.01 cuts the MPC's J from 2843 to 1153 and the total
-#: variation of u 4x (level 2 cannot converge here: u_y keeps chattering, less)
+#: measured (docs/mpc.md, section 7): rate_weight = 0.01 cuts the MPC's J from 2005 to 1146 and the total
+#: variation of u 3.3x (level 2 cannot converge here: u_y keeps chattering, less)
 SMOOTHING, SMOOTHING_DOCS = smoothing_defaults(rate_weight=0.01, pointwise_reference="gravity")
 DEFAULTS.update(SMOOTHING)
 DOCS = {**SMOOTHING_DOCS,

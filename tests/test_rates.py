@@ -106,9 +106,13 @@ def test_every_plugin_declares_the_smoothing_keys():
 
 # ----- the MPC ---------------------------------------------------------------------------------------
 def test_rate_weight_zero_builds_the_papers_problem_exactly():
+    """--set rate_weight=0 (through the plugin, with its rate_max = inf) builds no rate term anywhere
+    and gives the closed loop of a LexMPC without rate options bit for bit."""
     problem = load_problem("cart-arm", ["rate_weight=0", "duration=0.3"])
-    logs = [problem.simulate(LexMPC(problem.system, problem.hierarchy, **FAST, **opts), progress=False)
-            for opts in ({}, {"rate_weight": 0.0, "rate_max": None})]
+    through_plugin = problem.controller("mpc", **FAST)
+    assert through_plugin.rates is None and all(level.qp.rates is None for level in through_plugin.levels)
+    logs = [problem.simulate(c, progress=False)
+            for c in (through_plugin, LexMPC(problem.system, problem.hierarchy, input_weight=0.1, **FAST))]
     assert np.array_equal(logs[0].u, logs[1].u) and np.array_equal(logs[0].x, logs[1].x)
 
 

@@ -18,6 +18,7 @@ from pathlib import Path
 
 from ..controllers.registry import CONTROLLERS
 from ..plotting import save_all
+from ..problem import split_override
 from ..runs import load_run, run_and_write, summary_line
 from .claims import evaluate, report
 
@@ -106,7 +107,7 @@ def reproduce(out: Path, overrides: Sequence[str] = (), duration: float | None =
     """
     out = Path(out)
     summaries = {}
-    given = {item.split("=", 1)[0].strip() for item in overrides if isinstance(item, str)}
+    given = {split_override(item)[0] for item in overrides}
     paper = [f"{k}={v}" for k, v in PAPER_FORMULATION.items() if k not in given]
     for name, controller, as_paper in PAPER_RUNS:
         if controller not in CONTROLLERS:
@@ -122,13 +123,12 @@ def reproduce(out: Path, overrides: Sequence[str] = (), duration: float | None =
             figures[folder] = [str(p) for p in save_all([out / c for c in pair], out / "figures" / folder)]
     text = table(summaries)
     results = {"summaries": summaries, "figures": figures}
-    for mpc, key, what in (("mpc", "claims", "the paper's MPC"),
-                           ("mpc-recommended", "claims_recommended", run_label("mpc-recommended",
-                                                                                summaries.get("mpc-recommended", {})))):
+    for mpc, key in (("mpc", "claims"), ("mpc-recommended", "claims_recommended")):
         if not all(c in summaries for c in (mpc, "nominal", "pd")):
             continue
         claims = evaluate(load_run(out / mpc), load_run(out / "nominal"), load_run(out / "pd"))
         results[key] = claims
+        what = "the paper's MPC" if mpc == "mpc" else run_label(mpc, summaries[mpc])
         text += f"\nThe paper's claims, measured on {what} (lexmpc/experiments/claims.py says how):\n\n"
         lines = report(claims).splitlines()
         text += "\n".join(line if line.startswith("    ") else f"- {line}" for line in lines) + "\n"

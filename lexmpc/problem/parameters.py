@@ -300,7 +300,7 @@ class Parameters:
         elif isinstance(overrides, (str, bytes)) or not isinstance(overrides, Iterable):
             raise SpecError("overrides", f"expected a dict or a list of 'KEY=VALUE' texts, got {overrides!r}")
         else:
-            items = [_split(s) for s in overrides]
+            items = [split_override(s) for s in overrides]
             seen: dict[str, str] = {}
             for key, text in items:
                 if key in seen:
@@ -316,7 +316,8 @@ class Parameters:
         return {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in self.values.items()}
 
 
-def _split(item: str) -> tuple[str, str]:
+def split_override(item: str) -> tuple[str, str]:
+    """``"KEY=VALUE"`` as (key, value text), the key stripped; a SpecError naming ``--set`` otherwise."""
     if not isinstance(item, str) or "=" not in item:
         raise SpecError("--set", f"expected KEY=VALUE, got {item!r}")
     key, value = item.split("=", 1)
