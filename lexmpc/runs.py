@@ -8,7 +8,8 @@
                      metrics {J, iae, effort, max_abs_u, time_to_halve}, timing {median_s, p95_s,
                      p99_s, max_s, first_s}, failures, fallbacks, deadline_hits, diverged,
                      interrupted, stop_reason, steps, iterations, solver_failures {total, filters,
-                     level1, ...}, input_bounds {clipped_steps, max_excess}
+                     level1, ...}, input_bounds {clipped_steps, max_excess}, controller_info (what
+                     the controller computed with: the MPC's numerics "c" | "vm" | "numpy", its QP path)
 
 :func:`write_run` writes both, into a temporary folder that then replaces ``out``, so a folder never
 holds a mix of two runs; :func:`check_output` refuses, before a run, a folder that cannot be written
@@ -245,7 +246,8 @@ def summarize(problem: Problem, log: Log, controller_options: dict | None = None
             "deadline_hits": int(log.deadline_hits), "rate_conflicts": int(log.rate_conflicts),
             "diverged": bool(log.diverged), "interrupted": bool(log.interrupted), "stop_reason": log.stop_reason,
             "steps": int(len(log.t)), "iterations": iteration_stats(log.iterations),
-            "solver_failures": solver_failures(log), "input_bounds": input_bounds(log)}
+            "solver_failures": solver_failures(log), "input_bounds": input_bounds(log),
+            "controller_info": dict(log.controller_info)}
 
 
 def _json_safe(obj: object) -> object:

@@ -58,6 +58,7 @@ class Log:
         nq: the number of coordinates n.
         weights: {task: lambda_i}, the cost weights of (62), for :meth:`metrics`.
         step_times: {task: the times its set-point jumps}, for :meth:`metrics`.
+        controller_info: what the controller computed with (:meth:`lexmpc.Controller.info`).
     """
 
     problem: str
@@ -78,6 +79,7 @@ class Log:
     nq: int = 0
     weights: dict[str, float] = field(default_factory=dict)
     step_times: dict[str, list[float]] = field(default_factory=dict)
+    controller_info: dict = field(default_factory=dict)
 
     @property
     def status(self) -> list[tuple[Status, ...]]:
@@ -311,7 +313,7 @@ def simulate(system: System, controller: Controller, x0: Any, references: Refere
                eta={k: v[cut] for k, v in ETA.items()}, V={k: v[cut] for k, v in V.items()},
                step_time=wall[cut], results=results[:done], diverged=diverged, interrupted=interrupted,
                stop_reason=reason, nq=n, weights={t.name: t.cost_weight for t in tasks},
-               step_times=references.step_times)
+               step_times=references.step_times, controller_info=controller.info())
 
 
 def _record(tasks: list, x: np.ndarray, n: int, setpoints: dict, k: int, Y: dict, YD: dict, ETA: dict,

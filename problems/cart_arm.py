@@ -17,20 +17,17 @@ C follows from M by Christoffel symbols; the paper's entry (2,3) has dth1 where 
 energy is not conserved and Mdot - 2C is not skew-symmetric; see the tests). Tasks (54)-(56):
 y1 = p (cart), y2 = end-effector (x, y) (ee), y3 = theta1.
 
-The CasADi twins of the state equation and of the end-effector output (``casadi_xdot``,
-``casadi_h``) serve the IPOPT reference of ``lexmpc bench``; casadi is imported only when they are
-called.
+Every function below is written once, in numpy: the same code runs on CasADi symbols for the
+compiled model numerics and the IPOPT reference (lexmpc/model/symbolic_arrays.py).
 """
 
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import numpy as np
 
 from lexmpc import Coordinate, Hierarchy, Output, Problem, ProblemPlugin, Scenario, SpecError, Steps, System, Task
-from lexmpc.model.symbolic import mechanical_xdot, require_casadi
 from lexmpc.problem.parameters import BOUNDED, PHYSICAL, Rule, smoothing_defaults
 from lexmpc.validation import number, positive
 
@@ -194,29 +191,11 @@ class CartArm(System):
             return np.stack([-L1 * np.sin(t1) * w1**2 - L2 * np.sin(t2) * w2**2,
                              -L1 * np.cos(t1) * w1**2 - L2 * np.cos(t2) * w2**2], -1)
 
-        def casadi_h(q):
-            ca = require_casadi()
-            return ca.vertcat(q[0] + L1 * ca.sin(q[1]) + L2 * ca.sin(q[2]), hc + L1 * ca.cos(q[1]) + L2 * ca.cos(q[2]))
-        return Output(h, 2, jacobian=J, jdot_dq=jdq, name="ee", casadi_h=casadi_h)
+        return Output(h, 2, jacobian=J, jdot_dq=jdq, name="ee")
 
     def joint(self, k: int) -> Output:
         """Y = q_k (y3 = theta1 (56) for k = 1)."""
         return Coordinate(self, k)
-
-    # ----- the CasADi twin of the state equation (the IPOPT reference) ----------------------------
-    def casadi_xdot(self, x: Any, u: Any) -> Any:
-        """Xdot = (dq, M^-1 (u - C dq - G)) on CasADi symbols, the same formulas as above."""
-        ca = require_casadi()
-        q, dq = x[0:3], x[3:6]
-        th1, th2, w1, w2 = q[1], q[2], dq[1], dq[2]
-        m01, m02, m12 = self.a * ca.cos(th1), self.b * ca.cos(th2), self.c * ca.cos(th1 - th2)
-        M = ca.vertcat(ca.horzcat(self.M11, m01, m02), ca.horzcat(m01, self.M22, m12),
-                       ca.horzcat(m02, m12, self.M33))
-        s12 = ca.sin(th1 - th2)
-        bias = ca.vertcat(-self.a * ca.sin(th1) * w1**2 - self.b * ca.sin(th2) * w2**2,
-                          -self.a * self.g * ca.sin(th1) + self.c * s12 * w2**2,
-                          -self.b * self.g * ca.sin(th2) - self.c * s12 * w1**2)
-        return mechanical_xdot(M, bias, dq, u)
 
 
 DEFAULTS = {

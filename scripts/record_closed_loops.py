@@ -69,6 +69,8 @@ def main(argv: list[str] | None = None) -> int:
         except lm.MissingExtraError as exc:
             print(f"{case}: skipped ({exc})", file=sys.stderr)
             continue
+        if args.before_rates:           # code before issue 12 knows no condensed / compiled options
+            options = {k: v for k, v in options.items() if k not in ("condensed", "compiled")}
         log = problem.simulate(problem.controller(controller, **options), duration=duration, progress=False)
         if log.fallbacks:
             raise SystemExit(f"{case}: {log.fallbacks} fallbacks; a recording must have none")

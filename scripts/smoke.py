@@ -14,8 +14,8 @@ import numpy as np
 import lexmpc as lm
 
 RUNS = [("nominal", {}), ("pd", {}), ("pointwise", {}), ("pointwise", {"solver": "CLARABEL"}),
-        ("mpc", {"mode": "default"}), ("mpc", {"mode": "realtime"}), ("mpc", {"mode": "converged"}),
-        ("mpc", {"mode": "reference"})]
+        ("mpc", {"mode": "default"}), ("mpc", {"mode": "realtime"}), ("mpc", {"mode": "realtime", "condensed": False}),
+        ("mpc", {"mode": "converged"}), ("mpc", {"mode": "reference"})]
 
 
 def main() -> int:

@@ -9,7 +9,7 @@ ca = pytest.importorskip("casadi", reason="the CasADi/IPOPT reference solver nee
 
 from helpers import random_states  # noqa: E402
 
-from lexmpc import Hierarchy, LexMPC, Output, SpecError, Status, System, TaskSpace, load_problem  # noqa: E402
+from lexmpc import Hierarchy, LexMPC, Output, SpecError, Status, TaskSpace, load_problem  # noqa: E402
 from lexmpc.controllers.mpc.horizon import Grid, nominal_rollout, terminal_values  # noqa: E402
 from lexmpc.controllers.mpc.level_nlp import LevelNLP  # noqa: E402
 from lexmpc.controllers.mpc.sqp import solve_sqp  # noqa: E402
@@ -51,21 +51,22 @@ def test_casadi_cart_arm_equals_the_numpy_plugin(overrides, rng):
     assert {t.output.name for t in problem.hierarchy.tasks} == {"cart", "ee", "theta1"}
 
 
-def test_a_system_without_the_casadi_protocol_is_rejected():
+def test_a_system_whose_equations_are_not_symbolic_is_rejected():
     problem = load_problem("cart-arm")
 
-    class CartArmWithoutTwin(CartArm):
-        """The cart-arm without its CasADi state equation."""
+    class OpaqueCartArm(CartArm):
+        """The cart-arm with M(q) through np.linalg (as a C++ library would): no symbolic form."""
 
-        casadi_xdot = System.casadi_xdot
+        def mass_matrix(self, q):
+            return np.linalg.inv(np.linalg.inv(super().mass_matrix(q)))
 
     with pytest.raises(SpecError) as e:
-        IpoptLexMPC(CartArmWithoutTwin(), problem.hierarchy)
+        IpoptLexMPC(OpaqueCartArm(), problem.hierarchy)
     assert e.value.field == "system.casadi_xdot"
-    # the state equation's twin is there, the cart task's output has none
+    # the state equation runs on symbols, the cart task's output does not (it converts to float)
     cart = problem.hierarchy["cart"]
-    plain = Output(cart.output.value, cart.dim, jacobian=cart.output.jacobian, jdot_dq=cart.output.jdot_dq,
-                   name="cart")
+    plain = Output(lambda q: np.asarray(q, dtype=float)[..., :1], cart.dim, jacobian=cart.output.jacobian,
+                   jdot_dq=cart.output.jdot_dq, name="cart")
     hierarchy = Hierarchy([[dataclasses.replace(t, output=plain) if t.name == "cart" else t for t in level]
                            for level in problem.hierarchy.levels])
     with pytest.raises(SpecError) as e:

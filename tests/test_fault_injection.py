@@ -203,9 +203,9 @@ def test_input_bounds_hold_exactly_in_every_controller_and_mode():
 
 @pytest.mark.parametrize("controller", ["mpc", "pointwise"])
 @pytest.mark.parametrize("rates", [[], ["rate_max=[2, 2, 2]"]])
-def test_a_numerical_failure_outside_the_qps_gives_gravity_within_the_bounds(controller, rates):
-    """An arithmetic error inside the step (here: the nominal law or u_ref failing at every call) is
-    one counted failure whose input is G(q), clipped into U (u_max = 6) and, with rate bounds, into
+def test_a_numerical_failure_outside_the_qps_gives_gravity_within_the_bounds(controller, rates, monkeypatch):
+    """An arithmetic error inside the step (here: the nominal rollout or u_ref failing at every call)
+    is one counted failure whose input is G(q), clipped into U (u_max = 6) and, with rate bounds, into
     the first step's rate box; the controller keeps working at the next step."""
     problem = lm.load_problem("cart-arm", ["u_max=6", *rates])
     ctrl = problem.controller(controller, horizon=0.2, intervals=10) if controller == "mpc" \
@@ -216,10 +216,11 @@ def test_a_numerical_failure_outside_the_qps_gives_gravity_within_the_bounds(con
     def broken(*args, **kwargs):
         raise ZeroDivisionError("injected")
 
-    if controller == "mpc":
-        ctrl.warm_law.kappa, kappa = broken, ctrl.warm_law.kappa
+    import lexmpc.controllers.mpc.controller as mpc_module
+    if controller == "mpc":      # compiled or numpy, the nominal rollout goes through this function
+        monkeypatch.setattr(mpc_module, "nominal_rollout", broken)
     else:
-        ctrl.reference_input, kappa = broken, None
+        ctrl.reference_input = broken
     out = ctrl.step(0.02, x, refs)
     assert out.failures == 1 and out.fallback is not None and out.fallback.kind is lm.FallbackKind.GRAVITY
     assert "ZeroDivisionError" in out.fallback.cause
@@ -230,7 +231,7 @@ def test_a_numerical_failure_outside_the_qps_gives_gravity_within_the_bounds(con
     expected = np.clip(problem.system.gravity(x[:3]), lo, hi)
     assert np.allclose(out.u, expected, atol=1e-12)
     if controller == "mpc":
-        ctrl.warm_law.kappa = kappa
+        monkeypatch.undo()
     else:
         del ctrl.reference_input                  # the class's method again
     assert ctrl.step(0.04, x, refs).fallback is None

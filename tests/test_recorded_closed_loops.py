@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 
 import lexmpc as lm
+from lexmpc.qp.settings import DEFAULT_SETTINGS
 
 RECORDED = np.load(Path(__file__).parent / "data" / "closed_loops.npz")
 #: the libraries the recording was made with, and its commit
@@ -29,21 +30,29 @@ MADE_WITH = dict(item.split("=", 1) for item in RECORDED["versions"])
 EARLY = 10
 LIMITS = ["q_min=[-inf, pi/6-0.05, -inf]"]
 PAPER = ["rate_weight=0", "pointwise_reference=zero"]
+#: the MPC as it was recorded: numpy model numerics (the compiled ones, the default since issue 12,
+#: give the same numbers to rounding, which the reference mode's 1e-10 solves carry into the last
+#: digits: tests/test_compiled.py compares the two paths); the realtime mode with the sparse level QP
+#: on the direct OSQP path (its default since issue 12, the condensed QP on DAQP, is checked against
+#: this path in tests/test_condensed_qp.py)
+NUMPY = {"compiled": False}
+RECORDED_REALTIME = {"mode": "realtime", "condensed": False, **NUMPY}
 
 #: name: (problem, overrides, controller, options, duration [s])
 CASES = {
     "cart-arm/pd": ("cart-arm", [], "pd", {}, 20.0),
     "cart-arm/nominal": ("cart-arm", [], "nominal", {}, 20.0),
     "cart-arm/pointwise": ("cart-arm", [], "pointwise", {}, 10.0),
-    "cart-arm/mpc-default": ("cart-arm", [], "mpc", {}, 1.0),
-    "cart-arm/mpc-realtime": ("cart-arm", [], "mpc", {"mode": "realtime"}, 1.0),
-    "cart-arm/mpc-converged": ("cart-arm", [], "mpc", {"mode": "converged"}, 0.4),
-    "cart-arm/mpc-reference": ("cart-arm", [], "mpc", {"mode": "reference"}, 0.4),
+    # the default mode's OSQP settings as recorded (more refinement after polishing since issue 12)
+    "cart-arm/mpc-default": ("cart-arm", [], "mpc", {**NUMPY, "settings": DEFAULT_SETTINGS["OSQP"]}, 1.0),
+    "cart-arm/mpc-realtime": ("cart-arm", [], "mpc", RECORDED_REALTIME, 1.0),
+    "cart-arm/mpc-converged": ("cart-arm", [], "mpc", {"mode": "converged", **NUMPY}, 0.4),
+    "cart-arm/mpc-reference": ("cart-arm", [], "mpc", {"mode": "reference", **NUMPY}, 0.4),
     "cart-arm-limits/nominal": ("cart-arm", LIMITS, "nominal", {}, 3.0),
     "cart-arm-limits/pointwise": ("cart-arm", LIMITS, "pointwise", {}, 3.0),
-    "point-mass-limits/mpc-realtime": ("point-mass", ["q_max=[0.5, inf]"], "mpc", {"mode": "realtime"}, 2.0),
+    "point-mass-limits/mpc-realtime": ("point-mass", ["q_max=[0.5, inf]"], "mpc", RECORDED_REALTIME, 2.0),
     "planar-circle/nominal": ("planar-circle", [], "nominal", {}, 4.0),
-    "cart-arm-urdf/mpc-realtime": ("cart-arm-urdf", [], "mpc", {"mode": "realtime"}, 0.4),
+    "cart-arm-urdf/mpc-realtime": ("cart-arm-urdf", [], "mpc", RECORDED_REALTIME, 0.4),
     "panda/nominal": ("panda", [], "nominal", {}, 1.0),
 }
 SLOW = {"cart-arm/mpc-default", "cart-arm/mpc-reference", "point-mass-limits/mpc-realtime"}

@@ -61,6 +61,8 @@ def _parser() -> argparse.ArgumentParser:
     pa.add_argument("--out", type=Path, default=Path("runs/paper"))
     pa.add_argument("--duration", type=float, help="seconds to simulate (default 50)")
     pa.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    pa.add_argument("--workers", type=int, help="runs at once, each in its own process (default: the cores; "
+                                                "1: one after the other, with progress bars)")
     _progress_options(pa)
     b = sub.add_parser("bench", help="per-step compute time of the MPC modes against a general NLP solver")
     b.add_argument("--duration", type=float, default=4.0, help="closed-loop seconds per mode (default 4)")
@@ -69,6 +71,9 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--no-growth", action="store_true", help="skip the growth table over N and levels")
     b.add_argument("--growth-duration", type=float, default=1.0, help="closed-loop seconds per growth point")
     b.add_argument("--every", type=int, default=5, help="reference: every k-th state of the closed loop")
+    b.add_argument("--no-parts", action="store_true", help="skip the profile of a realtime step's parts")
+    b.add_argument("--panda-duration", type=float, default=5.0,
+                   help="closed-loop seconds of the Panda in the realtime mode (0: skip)")
     b.add_argument("--short", action="store_true", help="a quick run that proves the benchmark works (CI)")
     b.add_argument("--out", type=Path, default=Path("runs/bench.json"), help="JSON of every figure")
 
@@ -92,12 +97,15 @@ def _controller_options(ap: argparse.ArgumentParser) -> None:
     g.add_argument("--sqp-iterations", type=int, dest="sqp_iterations", help="SQP iteration cap per level (default 10)")
     g.add_argument("--mode", help="MPC mode: default, realtime, converged or reference")
     g.add_argument("--deadline", type=float, help="MPC per-step time budget [s]")
+    g.add_argument("--condensed", action=argparse.BooleanOptionalAction, default=None,
+                   help="MPC levels solve the condensed QP (dynamics eliminated; the realtime mode's default, "
+                        "DAQP) or, with --no-condensed, the sparse QP (default: the mode's)")
 
 
 def controller_options(args: argparse.Namespace, controller: str) -> dict:
     """The controller options given on the command line; an option the controller lacks is an error."""
-    given = {k: getattr(args, k) for k in ("solver", "horizon", "intervals", "sqp_iterations", "mode", "deadline")
-             if getattr(args, k, None) is not None}
+    keys = ("solver", "horizon", "intervals", "sqp_iterations", "mode", "deadline", "condensed")
+    given = {k: getattr(args, k) for k in keys if getattr(args, k, None) is not None}
     for key in given:
         if key not in CONTROLLERS[controller].cli_options:
             allowed = ", ".join("--" + o.replace("_", "-") for o in CONTROLLERS[controller].cli_options) or "none"
@@ -168,8 +176,10 @@ def cmd_paper(args: argparse.Namespace) -> int:
     check_output(args.out, overwrite=True)
     if args.publish:
         check_output(args.publish, overwrite=True, field="--publish")
+    if args.workers is not None:
+        whole_number("--workers", args.workers)
     results = reproduce(args.out, overrides=args.set, duration=args.duration, quiet=args.quiet,
-                        progress=args.progress)
+                        progress=args.progress, workers=args.workers)
     status = max((_ended(s) for s in results["summaries"].values()), default=0)
     if status:
         return status
@@ -200,10 +210,13 @@ def cmd_bench(args: argparse.Namespace) -> int:
         require_cvxpygen()
     if not args.no_reference:
         from ..model.symbolic import require_casadi
-        require_casadi()
+        require_casadi("bench", "the CasADi/IPOPT reference solver")
+    if args.panda_duration != 0:
+        positive("--panda-duration", args.panda_duration)
     if args.short:
-        args.duration, args.growth_duration, args.every = 0.2, 0.1, 3
-    run(args.duration, modes, not args.no_reference, not args.no_growth, args.growth_duration, args.every, args.out)
+        args.duration, args.growth_duration, args.every, args.panda_duration = 0.2, 0.1, 3, 0.1
+    run(args.duration, modes, not args.no_reference, not args.no_growth, args.growth_duration, args.every, args.out,
+        with_parts=not args.no_parts, panda_duration=args.panda_duration)
     return 0
 
 

@@ -242,6 +242,10 @@ class Controller:
     #: the controller's name in logs, run folders and figures
     name = "controller"
 
+    def info(self) -> dict:
+        """What the controller computes with (``summary.json``'s ``controller_info``); {} by default."""
+        return {}
+
     def reset(self) -> None:
         """Forget what earlier steps left (warm starts); called at the start of a run."""
 

@@ -44,7 +44,7 @@ CONTROLLERS: dict[str, ControllerEntry] = {
                                  "the pointwise hierarchical CLF-QP (14)-(15)", ("solver",)),
     "mpc": ControllerEntry("lexmpc.controllers.mpc.controller", "LexMPC",
                            "the lexicographic CLF-MPC of Algorithm 1 (17)-(18)",
-                           ("solver", "horizon", "intervals", "sqp_iterations", "mode", "deadline")),
+                           ("solver", "horizon", "intervals", "sqp_iterations", "mode", "deadline", "condensed")),
 }
 
 

@@ -10,7 +10,12 @@ What it measures, in one process (timings exclude the first call, which builds a
   on the same states, each step cold (no shifted warm start, like IPOPT) and in the closed loop; the
   speed ratio and the largest difference of the inputs;
 - growth: the realtime mode's per-step median over N in {10, 25, 50, 100} intervals (h = 0.02 s
-  fixed, so T = N h) and over 2, 3 and 4 priority levels (the fourth: theta2).
+  fixed, so T = N h), with the condensed and with the sparse level QP, and over 2, 3 and 4 priority
+  levels (the fourth: theta2);
+- parts: where the realtime mode's step goes (nominal rollout, linearization, QP, line search and
+  restoration rollouts and merits, the rest), per step, with the compiled and with the numpy model
+  numerics in the same run (and their ratio);
+- the Panda (7 DOF) in the realtime mode: per-step timing and fallbacks over a closed loop.
 """
 
 from __future__ import annotations
@@ -127,9 +132,15 @@ def growth(duration: float) -> dict:
     """The realtime mode's median step over N and over the number of levels."""
     out: dict[str, Any] = {"intervals": [], "levels": []}
     for N in (10, 25, 50, 100):
+        row: dict[str, Any] = {"N": N}
+        for qp, condensed in (("condensed", True), ("sparse", False)):
+            problem = load_problem("cart-arm", {"duration": duration})
+            res, _, _ = closed_loop(problem, "realtime", horizon=0.02 * N, intervals=N, condensed=condensed)
+            row[qp] = {"median_ms": res["timing"]["median_ms"], "p99_ms": res["timing"]["p99_ms"]}
         problem = load_problem("cart-arm", {"duration": duration})
         res, _, _ = closed_loop(problem, "realtime", horizon=0.02 * N, intervals=N)
-        out["intervals"].append({"N": N, "median_ms": res["timing"]["median_ms"], "p99_ms": res["timing"]["p99_ms"]})
+        row["median_ms"], row["p99_ms"] = res["timing"]["median_ms"], res["timing"]["p99_ms"]
+        out["intervals"].append(row)
     for k in (2, 3, 4):
         problem = load_problem("cart-arm", {"duration": duration})
         problem.hierarchy = hierarchy_with_levels(problem, k)
@@ -143,14 +154,105 @@ def growth(duration: float) -> dict:
                               "p99_ms": res["timing"]["p99_ms"]})
     base = {r["N"]: r["median_ms"] for r in out["intervals"]}
     out["ratio_N100_over_N25"] = base[100] / base[25]
+    for qp in ("condensed", "sparse"):
+        by_n = {r["N"]: r[qp]["median_ms"] for r in out["intervals"]}
+        out[f"ratio_N100_over_N25_{qp}"] = by_n[100] / by_n[25]
     return out
+
+
+#: the parts of a step :func:`parts` times: (name, module path, attribute) of the functions wrapped
+PARTS = (("nominal rollout", "lexmpc.controllers.mpc.controller", "nominal_rollout"),
+         ("linearization", "lexmpc.controllers.mpc.level_nlp", "LevelNLP.linearize"),
+         ("QP (sparse)", "lexmpc.controllers.mpc.level_qp", "LevelQP.solve"),
+         ("QP (condensed)", "lexmpc.controllers.mpc.condensed_qp", "CondensedLevelQP.solve"),
+         ("rollouts (line search, restoration, warm starts)", "lexmpc.controllers.mpc.level_nlp", "LevelNLP.rollout"),
+         ("merit (costs, terminal values)", "lexmpc.controllers.mpc.level_nlp", "LevelNLP.stage_cost"),
+         ("merit (costs, terminal values)", "lexmpc.controllers.mpc.level_nlp", "LevelNLP.terminal_values"))
+
+
+def parts(duration: float, **options: Any) -> dict:
+    """Median time per step [ms] of each part of the realtime mode's step (:data:`PARTS`), and of the
+    whole step, over a closed loop of the case study. The parts are timed by wrapping the functions
+    (a few microseconds of overhead per call); nested calls count once, in the outer part.
+    """
+    import importlib
+    problem = load_problem("cart-arm", {"duration": duration})
+    mpc = LexMPC(problem.system, problem.hierarchy, input_weight=problem.params["phi"], mode="realtime", **options)
+    spent: dict[str, float] = {}
+    depth = [0]
+    saved = []
+
+    def timed(name: str, fn: Callable) -> Callable:
+        def wrapper(*args: Any, **kwargs: Any) -> Any:
+            if depth[0]:
+                return fn(*args, **kwargs)
+            depth[0] += 1
+            t0 = time.perf_counter()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                spent[name] = spent.get(name, 0.0) + time.perf_counter() - t0
+                depth[0] -= 1
+        return wrapper
+
+    for name, module, attr in PARTS:
+        owner: Any = importlib.import_module(module)
+        *path, last = attr.split(".")
+        for p in path:
+            owner = getattr(owner, p)
+        saved.append((owner, last, getattr(owner, last)))
+        setattr(owner, last, timed(name, getattr(owner, last)))
+    per_step: list[dict[str, float]] = []
+    totals: list[float] = []
+    step = mpc.step
+
+    def counted(t: float, x: np.ndarray, refs: Any) -> Any:
+        spent.clear()
+        t0 = time.perf_counter()
+        res = step(t, x, refs)
+        totals.append(time.perf_counter() - t0)
+        per_step.append(dict(spent))
+        return res
+
+    mpc.step = counted                           # type: ignore[method-assign]
+    try:
+        problem.simulate(mpc, progress=False)
+    finally:
+        for owner, last, fn in saved:
+            setattr(owner, last, fn)
+    names = list(dict.fromkeys(name for name, _, _ in PARTS))
+    out = {name: 1e3 * float(np.median([p.get(name, 0.0) for p in per_step[1:]])) for name in names}
+    out = {k: v for k, v in out.items() if v > 0.0}
+    out["whole step"] = 1e3 * float(np.median(totals[1:]))
+    out["rest"] = out["whole step"] - sum(v for k, v in out.items() if k != "whole step")
+    return {"median_ms": out, "numerics": mpc.numerics, "qp": f"{mpc.solver.name} ({mpc.solver.path})"}
+
+
+def panda(duration: float) -> dict:
+    """The Panda in the realtime mode: per-step timing, fallbacks and what it computed with."""
+    try:
+        problem = load_problem("panda", {"duration": duration})
+    except MissingExtraError as exc:
+        return {"skipped": str(exc)}
+    res, _, mpc = closed_loop(problem, "realtime", rate_weight=problem.params.get("rate_weight", 0.0))
+    return {"timing": res["timing"], "fallbacks": res["fallbacks"], "failures": res["failures"], "J": res["J"],
+            "numerics": mpc.numerics, "numerics_reason": mpc.numerics_reason,
+            "qp": f"{mpc.solver.name} ({mpc.solver.path})"}
 
 
 def run(duration: float = 4.0, modes: Sequence[str] = ("realtime", "converged"), with_reference: bool = True,
         with_growth: bool = True, growth_duration: float = 1.0, every: int = 5, out: Path | None = None,
-        echo: Callable[[str], None] = print) -> dict:
+        echo: Callable[[str], None] = print, with_parts: bool = True, panda_duration: float = 5.0) -> dict:
     """The benchmark (module docstring); writes its figures as JSON to ``out`` and returns them."""
     results: dict[str, Any] = {"problem": "cart-arm", "duration_s": duration, "modes": {}}
+    if with_parts:
+        results["parts"] = {"compiled": parts(duration), "numpy": parts(duration, compiled=False)}
+        for kind, prof in results["parts"].items():
+            echo(f"parts of a realtime step ({kind} numerics: {prof['numerics']}, QP {prof['qp']}), median ms: "
+                 + ", ".join(f"{k} {v:.2f}" for k, v in prof["median_ms"].items()))
+        whole = {k: v["median_ms"]["whole step"] for k, v in results["parts"].items()}
+        results["parts"]["ratio_numpy_over_compiled"] = whole["numpy"] / whole["compiled"]
+        echo(f"numpy / compiled numerics, whole step: {results['parts']['ratio_numpy_over_compiled']:.2f}x")
     logs = {}
     for mode in modes:
         problem = load_problem("cart-arm", {"duration": duration})
@@ -182,7 +284,19 @@ def run(duration: float = 4.0, modes: Sequence[str] = ("realtime", "converged"),
         results["growth"] = g = growth(growth_duration)
         echo("growth (realtime): " + ", ".join(f"N={r['N']}: {r['median_ms']:.2f} ms" for r in g["intervals"])
              + f"; N=100 / N=25 = {g['ratio_N100_over_N25']:.2f}")
+        for qp in ("condensed", "sparse"):
+            echo(f"growth (realtime, {qp} QP): " + ", ".join(f"N={r['N']}: {r[qp]['median_ms']:.2f} ms"
+                                                         for r in g["intervals"])
+                 + f"; N=100 / N=25 = {g[f'ratio_N100_over_N25_{qp}']:.2f}")
         echo("growth (realtime): " + ", ".join(f"{r['levels']} levels: {r['median_ms']:.2f} ms" for r in g["levels"]))
+    if panda_duration > 0:
+        results["panda"] = pr = panda(panda_duration)
+        if "skipped" in pr:
+            echo(f"panda: skipped: {pr['skipped']}")
+        else:
+            t = pr["timing"]
+            echo(f"panda (realtime, {pr['numerics']} numerics, QP {pr['qp']}): median {t['median_ms']:.2f} ms, p99 "
+                 f"{t['p99_ms']:.2f}, max {t['max_ms']:.2f}; fallbacks {pr['fallbacks']}")
     if out is not None:
         Path(out).parent.mkdir(parents=True, exist_ok=True)
         Path(out).write_text(json.dumps(results, indent=2) + "\n")

@@ -18,25 +18,27 @@ from ..tasks.task import Task
 
 def supports_casadi(system: System, tasks: list[Task] | tuple = ()) -> bool:
     """True when ``system`` and every task output have CasADi twins."""
-    return system.has_casadi_model and all(t.output.has_casadi for t in tasks)
+    return system.has_casadi_model and all(not t.output.symbolic_reason(system.n) for t in tasks)
 
 
 def check_protocol(system: System, tasks: list[Task]) -> None:
     """Raise a :class:`SpecError` naming what is missing for the CasADi reference solver."""
     if not system.has_casadi_model:
-        raise SpecError("system.casadi_xdot", f"{type(system).__name__} has no CasADi state equation "
-                        "casadi_xdot(x, u) (see lexmpc/model/symbolic.py)")
+        raise SpecError("system.casadi_xdot", f"the equations of {type(system).__name__} do not run on CasADi "
+                        f"symbols ({system.casadi_reason}); see lexmpc/model/symbolic_arrays.py")
     for t in tasks:
-        if not t.output.has_casadi:
-            raise SpecError(f"{t.name}.output.casadi_h", f"the output of task {t.name!r} has no CasADi "
-                            "twin casadi_h(q) (see lexmpc/tasks/output.py)")
+        why = t.output.symbolic_reason(system.n)
+        if why:
+            raise SpecError(f"{t.name}.output.casadi_h", f"the output of task {t.name!r} does not run on CasADi "
+                            f"symbols ({why}); give it casadi_h (see lexmpc/tasks/output.py)")
 
 
 def output_expr(output: Output, q: Any) -> Any:
     """The symbolic y = h(q) of one output, checked for size (``output.dim`` entries)."""
     ca = require_casadi()
-    if not output.has_casadi:
-        raise SpecError(f"{output.name}.casadi_h", "the output has no CasADi twin casadi_h(q)")
+    why = output.symbolic_reason(q.shape[0])
+    if why:
+        raise SpecError(f"{output.name}.casadi_h", f"the output does not run on CasADi symbols ({why})")
     y = ca.vertcat(output.casadi_value(q))
     if y.shape != (output.dim, 1):
         raise SpecError(f"{output.name}.casadi_h", f"returned shape {y.shape}, expected ({output.dim}, 1)")

@@ -223,7 +223,7 @@ class IpoptLexMPC(Controller):
     def __init__(self, system: System, hierarchy: Hierarchy, horizon: float = 0.5, intervals: int = 25,
                  input_weight: float = 0.1, model_substeps: int = 1, hessian: str = "exact",
                  ipopt_options: dict | None = None):
-        require_casadi()
+        require_casadi("bench", "the CasADi/IPOPT reference solver")
         intervals = whole_number("intervals", intervals)
         model_substeps = whole_number("model_substeps", model_substeps)
         if hessian not in HESSIANS:

@@ -12,13 +12,15 @@ evaluates the paper's three claims on both MPCs.
 from __future__ import annotations
 
 import json
+import os
 import shutil
 from collections.abc import Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from pathlib import Path
 
 from ..controllers.registry import CONTROLLERS
 from ..plotting import save_all
-from ..problem import split_override
+from ..problem import load_problem, split_override
 from ..runs import load_run, run_and_write, summary_line
 from .claims import evaluate, report
 
@@ -76,6 +78,48 @@ def table(summaries: dict) -> str:
     return "\n".join(rows) + "\n" + note
 
 
+def _run_all(jobs: list[tuple[str, str, list[str]]], out: Path, duration: float | None, quiet: bool,
+             progress: bool | str | None, workers: int) -> dict:
+    """The runs of ``jobs`` ((folder, controller, overrides)), ``workers`` at a time; {folder: summary}.
+
+    Stops starting runs once one diverged or was interrupted; Ctrl-C cancels the runs not started
+    (those running end as interrupted runs of their own, written with what they reached).
+    """
+    summaries: dict[str, dict] = {}
+
+    def done(name: str, summary: dict) -> bool:
+        summaries[name] = summary
+        print(summary_line(summary, out / name), flush=True)
+        return bool(summary["diverged"] or summary["interrupted"])
+
+    if workers == 1:
+        for name, controller, overrides in jobs:
+            if done(name, run_and_write("cart-arm", controller, overrides, out / name, duration, quiet,
+                                        progress=progress)):
+                break
+        return summaries
+    order = sorted(jobs, key=lambda job: -RUN_COST.get(job[1], 1))
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        running: dict[Future, str] = {
+            pool.submit(run_and_write, "cart-arm", controller, overrides, out / name, duration, True): name
+            for name, controller, overrides in order}
+        try:
+            while running:
+                finished, _ = wait(running, return_when=FIRST_COMPLETED)
+                for future in finished:
+                    name = running.pop(future)
+                    if future.cancelled():
+                        continue
+                    if done(name, future.result()):
+                        for other in running:
+                            other.cancel()
+        except KeyboardInterrupt:
+            for other in running:
+                other.cancel()
+            raise
+    return summaries
+
+
 def publish(out: Path, target: Path) -> list[Path]:
     """Copy the table, the results and the figures of ``out`` into ``target`` (for docs/)."""
     target = Path(target)
@@ -88,8 +132,12 @@ def publish(out: Path, target: Path) -> list[Path]:
     return written
 
 
+#: the runs' relative lengths (MPC steps cost the most): the longest start first when run in parallel
+RUN_COST = {"mpc": 10, "pointwise": 2}
+
+
 def reproduce(out: Path, overrides: Sequence[str] = (), duration: float | None = None, quiet: bool = False,
-              progress: bool | str | None = None) -> dict:
+              progress: bool | str | None = None, workers: int | None = None) -> dict:
     """Run the case study with every controller; write the runs, figures, table and results.
 
     Args:
@@ -97,7 +145,10 @@ def reproduce(out: Path, overrides: Sequence[str] = (), duration: float | None =
         overrides: ``KEY=VALUE`` parameter overrides of the cart-arm.
         duration: seconds (default: the scenario's 50 s).
         quiet: no progress lines.
-        progress: see :func:`lexmpc.simulate`.
+        progress: see :func:`lexmpc.simulate` (with one worker; parallel runs print a line each as
+            they finish).
+        workers: runs at once, each in its own process (default: the machine's cores; 1: one after
+            the other in this process). Step times are then measured with the runs side by side.
 
     A run that diverges or is interrupted ends the reproduction: its summary is returned (and its
     run folder written), the figures, table and results are not.
@@ -106,17 +157,18 @@ def reproduce(out: Path, overrides: Sequence[str] = (), duration: float | None =
         {"summaries", "figures", "claims"}.
     """
     out = Path(out)
-    summaries = {}
     given = {split_override(item)[0] for item in overrides}
     paper = [f"{k}={v}" for k, v in PAPER_FORMULATION.items() if k not in given]
-    for name, controller, as_paper in PAPER_RUNS:
-        if controller not in CONTROLLERS:
-            continue
-        summaries[name] = run_and_write("cart-arm", controller, list(overrides) + (paper if as_paper else []),
-                                        out / name, duration, quiet, progress=progress)
-        print(summary_line(summaries[name], out / name))
-        if summaries[name]["diverged"] or summaries[name]["interrupted"]:
-            return {"summaries": summaries, "figures": {}}
+    jobs = [(name, controller, list(overrides) + (paper if as_paper else []))
+            for name, controller, as_paper in PAPER_RUNS if controller in CONTROLLERS]
+    workers = max(1, min(len(jobs), os.cpu_count() or 1) if workers is None else int(workers))
+    if workers > 1:                   # every run's parameters checked here, before any run starts
+        for _, _, job_overrides in jobs:
+            load_problem("cart-arm", job_overrides + ([] if duration is None else [f"duration={duration!r}"]))
+    summaries = _run_all(jobs, out, duration, quiet, progress, workers)
+    if any(s["diverged"] or s["interrupted"] for s in summaries.values()) or len(summaries) < len(jobs):
+        return {"summaries": summaries, "figures": {}}
+    summaries = {name: summaries[name] for name, _, _ in jobs}          # the table's order
     figures = {}
     for folder, pair in COMPARISONS:
         if all(c in summaries for c in pair):

@@ -1,28 +1,22 @@
-"""CasADi symbolic twins of a system's state equation (optional extra ``bench``; needs casadi).
+"""CasADi symbolic state equations (optional extra ``fast``; needs casadi).
 
-The plugin functions of lexmpc are numpy code (arrays built with ``np.zeros`` and item assignment),
-so they cannot be evaluated on CasADi symbols. A system that wants the CasADi + IPOPT reference of
-``lexmpc bench`` implements :meth:`lexmpc.model.System.casadi_xdot` (and its task outputs a
-``casadi_h``, :class:`lexmpc.Output`); :func:`mechanical_xdot` turns a symbolic M(q) and bias
-C(q, dq) dq + G(q) into xdot, as :meth:`System.xdot` does. Everything here builds SX expressions;
-callers wrap them in ``casadi.Function`` objects once. casadi is imported when first needed.
+A system's own numpy equations (:meth:`lexmpc.model.System.mass_matrix`, :meth:`~System.bias`) are
+evaluated on symbols (lexmpc/model/symbolic_arrays.py): :meth:`System.casadi_xdot` does it by default,
+and :func:`mechanical_xdot` turns the symbolic M(q) and bias C(q, dq) dq + G(q) into xdot, as
+:meth:`System.xdot` does. A system whose equations cannot run on symbols (a C++ library) may write
+``casadi_xdot`` itself. Everything here builds SX expressions; callers wrap them in
+``casadi.Function`` objects once. casadi is imported when first needed.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-from ..exceptions import MissingExtraError, SpecError
+from ..exceptions import SpecError
+from .symbolic_arrays import require_casadi
 from .system import System
 
-
-def require_casadi() -> Any:
-    """The casadi module, or a :class:`MissingExtraError` that says how to get it."""
-    try:
-        import casadi
-    except ImportError:                    # pragma: no cover - exercised where casadi is missing
-        raise MissingExtraError("casadi", "bench", "the CasADi/IPOPT reference solver") from None
-    return casadi
+__all__ = ["mechanical_xdot", "require_casadi", "rk4_function", "xdot_expr", "xdot_function"]
 
 
 def mechanical_xdot(M: Any, bias: Any, dq: Any, u: Any) -> Any:
@@ -35,8 +29,8 @@ def xdot_expr(system: System, x: Any, u: Any) -> Any:
     """The symbolic state equation of ``system`` at the symbols x (nx), u (nu), checked for size."""
     ca = require_casadi()
     if not system.has_casadi_model:
-        raise SpecError("system.casadi_xdot", f"{type(system).__name__} has no CasADi state equation "
-                        "casadi_xdot(x, u) (see lexmpc/model/symbolic.py)")
+        raise SpecError("system.casadi_xdot", f"{type(system).__name__}'s equations do not evaluate on CasADi "
+                        f"symbols ({system.casadi_reason}); see lexmpc/model/symbolic_arrays.py")
     out = ca.vertcat(system.casadi_xdot(x, u))
     if out.shape != (system.nx, 1):
         raise SpecError("system.casadi_xdot", f"returned shape {out.shape}, expected ({system.nx}, 1)")

@@ -19,7 +19,9 @@ better (the layer checks whether they are overridden, never probes for attribute
   state then skips numpy's per-call cost);
 * :meth:`~System.xdot_jacobians`: analytic d xdot / dx and d xdot / du, chained through the RK4
   stages for the SQP's linearization (the default differentiates the whole integrator instead);
-* :meth:`~System.casadi_xdot`: a CasADi symbolic twin of the state equation (the IPOPT reference).
+* :meth:`~System.casadi_xdot`: the state equation on CasADi symbols (compiled model numerics, the
+  IPOPT reference); by default the system's own numpy M and bias evaluated on symbols
+  (lexmpc/model/symbolic_arrays.py), so the equations are written once.
 """
 
 from __future__ import annotations
@@ -216,14 +218,48 @@ class System(ABC):
         return _overrides(self, "xdot_jacobians")
 
     def casadi_xdot(self, x: Any, u: Any) -> Any:
-        """The state equation on CasADi symbols x (nx) and u (nu): the twin of :meth:`xdot`.
+        """The state equation xdot = (dq, M^-1 (u - C dq - G)) on CasADi symbols x (nx) and u (nu).
 
-        Optional: only the CasADi + IPOPT reference of ``lexmpc bench`` needs it
-        (:func:`lexmpc.model.symbolic.mechanical_xdot` builds it from a symbolic M and bias).
+        By default :meth:`mass_matrix` and :meth:`bias` themselves run on the symbols
+        (lexmpc/model/symbolic_arrays.py); override only for equations that cannot (a C++ library).
         """
-        raise NotImplementedError(f"{type(self).__name__} has no CasADi state equation casadi_xdot(x, u)")
+        from .symbolic_arrays import evaluate, require_casadi
+        ca = require_casadi()
+        n = self.n
+        M = evaluate(self.mass_matrix, x[:n])
+        bias = evaluate(self.bias, x[:n], x[n:])
+        return ca.vertcat(x[n:], ca.solve(M, u - bias))
 
     @property
     def has_casadi_model(self) -> bool:
-        """True when :meth:`casadi_xdot` is implemented."""
-        return _overrides(self, "casadi_xdot")
+        """True when :meth:`casadi_xdot` gives a symbolic state equation (tried once, then remembered)."""
+        return not self.casadi_reason
+
+    @property
+    def casadi_reason(self) -> str:
+        """Why the state equation has no symbolic form ("" when it has)."""
+        cached = self.__dict__.get("_casadi_reason")
+        if cached is None:
+            cached = _symbolic_reason(self)
+            self.__dict__["_casadi_reason"] = cached
+        return cached
+
+
+def _symbolic_reason(system: System) -> str:
+    """"" when ``system.casadi_xdot`` builds an (nx, 1) expression on symbols, else why not."""
+    try:
+        import casadi as ca
+    except ImportError:
+        return "casadi is not installed"
+    from .symbolic_arrays import AGREEMENT_TOL, agreement
+    try:
+        x, u = ca.SX.sym("x", system.nx), ca.SX.sym("u", system.nu)
+        out = ca.vertcat(system.casadi_xdot(x, u))
+        if out.shape != (system.nx, 1):
+            return f"casadi_xdot returned shape {out.shape}, expected ({system.nx}, 1)"
+        worst = agreement(ca.Function("xdot", [x, u], [out]), system.xdot, [system.nx, system.nu])
+    except Exception as exc:          # numpy code that leaves numpy, a C++ library: no symbolic form
+        return f"{type(exc).__name__}: {exc}"
+    if not worst <= AGREEMENT_TOL:
+        return f"the symbolic state equation differs from xdot by {worst:.1e} at random states"
+    return ""

@@ -4,6 +4,8 @@ Every QP of lexmpc has a known feasible point (its warm start), so OSQP's infeas
 are made strict: with its defaults it wrongly reported degenerate but feasible levels as infeasible.
 OSQP polishes its solution to an exact active set, so the first-step rows hold to about 1e-7 even
 with loose ADMM tolerances (lexmpc/qp/direct_osqp.py re-solves tightly when polishing fails).
+The dense path (lexmpc/qp/dense.py, the condensed level QPs) has its own table: DAQP's active set is
+exact, its primal tolerance bounds what an inactive row may be violated by; PROXQP stops at eps_abs.
 """
 
 from __future__ import annotations
@@ -14,6 +16,10 @@ DEFAULT_SETTINGS: dict[str, dict] = {
              "eps_prim_inf": 1e-10, "eps_dual_inf": 1e-10},
     "CLARABEL": {"tol_gap_abs": 1e-9, "tol_gap_rel": 1e-9, "tol_feas": 1e-9},
 }
+#: the MPC's default mode: the default OSQP with more refinement steps after polishing (the three of
+#: OSQP's default left the first-step rows at up to 5e-9 relative in some binding-rate-bound steps;
+#: ten bring them under 1e-9, tests/test_rates.py)
+DEFAULT_MPC_OSQP = {**DEFAULT_SETTINGS["OSQP"], "polish_refine_iter": 10}
 #: the realtime mode's OSQP: looser ADMM tolerances, the exact active set recovered by polishing
 REALTIME_OSQP = {"eps_abs": 1e-5, "eps_rel": 1e-5, "max_iter": 20000, "polishing": True,
                  "eps_prim_inf": 1e-10, "eps_dual_inf": 1e-10}
@@ -31,3 +37,13 @@ REFERENCE_SETTINGS: dict[str, dict] = {
 #: first-step rows (measured on the case study: 1e-7 gives rows to about 1e-9; 1e-8 costs 30 % more
 #: iterations)
 CODEGEN_OSQP = {"eps_abs": 1e-7, "eps_rel": 1e-7, "max_iter": 20000}
+#: the settings of the dense path, whatever the mode (DAQP and PROXQP on the cvxpy path keep their
+#: defaults): DAQP's primal tolerance tight (its default is 1e-6), so every row holds to 1e-10; PROXQP
+#: at 1e-12 (at 1e-10 its inputs differed from DAQP's by 2.6e-7 on the case study with joint limits),
+#: its infeasibility certificates strict (with its defaults it called a third of those feasible QPs
+#: infeasible)
+DENSE_SETTINGS: dict[str, dict] = {
+    "DAQP": {"primal_tol": 1e-10},
+    "PROXQP": {"eps_abs": 1e-12, "eps_rel": 0.0, "max_iter": 10000, "eps_primal_inf": 1e-12,
+               "eps_dual_inf": 1e-12},
+}

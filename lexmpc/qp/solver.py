@@ -6,6 +6,12 @@ or off) into a :class:`QPSolver`: the solver's name, its settings and its path,
     "cvxpy"    problem.solve (any CVXPY QP solver; every value checked)
     "direct"   CVXPY's compiled map applied by lexmpc, OSQP updated in place (OSQP only)
     "codegen"  a CVXPYgen-generated OSQP (OSQP only)
+    "dense"    a dense QP formed in numpy, the solver called directly (DAQP, PROXQP; the condensed
+               level QPs of lexmpc/controllers/mpc/condensed_qp.py)
+
+and whether the MPC's levels solve the sparse QP (states and inputs) or the condensed one (inputs
+only, :func:`uses_condensed`): the direct and codegen paths take the sparse QP, the dense path the
+condensed one, the cvxpy path either.
 
 A QPSolver builds the backend of a problem (:meth:`QPSolver.make_backend`) and solves through it
 (:meth:`QPSolver.solve`), counting calls and failures; a solve never raises on a solver failure.
@@ -20,30 +26,46 @@ import time
 from dataclasses import dataclass, field
 
 import cvxpy as cp
+import numpy as np
 
 from ..exceptions import MissingExtraError, SpecError, describe
 from .backend import CvxpyBackend, QPBackend, SolveOutcome, failed
-from .settings import CODEGEN_OSQP, CONVERGED_OSQP, DEFAULT_SETTINGS, REALTIME_OSQP, REFERENCE_SETTINGS
+from .dense import DENSE_SOLVERS, DenseBackend, DenseQP
+from .settings import (
+    CODEGEN_OSQP,
+    CONVERGED_OSQP,
+    DEFAULT_MPC_OSQP,
+    DEFAULT_SETTINGS,
+    DENSE_SETTINGS,
+    REALTIME_OSQP,
+    REFERENCE_SETTINGS,
+)
 from .solvers import check_solver
 
 log = logging.getLogger("lexmpc")
 
-PATHS = ("cvxpy", "direct", "codegen")
+PATHS = ("cvxpy", "direct", "codegen", "dense")
+#: the solver of the condensed QP when none is named, in every mode
+CONDENSED_DEFAULT = "DAQP"
 
 
 @dataclass(frozen=True)
 class ModeSolvers:
-    """What an MPC mode asks of its QPs: the default solver, settings per solver, the fast path."""
+    """What an MPC mode asks of its QPs: the default solver of the sparse QP, settings per solver,
+    the fast path, and whether the levels solve the condensed QP by default.
+    """
 
     default: str
     settings: dict[str, dict] = field(default_factory=dict)
-    fast_path: str | None = None        # "direct" or "codegen": taken with OSQP
+    fast_path: str | None = None        # "direct" or "codegen": taken with OSQP (the sparse QP)
+    condensed: bool = False             # the condensed QP by default, DAQP on the dense path
 
 
-#: the QP side of the MPC's modes (docs/realtime.md); the SQP side is lexmpc.controllers.mpc.modes
+#: the QP side of the MPC's modes (docs/realtime.md); the SQP side is lexmpc.controllers.mpc.modes.
+#: With a fast path, the condensed QP takes the dense path with DAQP or PROXQP.
 MODE_SOLVERS = {
-    "default": ModeSolvers("OSQP"),
-    "realtime": ModeSolvers("OSQP", {"OSQP": REALTIME_OSQP}, "direct"),
+    "default": ModeSolvers("OSQP", {"OSQP": DEFAULT_MPC_OSQP}),
+    "realtime": ModeSolvers("OSQP", {"OSQP": REALTIME_OSQP}, "direct", condensed=True),
     "converged": ModeSolvers("OSQP", {"OSQP": CONVERGED_OSQP, "CLARABEL": REFERENCE_SETTINGS["CLARABEL"]}, "direct"),
     "reference": ModeSolvers("CLARABEL", dict(REFERENCE_SETTINGS)),
     "codegen": ModeSolvers("OSQP", {"OSQP": CODEGEN_OSQP}, "codegen"),
@@ -55,8 +77,10 @@ class QPSolver:
 
     Args:
         name: a CVXPY QP solver (``"OSQP"``, ``"CLARABEL"``, ...); uninstalled names are refused.
-        settings: the solver's settings (default: :data:`lexmpc.qp.settings.DEFAULT_SETTINGS`).
-        path: ``"cvxpy"``, ``"direct"`` or ``"codegen"`` (the last two for OSQP only).
+        settings: the solver's settings (default: :data:`lexmpc.qp.settings.DEFAULT_SETTINGS`, on the
+            dense path :data:`lexmpc.qp.settings.DENSE_SETTINGS`).
+        path: ``"cvxpy"``, ``"direct"``, ``"codegen"`` (these two for OSQP only) or ``"dense"`` (DAQP
+            or PROXQP).
         warm_start: pass CVXPY's warm start on (the cvxpy path).
 
     Attributes:
@@ -69,10 +93,13 @@ class QPSolver:
         self.name = check_solver(name)
         if path not in PATHS:
             raise SpecError("path", f"unknown {path!r}; valid paths: {', '.join(PATHS)}")
-        if path != "cvxpy" and self.name != "OSQP":
+        if path == "dense" and self.name not in DENSE_SOLVERS:
+            raise SpecError("solver", f"the dense path exists for {' and '.join(DENSE_SOLVERS)} only, not {self.name}")
+        if path in ("direct", "codegen") and self.name != "OSQP":
             raise SpecError("solver", f"the direct and generated paths exist for OSQP only, not {self.name}")
         self.path = path
-        self.settings = dict(DEFAULT_SETTINGS.get(self.name, {}) if settings is None else settings)
+        table = DENSE_SETTINGS if path == "dense" else DEFAULT_SETTINGS
+        self.settings = dict(table.get(self.name, {}) if settings is None else settings)
         self.warm_start = warm_start
         self.calls = 0
         self.failures = 0
@@ -94,12 +121,18 @@ class QPSolver:
         """True on the generated-code path."""
         return self.path == "codegen"
 
-    def make_backend(self, problem: cp.Problem, variables: list[cp.Variable],
+    @property
+    def dense(self) -> bool:
+        """True on the dense path."""
+        return self.path == "dense"
+
+    def make_backend(self, problem: cp.Problem | DenseQP, variables: list[cp.Variable],
                      constraints: list[cp.Constraint] | None = None, repolish: bool = False) -> QPBackend:
         """The backend of ``problem`` on this solver's path.
 
         Args:
-            problem: the DPP problem; for the direct and codegen paths its Parameters must be valued.
+            problem: the DPP problem; for the direct and codegen paths its Parameters must be valued;
+                on the dense path a :class:`lexmpc.qp.dense.DenseQP`.
             variables: the variables to check finite (cvxpy path).
             constraints: the problem's constraints in order (codegen path: its multipliers' names).
             repolish: on the cvxpy path, re-solve OSQP tightly when its polishing fails (the direct
@@ -108,6 +141,11 @@ class QPSolver:
         Returns:
             A :class:`lexmpc.qp.backend.QPBackend`.
         """
+        if isinstance(problem, DenseQP) or self.path == "dense":
+            if not (isinstance(problem, DenseQP) and self.path == "dense"):
+                raise SpecError("path", f"a DenseQP is solved on the dense path, a CVXPY problem on the others "
+                                        f"(this solver's path: {self.path!r})")
+            return DenseBackend(problem, self.name, self.settings)
         try:
             if self.path == "direct":
                 from .direct_osqp import DirectOSQP
@@ -143,16 +181,51 @@ class QPSolver:
         return out
 
 
+def uses_condensed(mode: str = "default", solver: str | None = None, direct: bool | None = None,
+                   condensed: bool | None = None) -> bool:
+    """Whether an MPC mode's levels solve the condensed QP (inputs only) rather than the sparse one.
+
+    ``condensed`` when given; else the mode's default (the realtime mode condenses), unless
+    ``direct`` is given (the direct OSQP path, or its checked counterpart) or a solver without a
+    dense path is named.
+
+    Args:
+        mode: one of :data:`MODE_SOLVERS`.
+        solver: a solver name, or None.
+        direct: the direct OSQP path forced on or off, or None.
+        condensed: True, False, or None (the mode's default).
+
+    Returns:
+        True for the condensed QP.
+    """
+    if condensed is not None:
+        if not isinstance(condensed, bool | np.bool_):
+            raise SpecError("condensed", f"must be true or false (or None: the mode's default), got {condensed!r}")
+        return bool(condensed)
+    if not isinstance(mode, str) or mode not in MODE_SOLVERS:
+        raise SpecError("mode", f"unknown {mode!r}; valid modes: {', '.join(MODE_SOLVERS)}")
+    if not MODE_SOLVERS[mode].condensed or direct is not None:
+        return False
+    return solver is None or check_solver(solver) in DENSE_SOLVERS
+
+
 def resolve(mode: str = "default", solver: str | None = None, settings: dict | None = None,
-            direct: bool | None = None) -> QPSolver:
+            direct: bool | None = None, condensed: bool | None = None) -> QPSolver:
     """The QP solver of an MPC mode: the one resolution of mode + solver + settings + path.
+
+    The path: the mode's codegen path; else ``direct`` when given (the direct path or cvxpy); else
+    for the condensed QP the dense path with DAQP or PROXQP in a mode with a fast path (cvxpy
+    otherwise), for the sparse QP the mode's direct path with OSQP (cvxpy otherwise). The condensed
+    QP's solver is DAQP when none is named (:data:`CONDENSED_DEFAULT`).
 
     Args:
         mode: one of :data:`MODE_SOLVERS`.
         solver: a solver name (default: the mode's).
         settings: the solver's settings (default: the mode's for that solver, else the solver's
-            defaults).
+            defaults, on the dense path :data:`lexmpc.qp.settings.DENSE_SETTINGS`).
         direct: force the direct OSQP path on or off (default: the mode's path, for OSQP).
+        condensed: the condensed QP on or off (default: the mode's, :func:`uses_condensed`); it is
+            refused on the sparse-only direct and codegen paths.
 
     Returns:
         The :class:`QPSolver`.
@@ -160,15 +233,22 @@ def resolve(mode: str = "default", solver: str | None = None, settings: dict | N
     if not isinstance(mode, str) or mode not in MODE_SOLVERS:
         raise SpecError("mode", f"unknown {mode!r}; valid modes: {', '.join(MODE_SOLVERS)}")
     m = MODE_SOLVERS[mode]
-    name = check_solver(m.default if solver is None else solver)
+    reduced = uses_condensed(mode, solver, direct, condensed)
+    name = check_solver((CONDENSED_DEFAULT if reduced else m.default) if solver is None else solver)
     if settings is None:
         settings = m.settings.get(name)
     if m.fast_path == "codegen":
         path = "codegen"
-    elif direct is None:
-        path = "direct" if m.fast_path == "direct" and name == "OSQP" else "cvxpy"
-    else:
+    elif direct is not None:
         path = "direct" if direct else "cvxpy"
+    elif reduced:
+        path = "dense" if m.fast_path is not None and name in DENSE_SOLVERS else "cvxpy"
+    else:
+        path = "direct" if m.fast_path == "direct" and name == "OSQP" else "cvxpy"
+    if reduced and path in ("direct", "codegen"):
+        raise SpecError("condensed", f"the {path} path solves the sparse QP only; the condensed QP takes the "
+                                     f"dense path ({' or '.join(DENSE_SOLVERS)}) or the cvxpy path: give "
+                                     f"condensed=False{', or direct=False' if path == 'direct' else ''}")
     return QPSolver(name, settings, path=path)
 
 

@@ -102,12 +102,41 @@ class Output:
 
     # ----- the CasADi twin (optional) -----------------------------------------------------------
     def casadi_value(self, q: Any) -> Any:
-        """Y = h(q) on a CasADi symbol q (n): the twin of :meth:`value` for the IPOPT reference."""
-        if self._casadi_h is None:
-            raise NotImplementedError(f"output {self.name!r} has no CasADi twin (casadi_h)")
-        return self._casadi_h(q)
+        """Y = h(q) on a CasADi symbol q (n): ``casadi_h`` when given, else :meth:`value` itself run
+        on the symbols (lexmpc/model/symbolic_arrays.py).
+        """
+        if self._casadi_h is not None:
+            return self._casadi_h(q)
+        from ..model.symbolic_arrays import evaluate
+        return evaluate(self.value, q)
 
     @property
     def has_casadi(self) -> bool:
-        """True when :meth:`casadi_value` is available."""
+        """True when a symbolic form was given (``casadi_h`` or an overridden :meth:`casadi_value`);
+        whether :meth:`value` itself runs on symbols is :meth:`symbolic_reason`'s to say.
+        """
         return self._casadi_h is not None or type(self).casadi_value is not Output.casadi_value
+
+    def symbolic_reason(self, n: int) -> str:
+        """Why y = h(q) has no symbolic form on n coordinates ("" when it has; tried once per n)."""
+        cache = self.__dict__.setdefault("_symbolic_reasons", {})
+        if n not in cache:
+            reason = ""
+            try:
+                import casadi as ca
+
+                from ..model.symbolic_arrays import AGREEMENT_TOL, agreement
+                q = ca.SX.sym("q", n)
+                y = ca.vertcat(self.casadi_value(q))
+                if y.shape != (self.dim, 1):
+                    reason = f"casadi_value returned shape {y.shape}, expected ({self.dim}, 1)"
+                else:
+                    worst = agreement(ca.Function("h", [q], [y]), self.value, [n])
+                    if not worst <= AGREEMENT_TOL:
+                        reason = f"the symbolic output differs from h(q) by {worst:.1e} at random states"
+            except ImportError:
+                reason = "casadi is not installed"
+            except Exception as exc:       # code that leaves numpy (a C++ library): no symbolic form
+                reason = f"{type(exc).__name__}: {exc}"
+            cache[n] = reason
+        return cache[n]

@@ -32,6 +32,7 @@ always meets the rate bounds from the previous step's input (a fallback's input 
 
 from __future__ import annotations
 
+import logging
 import time
 from typing import Any
 
@@ -41,7 +42,7 @@ from ...exceptions import SpecError, describe
 from ...limits.joint_limits import JointLimits
 from ...limits.safety_filter import SafetyFilter
 from ...model.system import System
-from ...qp import resolve
+from ...qp import resolve, uses_condensed
 from ...tasks.binding import check_outputs_once
 from ...tasks.hierarchy import Hierarchy
 from ...tasks.references import References
@@ -60,9 +61,12 @@ from ..base import (
 )
 from ..nominal import MinNormLaw
 from ..rates import InputMemory, InputRates, StepRates
+from .compiled_horizon import build_compiled_horizon
 from .horizon import Grid, nominal_rollout
 from .level import MPCLevel, Plan
 from .modes import MODES, SQPSettings
+
+log = logging.getLogger("lexmpc")
 
 
 class LexMPC(Controller):
@@ -83,6 +87,11 @@ class LexMPC(Controller):
         settings: the QP solver's settings, overriding the mode's.
         shift_warm_start: also try the previous step's solution shifted by one interval.
         direct: force the direct OSQP path on or off (default: the mode's).
+        condensed: solve each level's QP with the dynamics eliminated
+            (lexmpc/controllers/mpc/condensed_qp.py: inputs and slacks only) instead of the sparse QP
+            over states and inputs; None: the mode's default (the realtime mode's: condensed, DAQP on
+            the dense path, unless the direct path or a solver without a dense path is asked for).
+            The direct and codegen paths take the sparse QP only (refused with ``condensed=True``).
         deadline: a per-step time budget [s]; when it runs out the best feasible input so far is used.
         barriers: joint limits, hard at the first step of every level and along the horizon (not in
             the ``codegen`` mode).
@@ -90,6 +99,10 @@ class LexMPC(Controller):
             every level (a number or one per input; 0: the paper's formulation).
         rate_max: rate bounds [units of u per second], a number or one per input (inf or None: none),
             hard in every level (lexmpc/controllers/rates.py).
+        compiled: the model numerics (rollouts, nominal rollout, stage Jacobians, task terms) as
+            compiled CasADi functions (lexmpc/controllers/mpc/compiled_horizon.py): None uses them
+            when the system and outputs have CasADi twins and keeps numpy otherwise, with a logged
+            notice; True requires them; False keeps numpy. :attr:`numerics` says which runs.
     """
 
     name = "mpc"
@@ -99,7 +112,7 @@ class LexMPC(Controller):
                  sqp_tol: float | None = None, model_substeps: int = 1, mode: str = "default",
                  settings: dict | None = None, shift_warm_start: bool = True, direct: bool | None = None,
                  deadline: float | None = None, barriers: JointLimits | None = None, rate_weight: Any = 0.0,
-                 rate_max: Any = None):
+                 rate_max: Any = None, compiled: bool | None = None, condensed: bool | None = None):
         check_binding(system, hierarchy, barriers)
         if not isinstance(mode, str) or mode not in MODES:
             raise SpecError("mode", f"unknown {mode!r}; valid modes: {', '.join(MODES)}")
@@ -116,7 +129,9 @@ class LexMPC(Controller):
         self.h = self.T / self.N
         self.phi = positive("input_weight", input_weight)
         self.mode = mode
-        self.solver = resolve(mode, solver, settings, direct)
+        self.solver = resolve(mode, solver, settings, direct, condensed)
+        #: the levels solve the condensed QP (else the sparse one)
+        self.condensed = uses_condensed(mode, solver, direct, condensed)
         if self.solver.codegen:
             from ...qp.codegen import require_cvxpygen
             require_cvxpygen()               # refused here, not at the first step
@@ -142,10 +157,34 @@ class LexMPC(Controller):
             n_bar = self.barriers.count if self.barriers is not None else 0
             first_filter = SafetyFilter(system.nu, n_bar + len(hierarchy.hard_tasks(1)), self.u_min, self.u_max,
                                         variable_box=bounded)
-        self.levels = [MPCLevel(p, system, hierarchy, self.N, self.h, self.phi, self.substeps, self.warm_law.kappa,
+        self.compiled, why = None, "switched off (compiled=False)"
+        if compiled is not False:
+            self.compiled, why = build_compiled_horizon(system, hierarchy, self.N, self.h, self.substeps,
+                                                        nominal=self.barriers is None)
+            if self.compiled is None:
+                if compiled:
+                    raise SpecError("compiled", f"the compiled model numerics are unavailable: {why}")
+                log.info("lexmpc: the MPC's model numerics run in numpy: %s", why)
+        #: "c" (generated C), "vm" (CasADi's virtual machine) or "numpy"
+        self.numerics = "numpy" if self.compiled is None else self.compiled.backend
+        #: why the numerics are not generated C ("" when they are)
+        self.numerics_reason = why if self.compiled is None else self.compiled.reason
+        tail_law = self.warm_law.kappa
+        if self.compiled is not None and self.compiled.has_nominal and self.barriers is None:
+            tail_law = self.compiled.kappa
+        self.levels = [MPCLevel(p, system, hierarchy, self.N, self.h, self.phi, self.substeps, tail_law,
                                 self.barriers, shift_warm_start, warm_filter=first_filter if p == 1 else None,
-                                rates=self.rates)
+                                rates=self.rates, compiled=self.compiled, condensed=self.condensed)
                        for p in range(1, hierarchy.solved_levels + 1)]
+
+    def info(self) -> dict:
+        """The model numerics ("c", "vm" or "numpy", and why not C), the nominal-law evaluations left
+        to numpy at near-singular states, and the QP path.
+        """
+        return {"numerics": self.numerics, "numerics_reason": self.numerics_reason,
+                "numpy_law_evaluations": 0 if self.compiled is None else self.compiled.numpy_law_evaluations,
+                "qp_solver": self.solver.name, "qp_path": self.solver.path,
+                "qp_fallbacks": list(self.solver.fallbacks)}
 
     def reset(self) -> None:
         """Forget the shifted warm starts, multipliers and previous input of earlier steps."""
@@ -198,7 +237,8 @@ class LexMPC(Controller):
         until = None if self.deadline is None else start + self.deadline
         grid = Grid.build(t, self.h, self.N, references, self.hierarchy.names)
         ts = TaskSpace(self.system, self.hierarchy, t, x, references.at(t))
-        X, U = nominal_rollout(self.system, self.warm_law.kappa, x, grid, references, self.substeps, rates)
+        X, U = nominal_rollout(self.system, self.warm_law.kappa, x, grid, references, self.substeps, rates,
+                               compiled=self.compiled)
         plan = Plan(U, X)                                                   # 1. the nominal plan
         reports: list[LevelReport] = []
         fallback, deadline_hit, stopped = None, False, None

@@ -10,7 +10,8 @@ Everything except the rollout (sequential by nature) is vectorized over the stag
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -27,12 +28,18 @@ Law = Callable[[float, np.ndarray, dict[str, Setpoint]], np.ndarray]
 
 @dataclass
 class Grid:
-    """Times and references of a horizon: ``yd[name]``, ``dyd[name]`` have shape (N+1, m)."""
+    """Times and references of a horizon: ``yd[name]``, ``dyd[name]``, ``ddyd[name]`` have shape
+    (N+1, m); ``setpoints[k]`` is {task: (y_d, dy_d, ddy_d)} at t_k (what the nominal law reads);
+    ``cache`` holds what the compiled numerics stack from them once per horizon.
+    """
 
     t: np.ndarray
     h: float
     yd: dict
     dyd: dict
+    setpoints: list | None = None
+    ddyd: dict = field(default_factory=dict)
+    cache: dict = field(default_factory=dict)
 
     @classmethod
     def build(cls, t0: float, h: float, N: int, refs: References, names: Iterable[str]) -> Grid:
@@ -45,7 +52,8 @@ class Grid:
             if not (np.all(np.isfinite(yd[n])) and np.all(np.isfinite(dyd[n]))):
                 k = int(np.nonzero(~(np.isfinite(yd[n]).all(-1) & np.isfinite(dyd[n]).all(-1)))[0][0])
                 raise SpecError(f"setpoints.{n}", f"is not finite at t = {times[k]:g} s (on the prediction horizon)")
-        return cls(times, h, yd, dyd)
+        ddyd = {n: np.array([np.ravel(a[n][2]) for a in at]) for n in names}
+        return cls(times, h, yd, dyd, at, ddyd)
 
     @property
     def N(self) -> int:
@@ -71,17 +79,23 @@ def rollout(system: System, x0: np.ndarray, U: np.ndarray, h: float, substeps: i
 
 
 def nominal_rollout(system: System, law: Law, x0: np.ndarray, grid: Grid, refs: References,
-                    substeps: int, rates: StepRates | None = None) -> tuple[np.ndarray, np.ndarray]:
+                    substeps: int, rates: StepRates | None = None,
+                    compiled: Any = None) -> tuple[np.ndarray, np.ndarray]:
     """(X, U) of the closed loop of the nominal law kappa over the horizon (Algorithm 1, first line).
 
     With rate bounds each u_k is clipped to them (from u_{k-1}, or the previous input for k = 0), so
-    that the rollout is a feasible point of every level.
+    that the rollout is a feasible point of every level. ``compiled`` (a
+    :class:`lexmpc.controllers.mpc.compiled_horizon.CompiledHorizon` with its nominal law; not with
+    rate bounds) does the whole rollout in one compiled call.
     """
     N = grid.N
+    bounded = rates is not None and rates.rates.has_bounds
+    if compiled is not None and compiled.has_nominal and not bounded and compiled.N == N and grid.setpoints:
+        with np.errstate(over="ignore", invalid="ignore"):
+            return compiled.nominal(x0, grid.t, grid.setpoints, grid)
     X = np.empty((N + 1, x0.size))
     U = np.empty((N, system.nu))
     X[0] = x0
-    bounded = rates is not None and rates.rates.has_bounds
     # a plan that blows up ends in the MPC's numerical-failure fallback (gravity compensation, counted)
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
         for k in range(N):

@@ -25,6 +25,7 @@ and :meth:`MPCLevel.solve` solves it.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
 
@@ -39,11 +40,15 @@ from ...tasks.taskspace import TaskSpace
 from ..base import Fallback, FallbackKind, LevelReport, Status
 from ..rates import InputRates, StepRates
 from ..rows import FirstStepRows, first_step_rows
+from .condensed_qp import CondensedLevelQP
 from .horizon import Grid, Law, rollout, terminal_values
 from .level_nlp import LevelNLP, restore_feasibility
 from .level_qp import LevelQP
 from .modes import SQPSettings
 from .sqp import LevelSolution, solve_sqp
+
+if TYPE_CHECKING:
+    from .compiled_horizon import CompiledHorizon
 
 
 @dataclass
@@ -117,17 +122,22 @@ class MPCLevel:
             with joint limits or rate bounds: the filtered or rate-limited nominal input may break
             its CLF rows), or None.
         rates: the input rates, or None.
+        compiled: the compiled model numerics of the horizon, or None (numpy).
+        condensed: solve the condensed QP (:class:`CondensedLevelQP`, the dynamics eliminated) instead
+            of the sparse one (:class:`LevelQP`).
     """
 
     def __init__(self, p: int, system: System, hierarchy: Hierarchy, N: int, h: float, phi: float,
                  substeps: int, warm_law: Law, barriers: JointLimits | None = None,
                  shift_warm_start: bool = True, warm_filter: SafetyFilter | None = None,
-                 rates: InputRates | None = None):
+                 rates: InputRates | None = None, compiled: CompiledHorizon | None = None,
+                 condensed: bool = False):
         self.p, self.system, self.hierarchy = p, system, hierarchy
         self.N, self.h, self.phi, self.substeps = N, h, phi, substeps
         self.warm_law, self.barriers, self.shift_warm_start = warm_law, barriers, shift_warm_start
         self.warm_filter = warm_filter
         self.rates = rates
+        self.compiled = compiled
         self.cost_tasks = hierarchy.cost_tasks(p)
         self.tasks = hierarchy.tasks
         #: nu_j of the soft rows (the next level's tasks)
@@ -136,11 +146,18 @@ class MPCLevel:
         n_bar = barriers.count if barriers is not None else 0
         #: (S, b) of the joint limits along the horizon, or None
         self.limits = barriers.state_rows(system.nx) if barriers is not None else None
-        self.qp = LevelQP(system.nx, system.nu, N, sum(2 * t.dim for t in self.cost_tasks), len(self.tasks),
-                          sum(2 * t.dim for t in self.tasks), n_bar + len(hierarchy.hard_tasks(p)),
-                          self.slack_weights, phi * h, self.u_min, self.u_max,
-                          limits=None if self.limits is None else self.limits[0], rates=rates, h=h)
+        self._n_hard = n_bar + len(hierarchy.hard_tasks(p))
+        self.condensed = condensed
+        self.qp = self.make_qp(condensed)
         self._memory: _Memory | None = None
+
+    def make_qp(self, condensed: bool = False) -> LevelQP | CondensedLevelQP:
+        """A new QP of this level: the sparse :class:`LevelQP` or the :class:`CondensedLevelQP`."""
+        cls = CondensedLevelQP if condensed else LevelQP
+        return cls(self.system.nx, self.system.nu, self.N, sum(2 * t.dim for t in self.cost_tasks),
+                   len(self.tasks), sum(2 * t.dim for t in self.tasks), self._n_hard, self.slack_weights,
+                   self.phi * self.h, self.u_min, self.u_max,
+                   limits=None if self.limits is None else self.limits[0], rates=self.rates, h=self.h)
 
     # ----- the pieces --------------------------------------------------------------------------
     def rows(self, ts: TaskSpace, u_above: np.ndarray) -> FirstStepRows:
@@ -155,7 +172,7 @@ class MPCLevel:
         """The level's NLP, with the terminal bounds of the plan ``above``."""
         return LevelNLP(self.system, self.cost_tasks, self.tasks, grid, x0, self.phi, self.substeps,
                         V_bound=terminal_values(self.system, self.tasks, above.X[-1], grid), limits=self.limits,
-                        rates=rates)
+                        rates=rates, compiled=self.compiled)
 
     # ----- one step -----------------------------------------------------------------------------
     def run(self, ts: TaskSpace, grid: Grid, x0: np.ndarray, above: Plan, references: References,
@@ -221,7 +238,9 @@ class MPCLevel:
             The :class:`LevelOutcome`.
         """
         rows, nlp, warm = data.rows, data.nlp, data.warm
-        sol = solve_sqp(self.qp, solver, nlp, rows, warm.U, lambda u0: self.slack_cost(rows, u0), sqp.max_iter,
+        # solve_sqp calls set, solve and solution only, which both QPs have (sqp.py annotates LevelQP)
+        qp = cast(LevelQP, self.qp)
+        sol = solve_sqp(qp, solver, nlp, rows, warm.U, lambda u0: self.slack_cost(rows, u0), sqp.max_iter,
                         sqp.tol, X0=warm.X, multipliers0=None if self._memory is None else self._memory.multipliers,
                         max_backtracks=sqp.max_backtracks, deadline=deadline)
         if not sol.status.usable:
@@ -282,7 +301,14 @@ class MPCLevel:
         U = np.vstack([u0[None, :], plan.U[1:]])
         if bounded and rates is not None:
             U = rates.limit(U, start=1)
-        return Plan(U, rollout(self.system, plan.X[0], U, self.h, self.substeps)), rows, relaxed
+        return Plan(U, self._rollout(plan.X[0], U)), rows, relaxed
+
+    def _rollout(self, x0: np.ndarray, U: np.ndarray) -> np.ndarray:
+        """The model's rollout of U (N, nu) from x0 (compiled when available)."""
+        if self.compiled is not None and self.compiled.N == U.shape[0]:
+            with np.errstate(over="ignore", invalid="ignore"):
+                return self.compiled.rollout(x0, U)
+        return rollout(self.system, x0, U, self.h, self.substeps)
 
     def _report(self, sol: LevelSolution, rows: FirstStepRows, nlp: LevelNLP, alpha: float | None) -> LevelReport:
         u0 = sol.U[0]
@@ -301,8 +327,13 @@ class MPCLevel:
         memory = self._memory
         if memory is None or not self.shift_warm_start or abs(grid.t[0] - memory.t - self.h) > 1e-9:
             return None
-        X = rollout(self.system, x0, memory.U[1:], self.h, self.substeps)          # x_0 .. x_{N-1}
-        tail = self.warm_law(grid.t[-2], X[-1], references.at(grid.t[-2]))
+        if self.compiled is not None and self.compiled.N == self.N:
+            # x_0 .. x_{N-1} do not depend on the last input: roll the whole horizon once
+            X = self._rollout(x0, np.vstack([memory.U[1:], memory.U[-1:]]))[:-1]
+        else:
+            X = rollout(self.system, x0, memory.U[1:], self.h, self.substeps)      # x_0 .. x_{N-1}
+        setpoints = grid.setpoints[-2] if grid.setpoints else references.at(grid.t[-2])
+        tail = self.warm_law(grid.t[-2], X[-1], setpoints)
         U = np.vstack([memory.U[1:], tail[None, :]])
         if rates is not None and rates.rates.has_bounds:
             U = rates.limit(U, start=U.shape[0] - 1)

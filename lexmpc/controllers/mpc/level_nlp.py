@@ -17,6 +17,7 @@ multipliers.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -25,6 +26,9 @@ from ...model.system import System
 from ...tasks.task import Task
 from ..rates import StepRates
 from .horizon import Grid, rollout, task_eta, task_eta_jacobian, terminal_values
+
+if TYPE_CHECKING:
+    from .compiled_horizon import CompiledHorizon
 
 #: the terminal bounds V_l(x_N) <= V*_l are relaxed to V*_l + TERMINAL_TOL_ABS + TERMINAL_TOL_REL V*_l:
 #: they become degenerate as V*_l -> 0 (paper-errata, "facts"); the relaxation keeps them well posed
@@ -75,12 +79,19 @@ class LevelNLP:
         V_bound: V*_l, the terminal values to stay below (relaxed, see the module docstring).
         limits: (S, b) of the joint limits along the horizon, or None.
         rates: the step's input rates, or None.
+        compiled: the compiled model numerics of this horizon (lexmpc/controllers/mpc/compiled_horizon.py),
+            or None for the numpy path; both give the same numbers to rounding.
     """
 
     def __init__(self, system: System, cost_tasks: list[Task], terminal_tasks: list[Task], grid: Grid,
                  x0: np.ndarray, phi: float, substeps: int, V_bound: np.ndarray,
-                 limits: tuple[np.ndarray, np.ndarray] | None = None, rates: StepRates | None = None):
+                 limits: tuple[np.ndarray, np.ndarray] | None = None, rates: StepRates | None = None,
+                 compiled: CompiledHorizon | None = None):
         self.system, self.grid, self.x0, self.substeps = system, grid, x0, substeps
+        c = compiled if compiled is not None and compiled.N == grid.N else None
+        if c is not None and not all(c.supports(t) for t in (*cost_tasks, *terminal_tasks)):
+            c = None
+        self.compiled = c
         self.rates = rates
         #: (S, b): joint limits S x_k <= b along the horizon (k = 1..N), or None
         self.limits = limits
@@ -94,6 +105,9 @@ class LevelNLP:
     # ----- nonlinear evaluations -------------------------------------------------------------
     def rollout(self, U: np.ndarray) -> np.ndarray:
         """X (..., N+1, nx): the model's rollout of U (..., N, nu) from x0."""
+        if self.compiled is not None:
+            with np.errstate(over="ignore", invalid="ignore"):
+                return self.compiled.rollout(self.x0, U)
         return rollout(self.system, self.x0, U, self.grid.h, self.substeps)
 
     def stage_cost(self, X: np.ndarray, U: np.ndarray) -> np.ndarray | float:
@@ -106,6 +120,14 @@ class LevelNLP:
         c = self.phi_h * np.sum(U**2, axis=(-2, -1))
         if self.rates is not None:
             c = c + self.rates.cost(U)
+        if self.compiled is not None:
+            ch = self.compiled
+            Xs = X[None] if X.ndim == 2 else X
+            eta = np.stack([ch.etas(Xk[1:], g, slice(1, None), jacobian=False)[0] for Xk in Xs])
+            cost = sum(t.cost_weight * g.h * np.sum(eta[..., ch.rows[t.name]] ** 2, axis=(-2, -1))
+                       for t in self.cost_tasks)
+            c = c + (cost[0] if X.ndim == 2 else cost)
+            return c if np.ndim(c) else float(c)
         for t in self.cost_tasks:
             eta = task_eta(self.system, t, X[..., 1:, :], g.yd[t.name][1:], g.dyd[t.name][1:])
             c = c + t.cost_weight * g.h * np.sum(eta**2, axis=(-2, -1))
@@ -128,7 +150,19 @@ class LevelNLP:
 
     def terminal_values(self, X: np.ndarray) -> np.ndarray:
         """V_l(x_N) of every task, (..., n_tasks)."""
-        return terminal_values(self.system, self.terminal_tasks, X[..., -1, :], self.grid)
+        if self.compiled is None:
+            return terminal_values(self.system, self.terminal_tasks, X[..., -1, :], self.grid)
+        xN = X[..., -1, :]
+        order = self._terminal_order()
+        if xN.ndim == 1:
+            return self.compiled.terminal(xN, self.grid)[order]
+        return np.stack([self.compiled.terminal(x, self.grid)[order] for x in xN])
+
+    def _terminal_order(self) -> list[int]:
+        """The terminal tasks' places among the compiled tasks (the compiled V comes in their order)."""
+        assert self.compiled is not None
+        names = [t.name for t in self.compiled.tasks]
+        return [names.index(t.name) for t in self.terminal_tasks]
 
     def violation(self, X: np.ndarray) -> np.ndarray:
         """max(0, V_l(x_N) - Vbar_l) of every task."""
@@ -145,12 +179,22 @@ class LevelNLP:
     def linearize(self, X: np.ndarray, U: np.ndarray, multipliers: np.ndarray) -> Linearization:
         """The QP data around the iterate (X, U); ``multipliers``: the terminal bounds' mu_l >= 0."""
         sysm, g = self.system, self.grid
-        Phi, A, B = rk4_zoh_jacobians(sysm, X[:-1], U, g.h, self.substeps)
+        if self.compiled is not None:
+            Phi, A, B = self.compiled.jacobians(X[:-1], U)
+        else:
+            Phi, A, B = rk4_zoh_jacobians(sysm, X[:-1], U, g.h, self.substeps)
         c = Phi - np.einsum("kij,kj->ki", A, X[:-1]) - np.einsum("kij,kj->ki", B, U)
         c[0] += A[0] @ X[0]                     # x_0 is data: A_0 x_0 moves into c_0
         etas, Es = [], []
+        ch = self.compiled
+        if ch is not None:
+            eta_all, E_all = ch.etas(X[1:], g, slice(1, None))
+            eta_N_all, E_N_all = ch.etas(X[-1], g, -1)
         for t in self.cost_tasks:
-            eta, E = task_eta_jacobian(sysm, t, X[1:], g.yd[t.name][1:], g.dyd[t.name][1:])
+            if ch is not None:
+                eta, E = eta_all[:, ch.rows[t.name]], E_all[:, ch.rows[t.name]]
+            else:
+                eta, E = task_eta_jacobian(sysm, t, X[1:], g.yd[t.name][1:], g.dyd[t.name][1:])
             etas.append(eta)
             Es.append(E)
         eta = np.concatenate(etas, axis=1) * self.sqrt_w            # (N, n_eta)
@@ -159,7 +203,10 @@ class LevelNLP:
         xN = X[-1]
         Gt, ht, Rs = [], [], []
         for t, L, m, bound in zip(self.terminal_tasks, self.chol, multipliers, self.V_bound):
-            eta_N, E_N = task_eta_jacobian(sysm, t, xN, g.yd[t.name][-1], g.dyd[t.name][-1])
+            if ch is not None:
+                eta_N, E_N = eta_N_all[ch.rows[t.name]], E_N_all[ch.rows[t.name]]
+            else:
+                eta_N, E_N = task_eta_jacobian(sysm, t, xN, g.yd[t.name][-1], g.dyd[t.name][-1])
             V = float(t.clf.V(eta_N))
             grad = 2.0 * E_N.T @ (t.clf.P_eps @ eta_N)
             Gt.append(grad)

@@ -1,0 +1,241 @@
+"""The MPC's model numerics along a horizon as compiled functions (lexmpc/model/compiled.py).
+
+One call each, instead of a Python loop over stages:
+
+    nominal   (x_0, r_0..r_{N-1})   -> x_1..x_N, u_0..u_{N-1}     u_k = kappa(x_k, r_k), x_{k+1} = Phi(x_k, u_k)
+    rollout   (x_0, u_0..u_{N-1})   -> x_1..x_N                   (CasADi mapaccum of Phi)
+    jacobians (x_k, u_k), k < N     -> Phi, A_k = dPhi/dx, B_k = dPhi/du   (CasADi map, AD of the RK4 steps)
+    eta_i     (x_k, y_d, dy_d)      -> eta_i, E_i = d eta_i / dx  for each task, mapped over the N stages
+
+Phi is the same ZOH-RK4 (``substeps`` RK4 steps) as :func:`lexmpc.model.rk4_zoh`, kappa the nominal
+law of :mod:`lexmpc.controllers.symbolic_law`. Everything is built from the system's and the
+outputs' CasADi twins; :func:`build_compiled_horizon` returns None with the reason when they are
+missing (the MPC then keeps the numpy path and logs a notice). The libraries are generated into one
+C file per configuration and cached on disk (keyed by the functions' structure and constants).
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+import numpy as np
+
+from ...model.compiled import FastCall, compile_library
+from ...model.discretization import rk4_zoh
+from ...model.symbolic import require_casadi, xdot_expr
+from ...model.system import System
+from ...tasks.hierarchy import Hierarchy
+from ...tasks.task import Task
+from ..nominal import MinNormLaw
+from ..stack import DAMPING_THRESHOLD
+from ..symbolic_law import compilable, kappa_expr, output_terms, reference_size, stack_references, symbolic_reason
+from .horizon import Grid
+
+log = logging.getLogger("lexmpc")
+
+
+def _rk4_expr(system: System, x: Any, u: Any, h: float, substeps: int) -> Any:
+    z = x
+    dt = h / substeps
+    for _ in range(substeps):
+        k1 = xdot_expr(system, z, u)
+        k2 = xdot_expr(system, z + 0.5 * dt * k1, u)
+        k3 = xdot_expr(system, z + 0.5 * dt * k2, u)
+        k4 = xdot_expr(system, z + dt * k3, u)
+        z = z + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    return z
+
+
+def _named(name: str, f: Any) -> Any:
+    """``f`` under another name (an MX wrapper: the call is not inlined)."""
+    ca = require_casadi()
+    args = f.mx_in()
+    return ca.Function(name, args, f.call(args))
+
+
+class CompiledHorizon:
+    """Compiled rollouts, nominal rollouts, stage Jacobians and task terms of one MPC configuration.
+
+    Args:
+        system: the model (with a CasADi twin).
+        hierarchy: the tasks (outputs with CasADi twins).
+        N: intervals of the horizon.
+        h: the interval [s].
+        substeps: RK4 steps per interval.
+        nominal: also compile the nominal law (False: rollouts and derivatives only).
+        compile_c: False keeps CasADi's virtual machine (default: C where a compiler exists).
+
+    Attributes:
+        backend: "c" (generated C) or "vm" (CasADi's virtual machine).
+        reason: why the virtual machine runs ("" with C).
+        has_nominal: the nominal law is compiled.
+    """
+
+    def __init__(self, system: System, hierarchy: Hierarchy, N: int, h: float, substeps: int,
+                 nominal: bool = True, compile_c: bool | None = None,
+                 damping_threshold: float = DAMPING_THRESHOLD):
+        ca = require_casadi()
+        self.system, self.hierarchy, self.N = system, hierarchy, N
+        nx, nu = system.nx, system.nu
+        x, u = ca.SX.sym("x", nx), ca.SX.sym("u", nu)
+        step = ca.Function("phi", [x, u], [_rk4_expr(system, x, u, h, substeps)])
+        xn = step(x, u)
+        fns = [_named("rollout", step.mapaccum(N))]
+        jac = ca.Function("phi_jac", [x, u], [xn, ca.densify(ca.jacobian(xn, x)), ca.densify(ca.jacobian(xn, u))])
+        fns.append(jac.map("jacobians", "serial", N, [], []))
+        self.tasks = list(hierarchy.tasks)
+        n = system.n
+        m_all = sum(t.dim for t in self.tasks)
+        yd, dyd = ca.SX.sym("yd", m_all), ca.SX.sym("dyd", m_all)
+        etas: list[Any] = []
+        Vs: list[Any] = []
+        offset, start = 0, 0
+        #: task name -> its rows in the stacked eta of every task
+        self.rows: dict[str, slice] = {}
+        for t in self.tasks:
+            m = t.dim
+            y, J, _ = output_terms(system, t, x[:n], x[n:])
+            eta = ca.vertcat(y - yd[offset:offset + m], ca.mtimes(J, x[n:]) - dyd[offset:offset + m])
+            self.rows[t.name] = slice(start, start + 2 * m)
+            start += 2 * m
+            etas.append(eta)
+            Vs.append(ca.bilin(ca.DM(t.clf.P_eps), eta, eta))
+            offset += m
+        eta_all = ca.vertcat(*etas)
+        # eta of every task (with its Jacobian) at one state, and mapped over the N stages; V_l of
+        # every task at one state (the terminal values)
+        f = ca.Function("etas", [x, yd, dyd], [eta_all, ca.densify(ca.jacobian(eta_all, x))])
+        fns += [f, f.map("etas_N", "serial", N, [], []),
+                ca.Function("eta_values_N", [x, yd, dyd], [eta_all]).map("eta_values_N", "serial", N, [], []),
+                ca.Function("terminal", [x, yd, dyd], [ca.vertcat(*Vs)])]
+        self.has_nominal = False
+        #: evaluations of the nominal law left to numpy at near-singular states (symbolic_law.py)
+        self.numpy_law_evaluations = 0
+        if nominal and not compilable(system, hierarchy):
+            r = ca.SX.sym("r", reference_size(hierarchy))
+            uk, flag = kappa_expr(system, hierarchy, x, r, damping_threshold=damping_threshold)
+            law = ca.Function("kappa", [x, r], [uk, flag])
+            stage = ca.Function("stage", [x, r], [step(x, uk), uk, flag])
+            fns += [law, _named("nominal", stage.mapaccum(N))]
+            self.has_nominal = True
+            self._law = MinNormLaw(system, hierarchy, damping_threshold)
+            self._h, self._substeps = h, substeps
+        functions, self.backend, self.reason = compile_library(fns, f"horizon_{system.name}_{N}", compile_c)
+        self._f = {name: FastCall(f) for name, f in functions.items()}
+        self._task_ids = {t.name: id(t) for t in self.tasks}
+
+    def _call(self, name: str, *args: Any) -> list[np.ndarray]:
+        """Flat column-major results of one compiled function (arguments laid out the same way)."""
+        return self._f[name](*args)
+
+    # ----- what the MPC calls ---------------------------------------------------------------------
+    def rollout(self, x0: np.ndarray, U: np.ndarray) -> np.ndarray:
+        """X (..., N+1, nx) of U (..., N, nu) from x0: one compiled call per input sequence."""
+        if U.ndim == 3:
+            return np.stack([self.rollout(x0, Uk) for Uk in U])
+        X = np.empty((U.shape[0] + 1, x0.size))
+        X[0] = x0
+        X[1:] = self._call("rollout", x0, U)[0].reshape(-1, x0.size)
+        return X
+
+    def nominal(self, x0: np.ndarray, times: np.ndarray, setpoints: list[dict],
+                grid: Grid | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(X (N+1, nx), U (N, nu)) of the nominal law's closed loop from x0 over the horizon.
+
+        From the first stage the compiled law flags as near-singular on, the rollout continues with
+        the numpy law (the same law, with its exact priority there).
+        """
+        R = np.stack([stack_references(self.hierarchy, sp) for sp in setpoints[: self.N]]) \
+            if grid is None else self.references(grid)[2][: self.N]
+        Xs, Us, flags = self._call("nominal", x0, R)
+        nx, nu = self.system.nx, self.system.nu
+        X, U = np.vstack([x0[None, :], Xs.reshape(-1, nx)]), Us.reshape(-1, nu)
+        flagged = np.nonzero(flags)[0]
+        if flagged.size:
+            for k in range(int(flagged[0]), self.N):
+                U[k] = self._law.kappa(times[k], X[k], setpoints[k])
+                X[k + 1] = rk4_zoh(self.system, X[k], U[k], self._h, self._substeps)
+                self.numpy_law_evaluations += 1
+        return X, U
+
+    def kappa(self, t: float, x: np.ndarray, setpoints: dict) -> np.ndarray:
+        """kappa(x) of the nominal law at one state (the law's signature); numpy where near-singular."""
+        u, flag = self._call("kappa", x, stack_references(self.hierarchy, setpoints))
+        if flag[0]:
+            self.numpy_law_evaluations += 1
+            return self._law.kappa(t, x, setpoints)
+        return u
+
+    def jacobians(self, X: np.ndarray, U: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(Phi (N, nx), A (N, nx, nx), B (N, nx, nu)) at the N stages (x_k, u_k)."""
+        nx, nu, N = self.system.nx, self.system.nu, U.shape[0]
+        Phi, A, B = self._call("jacobians", X, U)       # A: (nx, N nx) column-major = [k, j, i]
+        return Phi.reshape(N, nx), A.reshape(N, nx, nx).transpose(0, 2, 1), B.reshape(N, nu, nx).transpose(0, 2, 1)
+
+    def supports(self, task: Task) -> bool:
+        """True when ``task`` is one of the compiled tasks."""
+        return self._task_ids.get(task.name) == id(task)
+
+    def references(self, grid: Grid) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(Y_d, dY_d of every task stacked, (N+1, sum m); the nominal law's r_k, (N+1, n_r)) of a
+        horizon, stacked once and kept in ``grid.cache``.
+        """
+        key = ("compiled", id(self))
+        if key not in grid.cache:
+            names = [t.name for t in self.tasks]
+            YD = np.concatenate([grid.yd[n] for n in names], axis=1)
+            DYD = np.concatenate([grid.dyd[n] for n in names], axis=1)
+            R = np.concatenate([np.concatenate([grid.yd[n], grid.dyd[n], grid.ddyd[n]], axis=1) for n in names],
+                               axis=1) if grid.ddyd else None
+            grid.cache[key] = (YD, DYD, R)
+        return grid.cache[key]
+
+    def etas(self, X: np.ndarray, grid: Grid, k: slice | int, jacobian: bool = True) -> tuple[np.ndarray, ...]:
+        """Eta of every task stacked at X (one state, or the N stages ``k`` of the grid): (eta, E)
+        with shapes (2 sum m,) and (2 sum m, nx), or (N, 2 sum m) and (N, 2 sum m, nx); without
+        ``jacobian`` eta alone.
+        """
+        YD, DYD, _ = self.references(grid)
+        nx = self.system.nx
+        if X.ndim == 1:
+            eta, E = self._call("etas", X, YD[k], DYD[k])
+            return (eta, E.reshape(nx, -1).T) if jacobian else (eta,)
+        if X.shape[0] != self.N:
+            raise ValueError("CompiledHorizon.etas: one state or N stages")
+        if not jacobian:
+            return (self._call("eta_values_N", X, YD[k], DYD[k])[0].reshape(self.N, -1),)
+        eta, E = self._call("etas_N", X, YD[k], DYD[k])
+        return eta.reshape(self.N, -1), E.reshape(self.N, nx, -1).transpose(0, 2, 1)
+
+    def terminal(self, x: np.ndarray, grid: Grid) -> np.ndarray:
+        """V_l(x_N) of every task at one state x (against the grid's last references)."""
+        YD, DYD, _ = self.references(grid)
+        return self._call("terminal", x, YD[-1], DYD[-1])[0]
+
+
+_CACHE: dict[tuple, CompiledHorizon | None] = {}
+
+
+def build_compiled_horizon(system: System, hierarchy: Hierarchy, N: int, h: float, substeps: int,
+                           nominal: bool = True, compile_c: bool | None = None) -> tuple[CompiledHorizon | None, str]:
+    """The :class:`CompiledHorizon` of a configuration, or (None, why) when it cannot be built.
+
+    Kept per (system, hierarchy, N, h, substeps, nominal) object identity within a process, so that
+    several controllers on the same problem build it once.
+    """
+    key = (id(system), id(hierarchy), N, h, substeps, nominal, compile_c)
+    try:
+        import casadi  # noqa: F401
+    except ImportError:
+        return None, "casadi is not installed (pip install 'lexmpc[fast]')"
+    why = symbolic_reason(system, hierarchy)
+    if why:
+        return None, why
+    if key not in _CACHE:
+        try:
+            _CACHE[key] = CompiledHorizon(system, hierarchy, N, h, substeps, nominal, compile_c)
+        except Exception as exc:        # a twin that fails to build: the numpy path stays
+            log.warning("the compiled horizon could not be built (%s: %s); using numpy", type(exc).__name__, exc)
+            return None, f"building it failed ({type(exc).__name__}: {exc})"
+    return _CACHE[key], ""

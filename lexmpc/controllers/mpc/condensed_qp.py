@@ -1,0 +1,411 @@
+"""The QP of one MPC level with the dynamics eliminated (condensed), for a dense QP solver.
+
+:class:`lexmpc.controllers.mpc.level_qp.LevelQP` keeps the states as variables, tied by N nx
+equalities. Substituting the linearized model (x_0 measured, A_0 x_0 folded into c_0)
+
+    x_1 = B_0 u_0 + c_0,    x_{k+1} = A_k x_k + B_k u_k + c_k   (k = 1..N-1)
+
+leaves the inputs (and the slacks) alone: x_{k+1} = Gamma_k u + g_k with the block rows
+
+    Gamma_0 = [B_0 0 .. 0],   Gamma_k = A_k Gamma_{k-1} + [0 .. B_k .. 0],   g_0 = c_0,   g_k = A_k g_{k-1} + c_k
+
+(Gamma lower block-triangular, Gamma_{k,j} = A_k .. A_{j+1} B_j for j <= k; block row k is x_{k+1}),
+built block row by block row. The level's QP in z = (u, delta) is then
+
+    min   |F u - f|^2 + phi h |u|^2 + |R_c u - r_c|^2 + (rate cost) + sum_j nu_j delta_j^2
+    s.t.  G_t Gamma_{N-1} u <= h_t - G_t g_{N-1}                  (terminal bounds)
+          G_h u_0 <= h_h,   G_s u_0 - delta <= h_s,   u_min <= u_k <= u_max
+          S Gamma_k u <= b_k - S g_k,  k = 0..N-1                  (joint limits, if any)
+          lo_0 <= u_0 <= hi_0,   |u_{k+1} - u_k| <= r h            (rate bounds, if any)
+
+with F = blockdiag(E_k) Gamma, f = e - blockdiag(E_k) g, R_c = R Gamma_{N-1}, r_c = r - R g_{N-1}:
+the same problem as LevelQP's, so the same solution and terminal multipliers, with N nu + n_soft
+variables and no equalities (76 variables and a few active rows instead of 385 variables and 309
+equalities on the case study). The hard rows are scaled to unit normals with input rates, as in
+LevelQP.
+
+Two ways to solve it:
+
+    "dense"  the Hessian and rows formed in numpy and solved by DAQP or PROXQP directly
+             (lexmpc/qp/dense.py): 1/2 z^T H z + q^T z with H = 2 (Gamma^T Q Gamma + phi h I + ...),
+             q = 2 (Gamma^T (Q g - E^T e) + ...), Q_k = E_k^T E_k (+ R^T R at k = N-1).
+             Gamma^T Q Gamma = sum_k Gamma_k^T Q_k Gamma_k is accumulated backwards,
+             Lambda_{N-1} = Q_{N-1} Gamma_{N-1}, Lambda_k = Q_k Gamma_k + A_{k+1}^T Lambda_{k+1}, its
+             block row k being B_k^T Lambda_k (O(N^2) work, not O(N^3); :class:`Condensing`);
+    "cvxpy"  the DPP CVXPY problem :attr:`CondensedLevelQP.cvxpy_problem` (variables u and delta,
+             dense Parameters F, f, R_c, r_c, ...) through ``problem.solve``: any CVXPY QP solver, every
+             value checked.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import cvxpy as cp
+import numpy as np
+import scipy.sparse as sp
+
+from ...exceptions import MissingExtraError, describe
+from ...qp import QPBackend, QPSolver, SolveOutcome, input_box
+from ...qp.backend import failed
+from ...qp.dense import DenseQP
+from ..rates import InputRates, StepRates
+from ..rows import FirstStepRows
+from .level_nlp import Linearization
+
+
+class Condensing:
+    """The prediction x = Gamma u + g and the quadratic Gamma^T Q Gamma of one horizon (module
+    docstring), with their work arrays kept from call to call (fresh large arrays cost page faults
+    at every call: milliseconds at N = 100).
+
+    Args:
+        N: intervals of the horizon.
+        nx: state dimension.
+        nu: input dimension.
+    """
+
+    def __init__(self, N: int, nx: int, nu: int):
+        self.N, self.nx, self.nu = N, nx, nu
+        cols = 1 + N * nu
+        self._AT = np.zeros((N, nx + 1, nx + 1))        # [x_{k+1}; 1]^T = [x_k; 1]^T [A_k^T 0; c_k^T 1]
+        self._AT[:, nx, nx] = 1.0
+        self._PT = np.zeros((N, cols, nx + 1))          # PT_k = [P_k; e_0^T]^T
+        self._PT[:, 0, nx] = 1.0
+        k = np.arange(N)
+        self._B_at = (k[:, None, None], (1 + k[:, None] * nu + np.arange(nu))[:, :, None], np.arange(nx))
+        self._Y = np.zeros((2 * N + 1, nx, cols))        # Y[2k] = K_k, Y[2k+1] = Lambda_{k+1}, Y[2N] = Lambda_0
+        self._IA = np.zeros((N, nx, 2 * nx))             # [I A_{k+1}^T]
+        self._IA[:, :, :nx] = np.eye(nx)
+        self._lam_at = np.r_[2 * N, 1:2 * N - 1:2]       # where Lambda_0 .. Lambda_{N-1} are in Y
+        self._Lam = np.zeros((N, nx, cols))
+        self._BL = np.zeros((N, nu, cols))
+
+    def prediction(self, A: np.ndarray, B: np.ndarray, c: np.ndarray) -> np.ndarray:
+        """P (N, nx, 1 + N nu) with x_{k+1} = P_k [1; u] = g_k + Gamma_k u (column 0: g_k).
+
+        Built block row by block row, P_k = [A_k c_k] [P_{k-1}; e_0^T] + [0 .. B_k .. 0], on the columns
+        left of B_k only (Gamma is lower block-triangular), in transposed storage so that each step is
+        one product into contiguous memory.
+
+        Args:
+            A: A_k (N, nx, nx); A_0 is not used (x_0 is in c_0).
+            B: B_k (N, nx, nu).
+            c: c_k, stacked (N nx,).
+
+        Returns:
+            P, a view of the work arrays (valid until the next call).
+        """
+        N, nx, nu = self.N, self.nx, self.nu
+        c = np.reshape(c, (N, nx))
+        AT, PT = self._AT, self._PT
+        AT[:, :nx, :nx] = np.swapaxes(A, 1, 2)
+        AT[:, nx, :nx] = c
+        PT[0, 0, :nx] = c[0]
+        PT[self._B_at] = np.swapaxes(B, 1, 2)
+        for k in range(1, N):
+            w = 1 + k * nu                              # Gamma_{k-1} is zero right of its own block
+            np.dot(PT[k - 1, :w], AT[k], out=PT[k, :w])
+        return np.swapaxes(PT[:, :, :nx], 1, 2)
+
+    def quadratic(self, A: np.ndarray, B: np.ndarray, P: np.ndarray, E: np.ndarray, e: np.ndarray,
+                  R: np.ndarray, r: np.ndarray) -> np.ndarray:
+        """[w W] (N nu, 1 + N nu) with sum_k |E_k x_{k+1} - e_k|^2 + |R x_N - r|^2 = u^T W u + 2 w^T u + const.
+
+        W = Gamma^T Q Gamma and w = Gamma^T (Q g - E^T e) accumulated backwards (module docstring):
+        Lambda_k = K_k + A_{k+1}^T Lambda_{k+1} with K_k = Q_k P_k - E_k^T e_k e_0^T (plus the terminal
+        curvature at k = N-1), and [w W] = [B_k^T Lambda_k]_k. K_k and Lambda_{k+1} are stored next to
+        each other, so that each step is one product [I A_{k+1}^T] [K_k; Lambda_{k+1}] into contiguous
+        memory. (The one product M^T M of the stacked rows M = [E_k P_k - e_k e_0^T] is faster on an
+        idle machine for N <= 40, but multithreaded BLAS on a busy machine was measured 50x slower.)
+
+        Returns:
+            A view of the work arrays (valid until the next call); W is symmetric up to round-off.
+        """
+        N, nx, nu = self.N, self.nx, self.nu
+        cols = P.shape[2]
+        Y, IA = self._Y, self._IA
+        Et = np.swapaxes(E, 1, 2)
+        K = Y[0:2 * N:2]
+        np.matmul(Et @ E, P, out=K)
+        K[:, :, 0] -= (Et @ e.reshape(N, -1, 1))[:, :, 0]
+        RP = R @ P[-1]
+        RP[:, 0] -= r
+        K[-1] += R.T @ RP                                # Y[2N-1] = Lambda_N stays 0
+        IA[:-1, :, nx:] = np.swapaxes(A[1:], 1, 2)
+        for k in range(N - 1, -1, -1):                   # Lambda_k into Y[2k-1] (Lambda_0 into Y[2N])
+            np.dot(IA[k], Y[2 * k:2 * k + 2].reshape(2 * nx, cols), out=Y[2 * k - 1 if k else 2 * N])
+        np.take(Y, self._lam_at, axis=0, out=self._Lam)
+        np.matmul(np.swapaxes(B, 1, 2), self._Lam, out=self._BL)
+        return self._BL.reshape(N * nu, cols)
+
+
+class CondensedLevelQP:
+    """The condensed QP of one level (module docstring): LevelQP's constructor and methods.
+
+    Args:
+        nx: state dimension.
+        nu: input dimension.
+        N: intervals of the horizon.
+        n_eta: the stacked dimension of the cost tasks' eta.
+        n_terminal: the number of terminal bounds (every task).
+        n_curv: rows of the terminal curvature R (sum of the tasks' eta dimensions).
+        n_hard: hard first-step rows.
+        slack_weights: nu_j of the soft rows (one each; empty below the last level).
+        phi_h: phi h, the weight of |u|^2.
+        u_min: lower input bounds.
+        u_max: upper input bounds.
+        limits: S of the joint limits along the horizon, or None.
+        rates: the input rates (cost and bounds), or None (the paper's formulation).
+        h: the interval of the horizon [s] (with ``rates``).
+    """
+
+    def __init__(self, nx: int, nu: int, N: int, n_eta: int, n_terminal: int, n_curv: int,
+                 n_hard: int, slack_weights: np.ndarray, phi_h: float, u_min: np.ndarray, u_max: np.ndarray,
+                 limits: np.ndarray | None = None, rates: InputRates | None = None, h: float = 1.0):
+        self.nx, self.nu, self.N = nx, nu, N
+        self.phi_h, self.rates, self.S = phi_h, rates, limits
+        m = N * nu
+        self.u = cp.Variable(m, name="u")
+        self.F = cp.Parameter((N * n_eta, m), name="F")
+        self.f = cp.Parameter(N * n_eta, name="f")
+        self.Rc = cp.Parameter((n_curv, m), name="Rc")
+        self.rc = cp.Parameter(n_curv, name="rc")
+        self.Gt = cp.Parameter((n_terminal, m), name="Gt_c")
+        self.ht = cp.Parameter(n_terminal, name="ht_c")
+        self.Gh = cp.Parameter((n_hard, nu), name="Gh")
+        self.hh = cp.Parameter(n_hard, name="hh")
+        u0 = self.u[:nu]
+        cost = (cp.sum_squares(self.F @ self.u - self.f) + phi_h * cp.sum_squares(self.u)
+                + cp.sum_squares(self.Rc @ self.u - self.rc))
+        self.constraints: dict[str, cp.Constraint] = {"terminal": self.Gt @ self.u <= self.ht,
+                                                      "hard": self.Gh @ u0 <= self.hh}
+        self.slack_weights = np.asarray(slack_weights, float)
+        n_soft = len(self.slack_weights)
+        self.delta: cp.Variable | None = None
+        if n_soft:
+            self.delta = cp.Variable(n_soft, name="delta")
+            self.Gs = cp.Parameter((n_soft, nu), name="Gs")
+            self.hs = cp.Parameter(n_soft, name="hs")
+            self.constraints["soft"] = self.Gs @ u0 - self.delta <= self.hs
+            cost = cost + cp.sum_squares(cp.multiply(np.sqrt(self.slack_weights), self.delta))
+        self.bl: cp.Parameter | None = None
+        if limits is not None:
+            self.Sc = cp.Parameter((N * limits.shape[0], m), name="Sc")
+            self.bl = cp.Parameter(N * limits.shape[0], name="bl_c")
+            self.constraints["limits"] = self.Sc @ self.u <= self.bl
+        self.s0: cp.Parameter | None = None
+        self.lo0: cp.Parameter | None = None
+        self._diff: sp.csr_array | None = None
+        if rates is not None:
+            cost = cost + self._rate_terms(rates, h)
+        self.constraints.update(input_box(self.u, np.tile(u_min, N), np.tile(u_max, N)))
+        self.cvxpy_problem = cp.Problem(cp.Minimize(cost), list(self.constraints.values()))
+        self._condensing = Condensing(N, nx, nu)
+        self._dense = self._dense_qp(np.tile(u_min, N).astype(float), np.tile(u_max, N).astype(float), h)
+        self._data: tuple[Linearization, FirstStepRows, StepRates | None] | None = None
+        self._backends: dict[tuple, QPBackend] = {}
+        self._solution: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+
+    def _rate_terms(self, rates: InputRates, h: float) -> cp.Expression:
+        """The rate cost (returned) and the rate bounds (added to the constraints), as in LevelQP."""
+        N, nu = self.N, self.nu
+        u0 = self.u[:nu]
+        diff = sp.kron(sp.diags([-np.ones(N - 1), np.ones(N - 1)], [0, 1], shape=(N - 1, N)), sp.eye(nu),
+                       format="csr") if N > 1 else None
+        self._diff = diff
+        cost: cp.Expression = cp.Constant(0.0)
+        if rates.has_cost:
+            self.s0, self.r0 = cp.Parameter(nu, name="s0"), cp.Parameter(nu, name="r0")
+            cost = cp.sum_squares(cp.multiply(self.s0, u0) - self.r0)
+            if diff is not None:
+                scale = sp.diags(np.tile(np.sqrt(rates.weight / h), N - 1))
+                cost = cost + cp.sum_squares((scale @ diff) @ self.u)
+        if rates.has_bounds:
+            idx = np.nonzero(rates.bounded)[0]
+            self.lo0, self.hi0 = cp.Parameter(idx.size, name="lo0"), cp.Parameter(idx.size, name="hi0")
+            self.constraints["rate_first_lo"] = u0[idx] >= self.lo0
+            self.constraints["rate_first_hi"] = u0[idx] <= self.hi0
+            if diff is not None:
+                rows = np.nonzero(np.tile(rates.bounded, N - 1))[0]
+                step = np.tile(rates.max * h, N - 1)[rows]
+                D = diff[rows]
+                self.constraints["rate_horizon_lo"] = D @ self.u >= -step
+                self.constraints["rate_horizon_hi"] = D @ self.u <= step
+        return cost
+
+    def _dense_qp(self, lb: np.ndarray, ub: np.ndarray, h: float) -> DenseQP:
+        """The dense form's arrays with their constant parts (the slack and rate blocks of H, the soft
+        rows' -I, the rate rows); rows in the order terminal, hard, soft, limits, rate bounds, after
+        the simple bounds on u.
+        """
+        N, m = self.N, self.N * self.nu
+        n_soft = self.slack_weights.size
+        n = m + n_soft
+        H = np.zeros((n, n))
+        H[:m, :m] = 2.0 * self.phi_h * np.eye(m)
+        H[m:, m:] = 2.0 * np.diag(self.slack_weights)
+        sizes = [("terminal", self.Gt.shape[0]), ("hard", self.Gh.shape[0]), ("soft", n_soft),
+                 ("limits", 0 if self.bl is None else self.bl.shape[0])]
+        rates, diff = self.rates, self._diff
+        D = None
+        if rates is not None and diff is not None:
+            if rates.has_cost:
+                H[:m, :m] += 2.0 * (diff.T @ sp.diags(np.tile(rates.weight / h, N - 1)) @ diff).toarray()
+            if rates.has_bounds:
+                D = diff[np.nonzero(np.tile(rates.bounded, N - 1))[0]].toarray()
+                sizes.append(("rate_horizon", D.shape[0]))
+        ends = np.cumsum([s for _, s in sizes])
+        #: the rows of each kind in C
+        self._rows = {name: slice(int(end - size), int(end)) for (name, size), end in zip(sizes, ends)}
+        C = np.zeros((int(ends[-1]), n))
+        lower = np.concatenate([lb, np.full(C.shape[0], -np.inf)])
+        upper = np.concatenate([ub, np.full(C.shape[0], np.inf)])
+        C[self._rows["soft"], m:] = -np.eye(n_soft)
+        if D is not None and rates is not None:
+            rr = self._rows["rate_horizon"]
+            C[rr, :m] = D
+            step = np.tile(rates.max * h, N - 1)[np.tile(rates.bounded, N - 1)]
+            lower[m + rr.start:m + rr.stop], upper[m + rr.start:m + rr.stop] = -step, step
+        variables = {self.u.id: slice(0, m)}
+        if self.delta is not None:
+            variables[self.delta.id] = slice(m, n)
+        self._H0, self._lower0, self._upper0 = H, lower, upper
+        return DenseQP(H=H.copy(), q=np.zeros(n), C=C, lower=lower.copy(), upper=upper.copy(), nb=m,
+                       variables=variables, rows={self.constraints["terminal"].id: self._rows["terminal"]})
+
+    def is_dpp(self) -> bool:
+        """True when the CVXPY form follows CVXPY's DPP rules (it is built once, then re-parameterized)."""
+        return self.cvxpy_problem.is_dpp()
+
+    def set(self, lin: Linearization, rows: FirstStepRows, rates: StepRates | None = None) -> None:
+        """Take a linearization, the first-step rows and the step's rates for the next solve."""
+        if self.rates is not None and rates is None:
+            raise ValueError("CondensedLevelQP.set: this level has input rates; give the step's StepRates")
+        self._data = (lin, rows, rates)
+
+    def _hard_rows(self, rows: FirstStepRows) -> tuple[np.ndarray, np.ndarray]:
+        # with input rates the hard rows go in scaled to unit normals, as in LevelQP.set
+        return (rows.Gh, rows.hh) if self.rates is None else rows.unit_hard_rows()
+
+    def _fill_dense(self, lin: Linearization, rows: FirstStepRows, rates: StepRates | None,
+                    P: np.ndarray) -> None:
+        """The dense form's data at this linearization (module docstring)."""
+        nu, m = self.nu, self.N * self.nu
+        d, r = self._dense, self._rows
+        wW = self._condensing.quadratic(lin.A, lin.B, P, lin.E, lin.e, lin.R, lin.r)
+        np.add(wW[:, 1:], wW[:, 1:].T, out=d.H[:m, :m])      # 2 W, exactly symmetric
+        d.H[:m, :m] += self._H0[:m, :m]
+        np.multiply(wW[:, 0], 2.0, out=d.q[:m])
+        d.lower[:m], d.upper[:m] = self._lower0[:m], self._upper0[:m]
+        if rates is not None and self.rates is not None:
+            if self.s0 is not None:
+                s2 = rates.first_weight() ** 2
+                d.H[:nu, :nu] += np.diag(2.0 * s2)
+                if rates.u_prev is not None:
+                    d.q[:nu] -= 2.0 * s2 * rates.u_prev
+            if self.lo0 is not None:
+                lo, hi = rates.first_box_finite()
+                mask = self.rates.bounded
+                d.lower[:nu][mask] = np.maximum(d.lower[:nu][mask], lo[mask])
+                d.upper[:nu][mask] = np.minimum(d.upper[:nu][mask], hi[mask])
+        upper = d.upper[m:]                                  # the rows' upper bounds
+        GtP = lin.Gt @ P[-1]
+        d.C[r["terminal"], :m] = GtP[:, 1:]
+        upper[r["terminal"]] = lin.ht - GtP[:, 0]
+        Gh, hh = self._hard_rows(rows)
+        d.C[r["hard"], :nu] = Gh
+        upper[r["hard"]] = hh
+        if self.delta is not None:
+            d.C[r["soft"], :nu] = rows.Gs
+            upper[r["soft"]] = rows.hs
+        if self.S is not None:
+            SP = (self.S @ P).reshape(-1, 1 + m)
+            d.C[r["limits"], :m] = SP[:, 1:]
+            upper[r["limits"]] = np.asarray(lin.bl) - SP[:, 0]
+
+    def _values(self, lin: Linearization, rows: FirstStepRows, rates: StepRates | None,
+                P: np.ndarray) -> list[tuple[cp.Parameter, Any]]:
+        """The CVXPY form's Parameter values at this linearization."""
+        EP = (lin.E @ P).reshape(-1, P.shape[2])
+        RP = lin.R @ P[-1]
+        GtP = lin.Gt @ P[-1]
+        Gh, hh = self._hard_rows(rows)
+        out: list[tuple[cp.Parameter, Any]] = [
+            (self.F, EP[:, 1:]), (self.f, lin.e - EP[:, 0]), (self.Rc, RP[:, 1:]), (self.rc, lin.r - RP[:, 0]),
+            (self.Gt, GtP[:, 1:]), (self.ht, lin.ht - GtP[:, 0]), (self.Gh, Gh), (self.hh, hh)]
+        if self.delta is not None:
+            out += [(self.Gs, rows.Gs), (self.hs, rows.hs)]
+        if self.S is not None and self.bl is not None:
+            SP = (self.S @ P).reshape(-1, P.shape[2])
+            out += [(self.Sc, SP[:, 1:]), (self.bl, np.asarray(lin.bl) - SP[:, 0])]
+        if rates is not None and self.rates is not None:
+            if self.s0 is not None:
+                s0 = rates.first_weight()
+                out += [(self.s0, s0), (self.r0, s0 * (0.0 if rates.u_prev is None else rates.u_prev))]
+            if self.lo0 is not None:
+                lo, hi = rates.first_box_finite()
+                mask = self.rates.bounded
+                out += [(self.lo0, lo[mask]), (self.hi0, hi[mask])]
+        return out
+
+    def backend(self, solver: QPSolver) -> QPBackend:
+        """The backend of this QP for ``solver`` on the dense or the cvxpy path (built on first use)."""
+        backend = self._backends.get(solver.key)
+        if backend is None:
+            if solver.path == "dense":
+                backend = solver.make_backend(self._dense, [self.u])
+            elif solver.path == "cvxpy":
+                variables = [self.u] if self.delta is None else [self.u, self.delta]
+                backend = solver.make_backend(self.cvxpy_problem, variables, list(self.constraints.values()),
+                                              repolish=self.rates is not None)     # as LevelQP's
+            else:
+                raise ValueError(f"the condensed QP is solved on the dense or the cvxpy path, not {solver.path!r}")
+            self._backends[solver.key] = backend
+        return backend
+
+    def solve(self, solver: QPSolver) -> SolveOutcome:
+        """Solve with the values set, on ``solver``'s path (dense: DAQP or PROXQP directly; cvxpy).
+
+        Never raises on a failure: data that cannot be formed or set, a failed solve, or a solution
+        whose states, inputs or terminal multipliers are not finite give a failed outcome.
+        """
+        t0 = time.perf_counter()
+        self._solution = None
+        try:
+            if self._data is None:
+                raise ValueError("CondensedLevelQP.solve: no data set")
+            lin, rows, rates = self._data
+            backend = self.backend(solver)
+            P = self._condensing.prediction(lin.A, lin.B, lin.c)
+            if solver.path == "dense":
+                self._fill_dense(lin, rows, rates, P)
+            else:
+                for param, value in self._values(lin, rows, rates, P):
+                    backend.set(param, value)
+        except (MissingExtraError, KeyboardInterrupt, SystemExit):
+            raise
+        except Exception as exc:
+            return failed("bad_data", t0, describe(exc))
+        out = solver.solve(backend)
+        out.time = time.perf_counter() - t0          # the condensing is part of the solve
+        if not out.ok:
+            return out
+        try:
+            u = np.asarray(backend.value(self.u), float)
+            mu = backend.dual(self.constraints["terminal"])
+            mu = np.zeros(self.Gt.shape[0]) if mu is None else np.maximum(np.asarray(mu, float), 0.0)
+            x = P[:, :, 0] + P[:, :, 1:] @ u
+        except Exception as exc:
+            return failed("solver_error", t0, describe(exc))
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(u)) and np.all(np.isfinite(mu))):
+            return failed("non_finite", t0, "the QP's solution or terminal multipliers are not finite")
+        self._solution = (x, u.reshape(self.N, self.nu), mu)
+        return out
+
+    def solution(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The last successful solve's X (N, nx) of x_1..x_N, U (N, nu), and terminal multipliers mu >= 0."""
+        if self._solution is None:
+            raise RuntimeError("CondensedLevelQP.solution: the last solve did not succeed")
+        return self._solution

@@ -1,0 +1,121 @@
+"""Compiled model numerics: CasADi functions turned into generated C once, cached on disk.
+
+:func:`compile_library` takes ``casadi.Function`` objects. Where a C compiler exists they are
+generated as one C file (``casadi.CodeGenerator``), compiled into a shared library and loaded back
+(``casadi.external``); the library is cached under :func:`cache_dir`, keyed by a hash of the
+functions' serialized forms (their structure and every constant in them) and CasADi's version, so a
+second run loads it in milliseconds. Without a compiler (or when compiling fails) CasADi's virtual
+machine evaluates the same functions; the backend returned ("c" or "vm") says which one runs, and
+the MPC records it in ``summary.json``. :class:`FastCall` calls a function through preallocated
+buffers (well under a microsecond of overhead against about 20 us for a plain call).
+
+Environment: ``LEXMPC_CACHE`` moves the cache (default ``~/.cache/lexmpc``); ``LEXMPC_COMPILE=0``
+forces the virtual machine; ``CC`` names the compiler (default ``cc``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import os
+import re
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .symbolic import require_casadi
+
+log = logging.getLogger("lexmpc")
+
+#: the compiler's flags: -O2 compiles the case study's functions in about a second (-O3 gains nothing
+#: measurable on them)
+CFLAGS = ("-O2", "-fPIC", "-shared")
+
+
+def cache_dir() -> Path:
+    """Where generated libraries are kept: ``$LEXMPC_CACHE/casadi`` or ``~/.cache/lexmpc/casadi``."""
+    root = os.environ.get("LEXMPC_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "lexmpc")
+    return Path(root) / "casadi"
+
+
+def compiler() -> str | None:
+    """The C compiler to use, or None when there is none (or ``LEXMPC_COMPILE=0``)."""
+    if os.environ.get("LEXMPC_COMPILE", "1").strip() in ("0", "false", "no"):
+        return None
+    return shutil.which(os.environ.get("CC", "cc")) or shutil.which("gcc")
+
+
+def compile_library(fns: list[Any], name: str, compile_c: bool | None = None) -> tuple[dict[str, Any], str, str]:
+    """Several CasADi functions generated into one C library (one compiler call), cached like
+    :class:`CompiledFunction`.
+
+    Returns:
+        ``({function name: callable}, backend, reason)`` with backend "c" or "vm" and the reason for
+        the virtual machine ("" when compiled).
+    """
+    ca = require_casadi()
+    name = re.sub(r"\W", "_", name)
+    cc = compiler() if compile_c is not False else None
+    if cc is None:
+        reason = "no C compiler found" if compile_c is not False else "compilation switched off"
+        return {f.name(): f for f in fns}, "vm", reason
+    try:
+        digest = hashlib.sha256(ca.__version__.encode())
+        for f in fns:
+            s = f.serialize()
+            digest.update(s.encode() if isinstance(s, str) else s)
+        key = digest.hexdigest()[:24]
+        folder = cache_dir()
+        lib = folder / f"{name}_{key}.so"
+        if not lib.exists():
+            folder.mkdir(parents=True, exist_ok=True)
+            with tempfile.TemporaryDirectory(dir=folder) as tmp:
+                src = f"{name}_{key}.c"
+                cg = ca.CodeGenerator(src, {"with_header": False})
+                for f in fns:
+                    cg.add(f)
+                cg.generate(tmp + os.sep)
+                built = Path(tmp) / lib.name
+                subprocess.run([cc, *CFLAGS, os.path.join(tmp, src), "-o", str(built), "-lm"], check=True,
+                               capture_output=True, timeout=900)
+                os.replace(built, lib)
+        return {f.name(): ca.external(f.name(), str(lib)) for f in fns}, "c", ""
+    except Exception as exc:           # the virtual machine always works
+        reason = f"compiling {name} failed ({type(exc).__name__}: {exc})"
+        log.warning("%s; using CasADi's virtual machine", reason)
+        return {f.name(): f for f in fns}, "vm", reason
+
+
+class FastCall:
+    """A CasADi function called through its buffers: preallocated numpy arrays, no conversions.
+
+    A plain call converts every argument to a CasADi matrix and back (about 20 us); through
+    ``Function.buffer`` it costs well under a microsecond. Arguments and results are flat
+    column-major (Fortran order) arrays of the function's dense inputs and outputs: a numpy array X
+    of shape (N, nx) in C order is a CasADi (nx, N) matrix as it is. Outputs must be dense
+    (``casadi.densify``).
+    """
+
+    def __init__(self, fn: Any):
+        for i in range(fn.n_out()):
+            if fn.nnz_out(i) != fn.numel_out(i):
+                raise ValueError(f"{fn.name()}: output {i} is sparse; densify it")
+        self.name = fn.name()
+        self._buf, self._eval = fn.buffer()
+        self._in = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
+        self._out = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
+        for i, a in enumerate(self._in):
+            self._buf.set_arg(i, a.data)
+        for i, a in enumerate(self._out):
+            self._buf.set_res(i, a.data)
+
+    def __call__(self, *args: Any) -> list[np.ndarray]:
+        """The results (copies) of the function at ``args`` (flat column-major, one per input)."""
+        for a, v in zip(self._in, args):
+            a[:] = np.ravel(v)
+        self._eval()
+        return [o.copy() for o in self._out]
