@@ -214,7 +214,7 @@ def parts(duration: float, **options: Any) -> dict:
         per_step.append(dict(spent))
         return res
 
-    mpc.step = counted                           # type: ignore[method-assign]
+    mpc.step = counted                           # type: ignore[method-assign,assignment]
     try:
         problem.simulate(mpc, progress=False)
     finally:
