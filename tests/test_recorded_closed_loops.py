@@ -46,7 +46,7 @@ CASES = {
     # the default mode's OSQP settings as recorded (more refinement after polishing since issue 12)
     "cart-arm/mpc-default": ("cart-arm", [], "mpc", {**NUMPY, "settings": DEFAULT_SETTINGS["OSQP"]}, 1.0),
     "cart-arm/mpc-realtime": ("cart-arm", [], "mpc", RECORDED_REALTIME, 1.0),
-    "cart-arm/mpc-converged": ("cart-arm", [], "mpc", {"mode": "converged", **NUMPY}, 0.4),
+    "cart-arm/mpc-converged": ("cart-arm", [], "mpc", {"mode": "converged", "condensed": False, **NUMPY}, 0.4),
     "cart-arm/mpc-reference": ("cart-arm", [], "mpc", {"mode": "reference", **NUMPY}, 0.4),
     "cart-arm-limits/nominal": ("cart-arm", LIMITS, "nominal", {}, 3.0),
     "cart-arm-limits/pointwise": ("cart-arm", LIMITS, "pointwise", {}, 3.0),

@@ -47,6 +47,9 @@ log = logging.getLogger("lexmpc")
 PATHS = ("cvxpy", "direct", "codegen", "dense")
 #: the solver of the condensed QP when none is named, in every mode
 CONDENSED_DEFAULT = "DAQP"
+#: the largest N nu for which a mode that condenses by default does (lexmpc bench, growth: the case
+#: study's condensed and sparse realtime steps cross between N = 50 and N = 100, N nu = 150..300)
+CONDENSED_MAX_INPUTS = 200
 
 
 @dataclass(frozen=True)
@@ -66,7 +69,8 @@ class ModeSolvers:
 MODE_SOLVERS = {
     "default": ModeSolvers("OSQP", {"OSQP": DEFAULT_MPC_OSQP}),
     "realtime": ModeSolvers("OSQP", {"OSQP": REALTIME_OSQP}, "direct", condensed=True),
-    "converged": ModeSolvers("OSQP", {"OSQP": CONVERGED_OSQP, "CLARABEL": REFERENCE_SETTINGS["CLARABEL"]}, "direct"),
+    "converged": ModeSolvers("OSQP", {"OSQP": CONVERGED_OSQP, "CLARABEL": REFERENCE_SETTINGS["CLARABEL"]}, "direct",
+                             condensed=True),
     "reference": ModeSolvers("CLARABEL", dict(REFERENCE_SETTINGS)),
     "codegen": ModeSolvers("OSQP", {"OSQP": CODEGEN_OSQP}, "codegen"),
 }
@@ -182,18 +186,21 @@ class QPSolver:
 
 
 def uses_condensed(mode: str = "default", solver: str | None = None, direct: bool | None = None,
-                   condensed: bool | None = None) -> bool:
+                   condensed: bool | None = None, inputs: int | None = None) -> bool:
     """Whether an MPC mode's levels solve the condensed QP (inputs only) rather than the sparse one.
 
-    ``condensed`` when given; else the mode's default (the realtime mode condenses), unless
-    ``direct`` is given (the direct OSQP path, or its checked counterpart) or a solver without a
-    dense path is named.
+    ``condensed`` when given; else the mode's default (the realtime and converged modes condense),
+    unless ``direct`` is given (the direct OSQP path, or its checked counterpart), a solver without a
+    dense path is named, or the horizon has more than :data:`CONDENSED_MAX_INPUTS` inputs (N nu):
+    the dense QP's cost grows with (N nu)^2 to ^3, the sparse one's with N (measured by ``lexmpc
+    bench``: at N = 100 on the case study the sparse QP is the faster).
 
     Args:
         mode: one of :data:`MODE_SOLVERS`.
         solver: a solver name, or None.
         direct: the direct OSQP path forced on or off, or None.
         condensed: True, False, or None (the mode's default).
+        inputs: N nu of the horizon, when known.
 
     Returns:
         True for the condensed QP.
@@ -206,11 +213,13 @@ def uses_condensed(mode: str = "default", solver: str | None = None, direct: boo
         raise SpecError("mode", f"unknown {mode!r}; valid modes: {', '.join(MODE_SOLVERS)}")
     if not MODE_SOLVERS[mode].condensed or direct is not None:
         return False
+    if inputs is not None and inputs > CONDENSED_MAX_INPUTS:
+        return False
     return solver is None or check_solver(solver) in DENSE_SOLVERS
 
 
 def resolve(mode: str = "default", solver: str | None = None, settings: dict | None = None,
-            direct: bool | None = None, condensed: bool | None = None) -> QPSolver:
+            direct: bool | None = None, condensed: bool | None = None, inputs: int | None = None) -> QPSolver:
     """The QP solver of an MPC mode: the one resolution of mode + solver + settings + path.
 
     The path: the mode's codegen path; else ``direct`` when given (the direct path or cvxpy); else
@@ -226,6 +235,7 @@ def resolve(mode: str = "default", solver: str | None = None, settings: dict | N
         direct: force the direct OSQP path on or off (default: the mode's path, for OSQP).
         condensed: the condensed QP on or off (default: the mode's, :func:`uses_condensed`); it is
             refused on the sparse-only direct and codegen paths.
+        inputs: N nu of the horizon (the default choice of the QP's form depends on it).
 
     Returns:
         The :class:`QPSolver`.
@@ -233,7 +243,7 @@ def resolve(mode: str = "default", solver: str | None = None, settings: dict | N
     if not isinstance(mode, str) or mode not in MODE_SOLVERS:
         raise SpecError("mode", f"unknown {mode!r}; valid modes: {', '.join(MODE_SOLVERS)}")
     m = MODE_SOLVERS[mode]
-    reduced = uses_condensed(mode, solver, direct, condensed)
+    reduced = uses_condensed(mode, solver, direct, condensed, inputs)
     name = check_solver((CONDENSED_DEFAULT if reduced else m.default) if solver is None else solver)
     if settings is None:
         settings = m.settings.get(name)

@@ -129,9 +129,10 @@ class LexMPC(Controller):
         self.h = self.T / self.N
         self.phi = positive("input_weight", input_weight)
         self.mode = mode
-        self.solver = resolve(mode, solver, settings, direct, condensed)
+        inputs = self.N * system.nu
+        self.solver = resolve(mode, solver, settings, direct, condensed, inputs)
         #: the levels solve the condensed QP (else the sparse one)
-        self.condensed = uses_condensed(mode, solver, direct, condensed)
+        self.condensed = uses_condensed(mode, solver, direct, condensed, inputs)
         if self.solver.codegen:
             from ...qp.codegen import require_cvxpygen
             require_cvxpygen()               # refused here, not at the first step
