@@ -242,8 +242,12 @@ def test_the_option_resolves_and_refuses_what_does_not_exist():
         assert (q.name, q.path) == ("OSQP", "direct"), kwargs
     assert resolve("realtime", solver="PROXQP").path == "dense"
     assert (resolve("realtime", condensed=True, direct=False).path, resolve("default", condensed=True).path) == (
-        "cvxpy", "cvxpy")
-    assert resolve("codegen").path == "codegen" and resolve("default").path == "cvxpy"
+        "cvxpy", "dense")
+    assert resolve("default", condensed=True, solver="CLARABEL").path == "cvxpy"       # the condensed QP by name
+    assert resolve("codegen").path == "codegen" and resolve("default").path == "dense"
+    assert resolve("default", condensed=False).path == "cvxpy" and resolve("reference").path == "cvxpy"
+    # above CONDENSED_MAX_INPUTS inputs the modes keep the sparse QP
+    assert resolve("realtime", inputs=300).path == "direct" and resolve("default", inputs=300).path == "cvxpy"
     problem = load_problem("cart-arm")
     system, hierarchy = problem.system, problem.hierarchy
     for kwargs in ({"mode": "realtime", "condensed": True, "direct": True},
@@ -254,8 +258,9 @@ def test_the_option_resolves_and_refuses_what_does_not_exist():
     for name in ("OSQP", "CLARABEL"):
         with pytest.raises(SpecError, match="dense path exists for DAQP and PROXQP only"):
             QPSolver(name, path="dense")
-    mpc = LexMPC(system, hierarchy, mode="default", condensed=True)
+    mpc = LexMPC(system, hierarchy, mode="default", condensed=True, direct=False)
     assert mpc.solver.path == "cvxpy" and all(isinstance(lv.qp, CondensedLevelQP) for lv in mpc.levels)
+    assert not LexMPC(system, hierarchy, mode="realtime", intervals=100).condensed
 
 
 def test_the_command_line_takes_the_option(tmp_path, capsys):

@@ -144,7 +144,8 @@ def test_direct_path_equals_problem_solve_with_rates():
     x = np.array([0.2, 0.4, 1.2, 0.3, -0.5, 0.8])
     solutions = []
     for path in ("cvxpy", "direct"):
-        mpc = LexMPC(problem.system, problem.hierarchy, rate_weight=[0.01, 0.02, 0.03], rate_max=40.0, **FAST)
+        mpc = LexMPC(problem.system, problem.hierarchy, rate_weight=[0.01, 0.02, 0.03], rate_max=40.0,
+                     condensed=False, **FAST)                  # the sparse QP: the one with a direct path
         qp, lin, rows, rates, U_warm = _level_with_rates(problem, mpc, x, refs, np.array([0.3, -0.2, 0.1]))
         assert rates.meets(U_warm) and np.all(rows.Gh @ U_warm[0] <= rows.hh + 1e-9)     # a feasible point
         qp.set(lin, rows, rates)
@@ -192,14 +193,19 @@ def test_a_rate_bound_that_level_1_cannot_meet_is_a_counted_relaxation():
 
 def test_the_rate_term_cuts_the_chattering_of_the_point_mass():
     """The point mass's level-2 task cannot converge (its x is level 1's), and the paper's MPC drives
-    u_y with a slacked CLF row that is nearly singular: u_y chatters. The rate term smooths it."""
-    tv, J = {}, {}
-    for w in (0.0, 0.01):
-        problem = load_problem("point-mass", [f"rate_weight={w}", "duration=3"])
-        log = problem.simulate(problem.controller("mpc", **FAST), progress=False)
-        tv[w] = float(np.abs(np.diff(log.u, axis=0)).sum())
-        J[w] = summarize(problem, log)["metrics"]["J"]
-    assert tv[0.01] < 0.5 * tv[0.0] and J[0.01] < J[0.0]
+    u_y with a slacked CLF row that is nearly singular: u_y chatters. The rate term smooths it.
+
+    Measured on the sparse QP with OSQP (the default mode's QP when the rate term was chosen) and on
+    the condensed QP with DAQP (the default since issue 12): DAQP's exact solutions chatter less to
+    begin with (total variation over 3 s 1418 against 2337), so the rate term's gain is smaller there."""
+    for condensed, ratio in ((False, 0.5), (True, 0.7)):
+        tv, J = {}, {}
+        for w in (0.0, 0.01):
+            problem = load_problem("point-mass", [f"rate_weight={w}", "duration=3"])
+            log = problem.simulate(problem.controller("mpc", condensed=condensed, **FAST), progress=False)
+            tv[w] = float(np.abs(np.diff(log.u, axis=0)).sum())
+            J[w] = summarize(problem, log)["metrics"]["J"]
+        assert tv[0.01] < ratio * tv[0.0] and J[0.01] < J[0.0], (condensed, tv, J)
 
 
 @pytest.mark.slow

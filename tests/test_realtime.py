@@ -35,8 +35,8 @@ def test_direct_path_equals_problem_solve():
     problem = load_problem("cart-arm")
     refs = problem.references()
     settings = {"eps_abs": 1e-10, "eps_rel": 1e-10, "polishing": True, "max_iter": 50000}
-    checked = LexMPC(problem.system, problem.hierarchy, **FAST)
-    direct = LexMPC(problem.system, problem.hierarchy, **FAST)
+    checked = LexMPC(problem.system, problem.hierarchy, condensed=False, **FAST)      # the sparse QP: the
+    direct = LexMPC(problem.system, problem.hierarchy, condensed=False, **FAST)       # direct path's QP
     for x in (np.array([0, np.pi / 6, np.pi / 3, 0, 0, 0]), np.array([0.2, 0.4, 1.2, 0.3, -0.5, 0.8])):
         qp_c, lin, rows = level_data(problem, checked, 0.0, x, refs)
         qp_d, _, _ = level_data(problem, direct, 0.0, x, refs)

@@ -32,9 +32,9 @@ LIMITS = ["q_min=[-inf, pi/6-0.05, -inf]"]
 PAPER = ["rate_weight=0", "pointwise_reference=zero"]
 #: the MPC as it was recorded: numpy model numerics (the compiled ones, the default since issue 12,
 #: give the same numbers to rounding, which the reference mode's 1e-10 solves carry into the last
-#: digits: tests/test_compiled.py compares the two paths); the realtime mode with the sparse level QP
-#: on the direct OSQP path (its default since issue 12, the condensed QP on DAQP, is checked against
-#: this path in tests/test_condensed_qp.py)
+#: digits: tests/test_compiled.py compares the two paths); the default, realtime and converged modes
+#: with the sparse level QP on OSQP (their default since issue 12, the condensed QP on DAQP, is checked
+#: against the sparse QP in tests/test_condensed_qp.py)
 NUMPY = {"compiled": False}
 RECORDED_REALTIME = {"mode": "realtime", "condensed": False, **NUMPY}
 
@@ -44,7 +44,8 @@ CASES = {
     "cart-arm/nominal": ("cart-arm", [], "nominal", {}, 20.0),
     "cart-arm/pointwise": ("cart-arm", [], "pointwise", {}, 10.0),
     # the default mode's OSQP settings as recorded (more refinement after polishing since issue 12)
-    "cart-arm/mpc-default": ("cart-arm", [], "mpc", {**NUMPY, "settings": DEFAULT_SETTINGS["OSQP"]}, 1.0),
+    "cart-arm/mpc-default": ("cart-arm", [], "mpc", {**NUMPY, "condensed": False, "settings": DEFAULT_SETTINGS["OSQP"]},
+                             1.0),
     "cart-arm/mpc-realtime": ("cart-arm", [], "mpc", RECORDED_REALTIME, 1.0),
     "cart-arm/mpc-converged": ("cart-arm", [], "mpc", {"mode": "converged", "condensed": False, **NUMPY}, 0.4),
     "cart-arm/mpc-reference": ("cart-arm", [], "mpc", {"mode": "reference", **NUMPY}, 0.4),

@@ -67,7 +67,7 @@ class ModeSolvers:
 #: the QP side of the MPC's modes (docs/realtime.md); the SQP side is lexmpc.controllers.mpc.modes.
 #: With a fast path, the condensed QP takes the dense path with DAQP or PROXQP.
 MODE_SOLVERS = {
-    "default": ModeSolvers("OSQP", {"OSQP": DEFAULT_MPC_OSQP}),
+    "default": ModeSolvers("OSQP", {"OSQP": DEFAULT_MPC_OSQP}, condensed=True),
     "realtime": ModeSolvers("OSQP", {"OSQP": REALTIME_OSQP}, "direct", condensed=True),
     "converged": ModeSolvers("OSQP", {"OSQP": CONVERGED_OSQP, "CLARABEL": REFERENCE_SETTINGS["CLARABEL"]}, "direct",
                              condensed=True),
@@ -252,7 +252,7 @@ def resolve(mode: str = "default", solver: str | None = None, settings: dict | N
     elif direct is not None:
         path = "direct" if direct else "cvxpy"
     elif reduced:
-        path = "dense" if m.fast_path is not None and name in DENSE_SOLVERS else "cvxpy"
+        path = "dense" if name in DENSE_SOLVERS else "cvxpy"
     else:
         path = "direct" if m.fast_path == "direct" and name == "OSQP" else "cvxpy"
     if reduced and path in ("direct", "codegen"):
