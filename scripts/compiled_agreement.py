@@ -1,0 +1,60 @@
+"""Compiled against numpy model numerics: the MPC stepped on the same states, input by input.
+
+A closed loop is driven by the MPC with numpy numerics; at every step the MPC with compiled numerics
+(its own warm starts and multipliers) is given the same time, state and references, and the largest
+difference of the two inputs is recorded. Prints the largest and median difference and the steps
+above 1e-8; also the time to build the compiled MPC (the first build compiles, later ones load the
+cached library)::
+
+    python scripts/compiled_agreement.py [--problem cart-arm] [--mode realtime] [--duration 10]
+"""
+
+import argparse
+import time
+
+import numpy as np
+
+import lexmpc as lm
+from lexmpc.controllers.base import Controller
+
+
+class Lockstep(Controller):
+    """Applies the first controller's input; steps the second on the same states and records |du|."""
+
+    name = "mpc"
+
+    def __init__(self, first, second):
+        self.first, self.second, self.diff = first, second, []
+
+    def reset(self):
+        self.first.reset()
+        self.second.reset()
+
+    def step(self, t, x, references):
+        a, b = self.first.step(t, x, references), self.second.step(t, x, references)
+        self.diff.append(float(np.max(np.abs(a.u - b.u))))
+        return a
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--problem", default="cart-arm")
+    ap.add_argument("--mode", default="realtime")
+    ap.add_argument("--duration", type=float, default=10.0)
+    args = ap.parse_args()
+    problem = lm.load_problem(args.problem, {"duration": args.duration})
+    rate = problem.params.get("rate_weight", 0.0)
+    numpy_mpc = lm.LexMPC(problem.system, problem.hierarchy, mode=args.mode, compiled=False, rate_weight=rate)
+    t0 = time.perf_counter()
+    compiled_mpc = lm.LexMPC(problem.system, problem.hierarchy, mode=args.mode, compiled=True, rate_weight=rate)
+    print(f"compiled MPC built in {time.perf_counter() - t0:.2f} s ({compiled_mpc.numerics})")
+    both = Lockstep(numpy_mpc, compiled_mpc)
+    problem.simulate(both, progress=False)
+    d = np.array(both.diff)
+    print(f"{args.problem}, {args.mode}: largest per-step |du| {d.max():.1e}, median {np.median(d):.1e}, "
+          f"steps above 1e-8: {int(np.sum(d > 1e-8))} of {d.size}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
