@@ -48,9 +48,9 @@ def compilable(system: System, hierarchy: Hierarchy) -> str:
     zeros = structural_zeros(system, hierarchy)
     for p, (level, z) in enumerate(zip(hierarchy.levels, zeros), start=1):
         m = sum(t.dim for t in level)
-        if m > MAX_LEVEL_DIM and z < m:
-            return (f"level {p} has {m} dimensions (the compiled stack takes <= {MAX_LEVEL_DIM}, "
-                    "or a level the levels above absorb)")
+        if m > MAX_LEVEL_DIM and not large_level_supported(m, z):
+            return (f"level {p} has {m} dimensions with {m - z} left by the levels above (the compiled stack "
+                    f"takes <= {MAX_LEVEL_DIM}, a 3-dimensional level, or one left)")
     return ""
 
 
@@ -187,6 +187,52 @@ def structural_zeros(system: System, hierarchy: Hierarchy, states: int = 5, seed
     return counts or [0] * len(hierarchy.levels)
 
 
+def _symmetric3_extremes(W: Any) -> tuple[Any, Any]:
+    """(largest, smallest) eigenvalue of a symmetric 3 x 3 W in closed form (the trigonometric solution
+    of its characteristic cubic).
+    """
+    ca = require_casadi()
+    p1 = W[0, 1] ** 2 + W[0, 2] ** 2 + W[1, 2] ** 2
+    q = (W[0, 0] + W[1, 1] + W[2, 2]) / 3.0
+    p2 = (W[0, 0] - q) ** 2 + (W[1, 1] - q) ** 2 + (W[2, 2] - q) ** 2 + 2.0 * p1
+    p = ca.sqrt(p2 / 6.0)
+    B = (W - q * ca.DM.eye(3)) / ca.if_else(p > 0, p, 1.0)
+    r = ca.fmin(ca.fmax(ca.det(B) / 2.0, -1.0), 1.0)
+    phi = ca.acos(r) / 3.0
+    return q + 2.0 * p * ca.cos(phi), q + 2.0 * p * ca.cos(phi + 2.0 * np.pi / 3.0)
+
+
+def large_level_supported(m: int, zeros: int) -> bool:
+    """True when a level of dimension m > 2 with ``zeros`` structural zeros compiles: one eigenvalue
+    left (the others taken by the levels above), or a 3-dimensional level with none taken.
+    """
+    return m - zeros <= 1 or (m == 3 and zeros == 0)
+
+
+def _large_level(W: Any, JMJ: Any, m: int, z: int, damping_threshold: float) -> tuple[Any, Any, Any]:
+    """(W^sr, W^+, flag) of a level of dimension m > 2 (:func:`large_level_supported`).
+
+    Only the regular case is compiled: every non-structural eigenvalue of W above the damping threshold
+    damping_threshold s_ref, where W^sr = W^+ (the inverse on the level's own directions); a state with
+    an eigenvalue below it (the damped region near a singularity) is flagged for the numpy stack.
+    With one eigenvalue left, lambda = tr W and W^+ = W / lambda^2; s_ref = lambda_max(J M^-1 J^T) is
+    bounded above by its trace there (the flag then errs on the side of numpy). A 3 x 3 level has its
+    eigenvalues in closed form and W^+ = W^-1.
+    """
+    ca = require_casadi()
+    if m - z <= 1:
+        lam = ca.trace(W)
+        s_t = damping_threshold * ca.fmax(ca.trace(JMJ), np.finfo(float).tiny)
+        regular = lam >= s_t
+        pinv = W / ca.if_else(regular, lam * lam, 1.0)
+        return pinv, pinv, ca.logic_not(regular)
+    s_ref = ca.fmax(_symmetric3_extremes(JMJ)[0], np.finfo(float).tiny)
+    lam_min = _symmetric3_extremes(W)[1]
+    regular = lam_min >= damping_threshold * s_ref
+    inv = ca.inv(ca.if_else(regular, W, ca.DM.eye(3)))
+    return inv, inv, ca.logic_not(regular)
+
+
 def stack_solve_expr(M: Any, Minv: Any, Js: list, accels: list, bs: list, zeros: list[int] | None = None,
                      damping_threshold: float = DAMPING_THRESHOLD) -> tuple[Any, Any]:
     """(u, near_singular) of the stack's forward substitution (module docstring) for ``accels``.
@@ -206,10 +252,17 @@ def stack_solve_expr(M: Any, Minv: Any, Js: list, accels: list, bs: list, zeros:
         m = J.shape[0]
         if z_p == m:                               # absorbed by the levels above: nothing left to do
             continue
-        s_ref = ca.fmax(_lambda_max(ca.mtimes([J, Minv, J.T]), m), np.finfo(float).tiny)
         KJt = ca.mtimes(K, J.T)
         W = ca.mtimes(J, KJt)
         W = 0.5 * (W + W.T)
+        if m > MAX_LEVEL_DIM:
+            W_sr, W_pinv, near = _large_level(W, ca.mtimes([J, Minv, J.T]), m, z_p, damping_threshold)
+            flag = ca.logic_or(flag, near)
+            tau = ca.mtimes(W_sr, a - b - ca.mtimes([J, Minv, u]))
+            u = u + ca.mtimes([M, KJt, tau])
+            K = K - ca.mtimes([KJt, W_pinv, KJt.T])
+            continue
+        s_ref = ca.fmax(_lambda_max(ca.mtimes([J, Minv, J.T]), m), np.finfo(float).tiny)
         eig, proj = _eigen(W, m)               # largest first
         # the z_p smallest eigenvalues are structural zeros; any other one below NEAR_SINGULAR s_ref
         # is a near-singular direction: flagged for the numpy stack

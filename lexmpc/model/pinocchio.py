@@ -169,6 +169,20 @@ class PinocchioSystem(System):
         """Ddq by the articulated-body algorithm (aba)."""
         return each_state(lambda qi, vi, ui: self.pin.aba(self.model, self.data, qi, vi, ui), q, dq, u, shape=(self.n,))
 
+    def casadi_xdot(self, x: Any, u: Any) -> Any:
+        """(dq, M^-1 (u - C dq - G)) on CasADi symbols, by the RNEA over the model's data
+        (lexmpc/model/pinocchio_symbolic.py; pip's Pinocchio has no CasADi bindings).
+        """
+        return self.symbolic().xdot(x, u)
+
+    def symbolic(self) -> Any:
+        """The model's :class:`lexmpc.model.pinocchio_symbolic.SymbolicRobot` (built once)."""
+        robot = self.__dict__.get("_symbolic")
+        if robot is None:
+            from .pinocchio_symbolic import SymbolicRobot
+            robot = self.__dict__["_symbolic"] = SymbolicRobot(self.model)
+        return robot
+
     def xdot_jacobians(self, x, u):
         """(xdot, d xdot/dx, d xdot/du) with Pinocchio's analytic ABA derivatives, batched:
 

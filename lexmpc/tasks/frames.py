@@ -61,6 +61,12 @@ class FramePosition(Output):
             return r.data.oMf[self.frame_index].translation[self.rows]
         return each_state(one, q, shape=(self.dim,))
 
+    def casadi_value(self, q: Any) -> Any:
+        """p_f(q) on CasADi symbols (the frame kinematics of lexmpc/model/pinocchio_symbolic.py)."""
+        from ..model.symbolic_arrays import require_casadi
+        p = self.robot.symbolic().frame(q, self.frame_index)[1]
+        return require_casadi().vertcat(*[p[k] for k in self.rows])
+
     def jacobian(self, q: np.ndarray) -> np.ndarray:
         """The linear rows of the frame Jacobian, LOCAL_WORLD_ALIGNED."""
         r, pin = self.robot, self.robot.pin
@@ -120,6 +126,13 @@ class FrameOrientation(Output):
             pin.framesForwardKinematics(r.model, r.data, qi)
             return pin.log3(self._error())
         return each_state(one, q, shape=(3,))
+
+    def casadi_value(self, q: Any) -> Any:
+        """log3(R_d^T R(q)) on CasADi symbols (lexmpc/model/pinocchio_symbolic.py)."""
+        from ..model.pinocchio_symbolic import log3
+        from ..model.symbolic_arrays import require_casadi
+        R = self.robot.symbolic().frame(q, self.frame_index)[0]
+        return log3(require_casadi().mtimes(require_casadi().DM(self.target).T, R))
 
     def jacobian(self, q: np.ndarray) -> np.ndarray:
         """Jlog3(R_e) J_local,angular."""

@@ -47,6 +47,30 @@ def _rk4_expr(system: System, x: Any, u: Any, h: float, substeps: int) -> Any:
     return z
 
 
+#: above this many CasADi instructions (in the functions of one horizon, each counted once) compiling
+#: does not pay off: gcc's time grows faster than linearly in a function's length. The Panda's forward
+#: dynamics through a symbolic 7 x 7 solve give 60,615 (171,021 with its nominal law), whose C (10 MB)
+#: gcc -O2 had not compiled after 10 minutes and 10 GB, and whose virtual machine runs a realtime step
+#: in 356 ms against 108 ms in numpy (LEXMPC_COMPILE=0); the largest teaching system, the cart-chain,
+#: has 11,009 and compiles in a few seconds
+MAX_INSTRUCTIONS = 20_000
+
+
+class TooLarge(ValueError):
+    """The symbolic model would compile into functions too large to pay off."""
+
+
+def _instructions(f: Any) -> int:
+    """CasADi instructions of ``f``, with those of the functions it calls (maps, accumulations)."""
+    try:
+        total = int(f.n_instructions())
+        if f.is_a("MXFunction") or f.is_a("Map") or f.is_a("Mapaccum"):
+            total += sum(_instructions(f.get_function(name)) for name in f.get_function())
+        return total
+    except Exception:
+        return 0
+
+
 def _named(name: str, f: Any) -> Any:
     """``f`` under another name (an MX wrapper: the call is not inlined)."""
     ca = require_casadi()
@@ -121,6 +145,12 @@ class CompiledHorizon:
             self.has_nominal = True
             self._law = MinNormLaw(system, hierarchy, damping_threshold)
             self._h, self._substeps = h, substeps
+        #: the size of the functions (CasADi's instructions of each, its maps and accumulations inside)
+        self.instructions = sum(_instructions(f) for f in fns)
+        if self.instructions > MAX_INSTRUCTIONS:
+            raise TooLarge(f"the symbolic model is too large to compile usefully ({self.instructions} "
+                           f"instructions, more than {MAX_INSTRUCTIONS}: its forward dynamics solve M ddq = "
+                           "u - bias symbolically); numpy is faster")
         functions, self.backend, self.reason = compile_library(fns, f"horizon_{system.name}_{N}", compile_c)
         self._f = {name: FastCall(f) for name, f in functions.items()}
         self._task_ids = {t.name: id(t) for t in self.tasks}
@@ -235,6 +265,8 @@ def build_compiled_horizon(system: System, hierarchy: Hierarchy, N: int, h: floa
     if key not in _CACHE:
         try:
             _CACHE[key] = CompiledHorizon(system, hierarchy, N, h, substeps, nominal, compile_c)
+        except TooLarge as exc:
+            return None, str(exc)
         except Exception as exc:        # a twin that fails to build: the numpy path stays
             log.warning("the compiled horizon could not be built (%s: %s); using numpy", type(exc).__name__, exc)
             return None, f"building it failed ({type(exc).__name__}: {exc})"
