@@ -53,6 +53,7 @@ from ...qp.dense import DenseQP
 from ..rates import InputRates, StepRates
 from ..rows import FirstStepRows
 from .level_nlp import Linearization
+from .level_qp import RateTerms
 
 
 class Condensing:
@@ -142,23 +143,9 @@ class Condensing:
 
 
 class CondensedLevelQP:
-    """The condensed QP of one level (module docstring): LevelQP's constructor and methods.
-
-    Args:
-        nx: state dimension.
-        nu: input dimension.
-        N: intervals of the horizon.
-        n_eta: the stacked dimension of the cost tasks' eta.
-        n_terminal: the number of terminal bounds (every task).
-        n_curv: rows of the terminal curvature R (sum of the tasks' eta dimensions).
-        n_hard: hard first-step rows.
-        slack_weights: nu_j of the soft rows (one each; empty below the last level).
-        phi_h: phi h, the weight of |u|^2.
-        u_min: lower input bounds.
-        u_max: upper input bounds.
-        limits: S of the joint limits along the horizon, or None.
-        rates: the input rates (cost and bounds), or None (the paper's formulation).
-        h: the interval of the horizon [s] (with ``rates``).
+    """The condensed QP of one level (module docstring), with the constructor and the methods of
+    :class:`lexmpc.controllers.mpc.level_qp.LevelQP` (the same arguments, the same meaning), so a
+    level takes either.
     """
 
     def __init__(self, nx: int, nu: int, N: int, n_eta: int, n_terminal: int, n_curv: int,
@@ -210,30 +197,9 @@ class CondensedLevelQP:
 
     def _rate_terms(self, rates: InputRates, h: float) -> cp.Expression:
         """The rate cost (returned) and the rate bounds (added to the constraints), as in LevelQP."""
-        N, nu = self.N, self.nu
-        u0 = self.u[:nu]
-        diff = sp.kron(sp.diags([-np.ones(N - 1), np.ones(N - 1)], [0, 1], shape=(N - 1, N)), sp.eye(nu),
-                       format="csr") if N > 1 else None
-        self._diff = diff
-        cost: cp.Expression = cp.Constant(0.0)
-        if rates.has_cost:
-            self.s0, self.r0 = cp.Parameter(nu, name="s0"), cp.Parameter(nu, name="r0")
-            cost = cp.sum_squares(cp.multiply(self.s0, u0) - self.r0)
-            if diff is not None:
-                scale = sp.diags(np.tile(np.sqrt(rates.weight / h), N - 1))
-                cost = cost + cp.sum_squares((scale @ diff) @ self.u)
-        if rates.has_bounds:
-            idx = np.nonzero(rates.bounded)[0]
-            self.lo0, self.hi0 = cp.Parameter(idx.size, name="lo0"), cp.Parameter(idx.size, name="hi0")
-            self.constraints["rate_first_lo"] = u0[idx] >= self.lo0
-            self.constraints["rate_first_hi"] = u0[idx] <= self.hi0
-            if diff is not None:
-                rows = np.nonzero(np.tile(rates.bounded, N - 1))[0]
-                step = np.tile(rates.max * h, N - 1)[rows]
-                D = diff[rows]
-                self.constraints["rate_horizon_lo"] = D @ self.u >= -step
-                self.constraints["rate_horizon_hi"] = D @ self.u <= step
-        return cost
+        terms = RateTerms(self.u, self.N, self.nu, rates, h, self.constraints)
+        self.s0, self.r0, self.lo0, self.hi0, self._diff = terms.s0, terms.r0, terms.lo0, terms.hi0, terms.diff
+        return terms.cost
 
     def _dense_qp(self, lb: np.ndarray, ub: np.ndarray, h: float) -> DenseQP:
         """The dense form's arrays with their constant parts (the slack and rate blocks of H, the soft
@@ -305,7 +271,7 @@ class CondensedLevelQP:
                 d.H[:nu, :nu] += np.diag(2.0 * s2)
                 if rates.u_prev is not None:
                     d.q[:nu] -= 2.0 * s2 * rates.u_prev
-            if self.lo0 is not None:
+            if self.lo0 is not None and self.hi0 is not None:
                 lo, hi = rates.first_box_finite()
                 mask = self.rates.bounded
                 d.lower[:nu][mask] = np.maximum(d.lower[:nu][mask], lo[mask])
@@ -341,10 +307,10 @@ class CondensedLevelQP:
             SP = (self.S @ P).reshape(-1, P.shape[2])
             out += [(self.Sc, SP[:, 1:]), (self.bl, np.asarray(lin.bl) - SP[:, 0])]
         if rates is not None and self.rates is not None:
-            if self.s0 is not None:
+            if self.s0 is not None and self.r0 is not None:
                 s0 = rates.first_weight()
                 out += [(self.s0, s0), (self.r0, s0 * (0.0 if rates.u_prev is None else rates.u_prev))]
-            if self.lo0 is not None:
+            if self.lo0 is not None and self.hi0 is not None:
                 lo, hi = rates.first_box_finite()
                 mask = self.rates.bounded
                 out += [(self.lo0, lo[mask]), (self.hi0, hi[mask])]

@@ -45,6 +45,47 @@ from ..rows import FirstStepRows
 from .level_nlp import Linearization
 
 
+class RateTerms:
+    """The input-rate terms of a level QP over the stacked inputs ``u`` (either QP form): the cost
+    |s_0 u_0 - r_0|^2 + |D u|^2 (``cost``), and the rate bounds added to ``constraints``.
+
+    Attributes:
+        cost: the rate cost (0 without a rate weight).
+        s0: the Parameter s_0 = sqrt(w / dt), or None.
+        r0: the Parameter r_0 = s_0 u_prev, or None.
+        lo0: the first step's lower rate bounds (Parameter), or None.
+        hi0: its upper bounds, or None.
+        diff: the differences u_{k+1} - u_k as a sparse matrix, or None (N = 1).
+    """
+
+    def __init__(self, u: cp.Variable, N: int, nu: int, rates: InputRates, h: float, constraints: dict):
+        u0 = u[:nu]
+        self.diff = sp.kron(sp.diags([-np.ones(N - 1), np.ones(N - 1)], [0, 1], shape=(N - 1, N)), sp.eye(nu),
+                            format="csr") if N > 1 else None
+        self.cost: cp.Expression = cp.Constant(0.0)
+        self.s0: cp.Parameter | None = None
+        self.r0: cp.Parameter | None = None
+        if rates.has_cost:
+            self.s0, self.r0 = cp.Parameter(nu, name="s0"), cp.Parameter(nu, name="r0")
+            self.cost = cp.sum_squares(cp.multiply(self.s0, u0) - self.r0)
+            if self.diff is not None:
+                scale = sp.diags(np.tile(np.sqrt(rates.weight / h), N - 1))
+                self.cost = self.cost + cp.sum_squares((scale @ self.diff) @ u)
+        self.lo0: cp.Parameter | None = None
+        self.hi0: cp.Parameter | None = None
+        if rates.has_bounds:
+            idx = np.nonzero(rates.bounded)[0]
+            self.lo0, self.hi0 = cp.Parameter(idx.size, name="lo0"), cp.Parameter(idx.size, name="hi0")
+            constraints["rate_first_lo"] = u0[idx] >= self.lo0
+            constraints["rate_first_hi"] = u0[idx] <= self.hi0
+            if self.diff is not None:
+                rows = np.nonzero(np.tile(rates.bounded, N - 1))[0]
+                step = np.tile(rates.max * h, N - 1)[rows]
+                D = self.diff[rows]
+                constraints["rate_horizon_lo"] = D @ u >= -step
+                constraints["rate_horizon_hi"] = D @ u <= step
+
+
 class LevelQP:
     """The DPP QP of one level with its Parameters (see the module docstring).
 
@@ -102,6 +143,8 @@ class LevelQP:
         if limits is not None:
             self._limit_rows(limits)
         self.rates = rates
+        self.s0: cp.Parameter | None = None
+        self.lo0: cp.Parameter | None = None
         if rates is not None:
             cost = cost + self._rate_terms(rates, h)
         self.constraints.update(input_box(self.u, np.tile(u_min, N), np.tile(u_max, N)))
@@ -126,31 +169,9 @@ class LevelQP:
 
     def _rate_terms(self, rates: InputRates, h: float) -> cp.Expression:
         """The rate cost (returned) and the rate bounds (added to the constraints)."""
-        N, nu = self.N, self.nu
-        u0 = self.u[:nu]
-        diff = sp.kron(sp.diags([-np.ones(N - 1), np.ones(N - 1)], [0, 1], shape=(N - 1, N)), sp.eye(nu),
-                       format="csr") if N > 1 else None
-        cost: cp.Expression = cp.Constant(0.0)
-        self.s0: cp.Parameter | None = None
-        if rates.has_cost:
-            self.s0, self.r0 = cp.Parameter(nu, name="s0"), cp.Parameter(nu, name="r0")
-            cost = cp.sum_squares(cp.multiply(self.s0, u0) - self.r0)
-            if diff is not None:
-                scale = sp.diags(np.tile(np.sqrt(rates.weight / h), N - 1))
-                cost = cost + cp.sum_squares((scale @ diff) @ self.u)
-        self.lo0: cp.Parameter | None = None
-        if rates.has_bounds:
-            idx = np.nonzero(rates.bounded)[0]
-            self.lo0, self.hi0 = cp.Parameter(idx.size, name="lo0"), cp.Parameter(idx.size, name="hi0")
-            self.constraints["rate_first_lo"] = u0[idx] >= self.lo0
-            self.constraints["rate_first_hi"] = u0[idx] <= self.hi0
-            if diff is not None:
-                rows = np.nonzero(np.tile(rates.bounded, N - 1))[0]
-                step = np.tile(rates.max * h, N - 1)[rows]
-                D = diff[rows]
-                self.constraints["rate_horizon_lo"] = D @ self.u >= -step
-                self.constraints["rate_horizon_hi"] = D @ self.u <= step
-        return cost
+        terms = RateTerms(self.u, self.N, self.nu, rates, h, self.constraints)
+        self.s0, self.r0, self.lo0, self.hi0 = terms.s0, terms.r0, terms.lo0, terms.hi0
+        return terms.cost
 
     def is_dpp(self) -> bool:
         """True when the problem follows CVXPY's DPP rules (it is built once, then re-parameterized)."""
@@ -174,10 +195,10 @@ class LevelQP:
         if self.rates is not None:
             if rates is None:
                 raise ValueError("LevelQP.set: this level has input rates; give the step's StepRates")
-            if self.s0 is not None:
+            if self.s0 is not None and self.r0 is not None:
                 s0 = rates.first_weight()
                 out += [(self.s0, s0, False), (self.r0, s0 * (0.0 if rates.u_prev is None else rates.u_prev), False)]
-            if self.lo0 is not None:
+            if self.lo0 is not None and self.hi0 is not None:
                 lo, hi = rates.first_box_finite()
                 mask = self.rates.bounded
                 out += [(self.lo0, lo[mask], False), (self.hi0, hi[mask], False)]
