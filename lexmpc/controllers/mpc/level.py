@@ -25,7 +25,7 @@ and :meth:`MPCLevel.solve` solves it.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, cast
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -238,9 +238,7 @@ class MPCLevel:
             The :class:`LevelOutcome`.
         """
         rows, nlp, warm = data.rows, data.nlp, data.warm
-        # solve_sqp calls set, solve and solution only, which both QPs have (sqp.py annotates LevelQP)
-        qp = cast(LevelQP, self.qp)
-        sol = solve_sqp(qp, solver, nlp, rows, warm.U, lambda u0: self.slack_cost(rows, u0), sqp.max_iter,
+        sol = solve_sqp(self.qp, solver, nlp, rows, warm.U, lambda u0: self.slack_cost(rows, u0), sqp.max_iter,
                         sqp.tol, X0=warm.X, multipliers0=None if self._memory is None else self._memory.multipliers,
                         max_backtracks=sqp.max_backtracks, deadline=deadline)
         if not sol.status.usable:

@@ -27,6 +27,7 @@ import numpy as np
 from ...qp import QPSolver
 from ..base import Status
 from ..rows import FirstStepRows
+from .condensed_qp import CondensedLevelQP
 from .level_nlp import LevelNLP
 from .level_qp import LevelQP
 
@@ -69,14 +70,14 @@ class LevelSolution:
     qp_failures: int = 0
 
 
-def solve_sqp(qp: LevelQP, solver: QPSolver, nlp: LevelNLP, rows: FirstStepRows, U0: np.ndarray,
+def solve_sqp(qp: LevelQP | CondensedLevelQP, solver: QPSolver, nlp: LevelNLP, rows: FirstStepRows, U0: np.ndarray,
               slack_cost: SlackCost, max_iter: int = 10, tol: float = 1e-5, keep_iterates: bool = False,
               curvature: bool = True, X0: np.ndarray | None = None, multipliers0: np.ndarray | None = None,
               max_backtracks: int = 8, deadline: float | None = None) -> LevelSolution:
     """The SQP loop of one level from the feasible warm start U0.
 
     Args:
-        qp: the level's QP.
+        qp: the level's QP (sparse or condensed).
         solver: its QP solver.
         nlp: the level's nonlinear problem on this step's horizon.
         rows: the level's first-step rows at x(t).
