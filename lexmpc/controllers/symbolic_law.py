@@ -76,7 +76,7 @@ def stack_references(hierarchy: Hierarchy, setpoints: dict) -> np.ndarray:
 
 
 def output_terms(system: System, task: Task, q: Any, dq: Any) -> tuple[Any, Any, Any]:
-    """(y, J, Jdot dq) of a task on symbols: J by CasADi's AD of the output's twin, Jdot dq = d(J dq)/dq dq."""
+    """(y, J, Jdot dq) of a task on symbols: J by CasADi's AD of h on symbols, Jdot dq = d(J dq)/dq dq."""
     ca = require_casadi()
     y = ca.vertcat(task.output.casadi_value(q))
     J = ca.jacobian(y, q)
@@ -126,7 +126,7 @@ def _lambda_max(S: Any, m: int) -> Any:
 
 
 def model_terms(system: System, x: Any) -> tuple[Any, Any, Any]:
-    """(M, M^-1, -M^-1 (C dq + G)) on symbols, from the state equation's twin (xdot = f + g u, g = [0; M^-1])."""
+    """(M, M^-1, -M^-1 (C dq + G)) on symbols, from the state equation on symbols (xdot = f + g u, g = [0; M^-1])."""
     ca = require_casadi()
     n = system.n
     u_sym = ca.SX.sym("u_probe", system.nu)

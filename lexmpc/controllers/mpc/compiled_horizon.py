@@ -9,8 +9,8 @@ One call each, instead of a Python loop over stages:
 
 Phi is the same ZOH-RK4 (``substeps`` RK4 steps) as :func:`lexmpc.model.rk4_zoh`, kappa the nominal
 law of :mod:`lexmpc.controllers.symbolic_law`. Everything is built from the system's and the
-outputs' CasADi twins; :func:`build_compiled_horizon` returns None with the reason when they are
-missing (the MPC then keeps the numpy path and logs a notice). The libraries are generated into one
+outputs' equations on CasADi symbols; :func:`build_compiled_horizon` returns None with the reason when they do
+not (the MPC then keeps the numpy path and logs a notice). The libraries are generated into one
 C file per configuration and cached on disk (keyed by the functions' structure and constants).
 """
 
@@ -82,8 +82,8 @@ class CompiledHorizon:
     """Compiled rollouts, nominal rollouts, stage Jacobians and task terms of one MPC configuration.
 
     Args:
-        system: the model (with a CasADi twin).
-        hierarchy: the tasks (outputs with CasADi twins).
+        system: the model (its equations run on CasADi symbols).
+        hierarchy: the tasks (their outputs too).
         N: intervals of the horizon.
         h: the interval [s].
         substeps: RK4 steps per interval.
@@ -267,7 +267,7 @@ def build_compiled_horizon(system: System, hierarchy: Hierarchy, N: int, h: floa
             _CACHE[key] = CompiledHorizon(system, hierarchy, N, h, substeps, nominal, compile_c)
         except TooLarge as exc:
             return None, str(exc)
-        except Exception as exc:        # a twin that fails to build: the numpy path stays
+        except Exception as exc:        # a symbolic form that fails to build: numpy stays
             log.warning("the compiled horizon could not be built (%s: %s); using numpy", type(exc).__name__, exc)
             return None, f"building it failed ({type(exc).__name__}: {exc})"
     return _CACHE[key], ""

@@ -101,8 +101,9 @@ class LexMPC(Controller):
             hard in every level (lexmpc/controllers/rates.py).
         compiled: the model numerics (rollouts, nominal rollout, stage Jacobians, task terms) as
             compiled CasADi functions (lexmpc/controllers/mpc/compiled_horizon.py): None uses them
-            when the system and outputs have CasADi twins and keeps numpy otherwise, with a logged
-            notice; True requires them; False keeps numpy. :attr:`numerics` says which runs.
+            when the system's and the outputs' equations run on CasADi symbols and keeps numpy
+            otherwise, with a logged notice; True requires them; False keeps numpy.
+            :attr:`numerics` says which runs.
     """
 
     name = "mpc"
