@@ -40,12 +40,14 @@ MAX_LEVEL_DIM = 2
 NEAR_SINGULAR = 1e-6
 
 
-def compilable(system: System, hierarchy: Hierarchy) -> str:
-    """Why the nominal law of ``system`` and ``hierarchy`` cannot be compiled ("" when it can)."""
+def compilable(system: System, hierarchy: Hierarchy, zeros: list[int] | None = None) -> str:
+    """Why the nominal law of ``system`` and ``hierarchy`` cannot be compiled ("" when it can);
+    ``zeros``: the levels' structural zeros when the caller has them (:func:`structural_zeros`).
+    """
     why = symbolic_reason(system, hierarchy)
     if why:
         return why
-    zeros = structural_zeros(system, hierarchy)
+    zeros = structural_zeros(system, hierarchy) if zeros is None else zeros
     for p, (level, z) in enumerate(zip(hierarchy.levels, zeros), start=1):
         m = sum(t.dim for t in level)
         if m > MAX_LEVEL_DIM and not large_level_supported(m, z):

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from .symbolic_arrays import require_casadi
+from .symbolic_arrays import mechanical_xdot, require_casadi
 
 _AXES = {"X": (1.0, 0.0, 0.0), "Y": (0.0, 1.0, 0.0), "Z": (0.0, 0.0, 1.0)}
 
@@ -145,9 +145,8 @@ class SymbolicRobot:
 
     def xdot(self, x: Any, u: Any) -> Any:
         """(dq, M^-1 (u - bias))."""
-        ca = require_casadi()
         q, dq = x[:self.n], x[self.n:]
-        return ca.vertcat(dq, ca.solve(self.mass_matrix(q), u - self.bias(q, dq)))
+        return mechanical_xdot(self.mass_matrix(q), self.bias(q, dq), dq, u)
 
     def frame(self, q: Any, frame_index: int) -> tuple[Any, Any]:
         """(R, p) of a frame in the world."""

@@ -13,16 +13,10 @@ from __future__ import annotations
 from typing import Any
 
 from ..exceptions import SpecError
-from .symbolic_arrays import require_casadi
+from .symbolic_arrays import mechanical_xdot, require_casadi
 from .system import System
 
 __all__ = ["mechanical_xdot", "require_casadi", "rk4_function", "xdot_expr", "xdot_function"]
-
-
-def mechanical_xdot(M: Any, bias: Any, dq: Any, u: Any) -> Any:
-    """Xdot = (dq, M^-1 (u - bias)) from symbolic M(q) (n x n) and bias = C(q, dq) dq + G(q) (n)."""
-    ca = require_casadi()
-    return ca.vertcat(dq, ca.solve(M, u - bias))
 
 
 def xdot_expr(system: System, x: Any, u: Any) -> Any:

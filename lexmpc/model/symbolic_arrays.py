@@ -121,6 +121,12 @@ Scalar.conjugate = lambda self: self                                         # t
 Scalar.arctan2 = lambda self, o: self._op(o, lambda a, b: require_casadi().atan2(a, b))  # type: ignore[attr-defined]
 
 
+def mechanical_xdot(M: Any, bias: Any, dq: Any, u: Any) -> Any:
+    """Xdot = (dq, M^-1 (u - bias)) (52)-(53) from symbolic M(q) (n x n) and bias = C(q, dq) dq + G(q) (n)."""
+    ca = require_casadi()
+    return ca.vertcat(dq, ca.solve(M, u - bias))
+
+
 def as_objects(sym: Any) -> np.ndarray:
     """The entries of an SX column vector as a 1-D object array of :class:`Scalar` (what numpy code indexes)."""
     out = np.empty(sym.shape[0], dtype=object)

@@ -223,12 +223,9 @@ class System(ABC):
         By default :meth:`mass_matrix` and :meth:`bias` themselves run on the symbols
         (lexmpc/model/symbolic_arrays.py); override only for equations that cannot (a C++ library).
         """
-        from .symbolic_arrays import evaluate, require_casadi
-        ca = require_casadi()
+        from .symbolic_arrays import evaluate, mechanical_xdot
         n = self.n
-        M = evaluate(self.mass_matrix, x[:n])
-        bias = evaluate(self.bias, x[:n], x[n:])
-        return ca.vertcat(x[n:], ca.solve(M, u - bias))
+        return mechanical_xdot(evaluate(self.mass_matrix, x[:n]), evaluate(self.bias, x[:n], x[n:]), x[n:], u)
 
     @property
     def has_casadi_model(self) -> bool:

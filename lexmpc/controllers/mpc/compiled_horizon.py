@@ -29,7 +29,15 @@ from ...tasks.hierarchy import Hierarchy
 from ...tasks.task import Task
 from ..nominal import MinNormLaw
 from ..stack import DAMPING_THRESHOLD
-from ..symbolic_law import compilable, kappa_expr, output_terms, reference_size, stack_references, symbolic_reason
+from ..symbolic_law import (
+    compilable,
+    kappa_expr,
+    output_terms,
+    reference_size,
+    stack_references,
+    structural_zeros,
+    symbolic_reason,
+)
 from .horizon import Grid
 
 log = logging.getLogger("lexmpc")
@@ -136,9 +144,10 @@ class CompiledHorizon:
         self.has_nominal = False
         #: evaluations of the nominal law left to numpy at near-singular states (symbolic_law.py)
         self.numpy_law_evaluations = 0
-        if nominal and not compilable(system, hierarchy):
+        zeros = structural_zeros(system, hierarchy) if nominal and not symbolic_reason(system, hierarchy) else None
+        if nominal and zeros is not None and not compilable(system, hierarchy, zeros):
             r = ca.SX.sym("r", reference_size(hierarchy))
-            uk, flag = kappa_expr(system, hierarchy, x, r, damping_threshold=damping_threshold)
+            uk, flag = kappa_expr(system, hierarchy, x, r, zeros, damping_threshold)
             law = ca.Function("kappa", [x, r], [uk, flag])
             stage = ca.Function("stage", [x, r], [step(x, uk), uk, flag])
             fns += [law, _named("nominal", stage.mapaccum(N))]

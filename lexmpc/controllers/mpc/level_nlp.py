@@ -92,6 +92,8 @@ class LevelNLP:
         if c is not None and not all(c.supports(t) for t in (*cost_tasks, *terminal_tasks)):
             c = None
         self.compiled = c
+        #: the terminal tasks' places among the compiled tasks (the compiled V comes in their order)
+        self._order = [] if c is None else [[t.name for t in c.tasks].index(t.name) for t in terminal_tasks]
         self.rates = rates
         #: (S, b): joint limits S x_k <= b along the horizon (k = 1..N), or None
         self.limits = limits
@@ -153,16 +155,10 @@ class LevelNLP:
         if self.compiled is None:
             return terminal_values(self.system, self.terminal_tasks, X[..., -1, :], self.grid)
         xN = X[..., -1, :]
-        order = self._terminal_order()
+        order = self._order
         if xN.ndim == 1:
             return self.compiled.terminal(xN, self.grid)[order]
         return np.stack([self.compiled.terminal(x, self.grid)[order] for x in xN])
-
-    def _terminal_order(self) -> list[int]:
-        """The terminal tasks' places among the compiled tasks (the compiled V comes in their order)."""
-        assert self.compiled is not None
-        names = [t.name for t in self.compiled.tasks]
-        return [names.index(t.name) for t in self.terminal_tasks]
 
     def violation(self, X: np.ndarray) -> np.ndarray:
         """max(0, V_l(x_N) - Vbar_l) of every task."""
