@@ -6,7 +6,8 @@
                      fallback used, empty when none)
     summary.json     problem, controller, parameters, overridden, controller_options, labels,
                      metrics {J, iae, effort, max_abs_u, time_to_halve}, timing {median_s, p95_s,
-                     p99_s, max_s, first_s}, failures, fallbacks, deadline_hits, diverged,
+                     p99_s, max_s, first_s}, latency {the same keys: state to input, without the
+                     rti mode's preparation}, prepared_levels, failures, fallbacks, deadline_hits, diverged,
                      interrupted, stop_reason, steps, iterations, solver_failures {total, filters,
                      level1, ...}, input_bounds {clipped_steps, max_excess}, controller_info (what
                      the controller computed with: the MPC's numerics "c" | "vm" | "numpy", its QP path)
@@ -242,6 +243,7 @@ def summarize(problem: Problem, log: Log, controller_options: dict | None = None
             "parameters": _json_safe(p.as_dict()), "overridden": list(p.overridden),
             "controller_options": dict(controller_options or {}), "labels": problem.labels,
             "metrics": log.metrics(p.get("phi", 0.1)), "timing": timing(log.step_time),
+            "latency": timing(log.latency), "prepared_levels": int(log.prepared_levels),
             "failures": int(log.failures), "fallbacks": int(log.fallbacks),
             "deadline_hits": int(log.deadline_hits), "rate_conflicts": int(log.rate_conflicts),
             "diverged": bool(log.diverged), "interrupted": bool(log.interrupted), "stop_reason": log.stop_reason,

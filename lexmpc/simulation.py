@@ -112,6 +112,21 @@ class Log:
         return sum(r.rate_conflicts for r in self.results)
 
     @property
+    def latency(self) -> np.ndarray:
+        """From the state to the input at each step [s]: ``step_time`` without the time a step spent
+        preparing the next after its input was known (the MPC's ``rti`` mode; equal otherwise).
+        """
+        prep = np.array([r.preparation_time for r in self.results], float)
+        if prep.size != self.step_time.size:
+            return self.step_time.copy()
+        return self.step_time - prep
+
+    @property
+    def prepared_levels(self) -> int:
+        """Level solves that ran on a QP prepared before their state arrived (the ``rti`` mode), over the run."""
+        return sum(lv.prepared for r in self.results for lv in r.levels)
+
+    @property
     def deadline_hits(self) -> int:
         """Steps whose time budget ran out (the MPC's ``deadline``): the best feasible input was used."""
         return sum(r.deadline_hit for r in self.results)

@@ -3,6 +3,7 @@ the case study it gives the sparse LevelQP's solution and terminal multipliers (
 the dense path, CLARABEL on its CVXPY form), its first-step rows hold exactly, a failure is a failed
 outcome, the realtime mode's closed loop runs on it, and its option is checked."""
 
+import dataclasses
 import warnings
 
 import numpy as np
@@ -168,6 +169,39 @@ def test_the_condensing(qps):
         assert abs(model - cost(Xs)) <= 1e-9 * cost(Xs)
         lin.c = lin.c + 0.01                                  # other data for the second call
     lin.c = lin.c - 0.02
+
+
+def test_a_prepared_condensing_embeds_the_measured_state_exactly(qps):
+    """The real-time iteration's split: a QP condensed around a trajectory from a predicted x_ref
+    (CondensedLevelQP.prepare) and given the measured x_0 afterwards (solve_prepared) is the QP of the
+    same affine model condensed at once, x_1 = A_0 x_0 + (c_0 - A_0 x_ref) + B_0 u_0: inputs, states
+    and terminal multipliers to 1e-9, with and without rate terms and joint limits."""
+    name, mpc, chosen = qps
+    rng = np.random.default_rng(3)
+    solver = resolve("realtime")
+    for level, lin, rows, rates in chosen[:3]:
+        N, nx, nu = lin.B.shape
+        x_ref = rng.standard_normal(nx) * 1e-2                 # a prediction off the measured state by 1e-2
+        x0 = np.zeros(nx)                                      # the linearization's own x_0 is in c_0
+        prepared = level.make_qp(condensed=True)
+        prepared.prepare(lin, x_ref)
+        assert prepared.prepared
+        ht = lin.ht.copy()
+        out = prepared.solve_prepared(solver, x0, ht, rows, rates)
+        assert out.ok, (out.status, out.reason)
+        assert not prepared.prepared                            # used once
+        X_p, U_p, mu_p = prepared.solution()
+        once = level.make_qp(condensed=True)
+        moved = dataclasses.replace(lin, c=lin.c.copy())
+        moved.c[:nx] += lin.A[0] @ (x0 - x_ref)
+        X_o, U_o, mu_o = solve(once, solver, moved, rows, rates)
+        scale = 1.0 + np.max(np.abs(U_o))
+        assert np.max(np.abs(U_p - U_o)) <= 1e-9 * scale, name
+        assert np.max(np.abs(X_p - X_o)) <= 1e-9 * (1.0 + np.max(np.abs(X_o))), name
+        assert np.max(np.abs(mu_p - mu_o)) <= 1e-9 * (1.0 + np.max(mu_o)), name
+    bad = chosen[0][0].make_qp(condensed=True)
+    out = bad.solve_prepared(solver, np.zeros(chosen[0][1].B.shape[1]), chosen[0][1].ht, chosen[0][2], chosen[0][3])
+    assert not out.ok and "nothing prepared" in out.reason
 
 
 def test_a_failure_is_a_failed_outcome_not_an_exception():

@@ -95,7 +95,8 @@ def _controller_options(ap: argparse.ArgumentParser) -> None:
     g.add_argument("--horizon", type=float, help="MPC prediction horizon T [s] (default 0.5)")
     g.add_argument("--intervals", type=int, help="MPC intervals N over the horizon (default 25)")
     g.add_argument("--sqp-iterations", type=int, dest="sqp_iterations", help="SQP iteration cap per level (default 10)")
-    g.add_argument("--mode", help="MPC mode: default, realtime, converged or reference")
+    g.add_argument("--mode", help="MPC mode: default, realtime, converged, reference, codegen or rti "
+                                  "(docs/realtime.md; default: default)")
     g.add_argument("--deadline", type=float, help="MPC per-step time budget [s]")
     g.add_argument("--condensed", action=argparse.BooleanOptionalAction, default=None,
                    help="MPC levels solve the condensed QP (dynamics eliminated; the realtime mode's default, "

@@ -120,6 +120,8 @@ class LevelReport:
         qp_time: the time spent in the level's QP solves [s].
         rate_conflict: the level's hard rows could not be met within the rate bounds and were
             relaxed to the least violation (lexmpc/controllers/rates.py).
+        prepared: the level's QP was prepared before the state arrived (the MPC's ``rti`` mode:
+            one QP on the prepared condensing, docs/realtime.md).
     """
 
     level: int
@@ -137,6 +139,7 @@ class LevelReport:
     restored_alpha: float | None = None
     qp_time: float = 0.0
     rate_conflict: bool = False
+    prepared: bool = False
 
 
 @dataclass
@@ -156,6 +159,8 @@ class StepResult:
         solver_failures: every failed QP solve of the step: the levels' and the safety filters'.
         bound_excess: how far the controller's input went past the input bounds (and the rate
             bounds) before it was clipped to them (0 when inside; solvers' round-off is of order 1e-6).
+        preparation_time: the part of ``solve_time`` spent after the input was known, preparing the
+            next step (the MPC's ``rti`` mode; 0 otherwise).
     """
 
     u: np.ndarray
@@ -168,6 +173,12 @@ class StepResult:
     conditioning: tuple[float, ...] = ()
     solver_failures: int = 0
     bound_excess: float = 0.0
+    preparation_time: float = 0.0
+
+    @property
+    def latency(self) -> float:
+        """From the state to the input [s]: ``solve_time`` without the preparation of the next step."""
+        return self.solve_time - self.preparation_time
 
     @property
     def iterations(self) -> list[int]:

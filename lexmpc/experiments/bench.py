@@ -15,7 +15,10 @@ What it measures, in one process (timings exclude the first call, which builds a
 - parts: where the realtime mode's step goes (nominal rollout, linearization, QP, line search and
   restoration rollouts and merits, the rest), per step, with the compiled and with the numpy model
   numerics in the same run (and their ratio);
-- the Panda (7 DOF) in the realtime mode: per-step timing and fallbacks over a closed loop.
+- the Panda (7 DOF) in the realtime mode: per-step timing and fallbacks over a closed loop, and in
+  the rti mode its feedback latency;
+- in the rti mode (any mode that prepares), the feedback latency (state to input) apart from the
+  whole step, whose rest is the preparation of the next.
 """
 
 from __future__ import annotations
@@ -78,7 +81,8 @@ def closed_loop(problem: Problem, mode: str, **options: Any) -> tuple[dict, Log,
                      + sum(w[n] * np.sum(e**2, axis=1) for n, e in log.eta.items()))
     marks = [s for s in (1.0, 2.0, 4.0, 6.0, 8.0, 10.0) if s <= log.t[-1] + log.dt + 1e-9]
     J_at = {f"{s:g}": float(np.sum(inst[:int(round(s / log.dt))])) for s in marks}
-    out = {"mode": mode, "timing": stats(log.step_time[1:]), "J": m["J"], "J_at_s": J_at, "iae": m["iae"],
+    out = {"mode": mode, "timing": stats(log.step_time[1:]), "latency": stats(log.latency[1:]),
+           "prepared_levels": int(log.prepared_levels), "J": m["J"], "J_at_s": J_at, "iae": m["iae"],
            "violations": {**row_violations(problem, log),
                           "input_bounds": float(max(np.max(log.u - hi), np.max(lo - log.u), 0.0))},
            "fallbacks": int(log.fallbacks), "failures": int(log.failures),
@@ -234,10 +238,13 @@ def panda(duration: float) -> dict:
         problem = load_problem("panda", {"duration": duration})
     except MissingExtraError as exc:
         return {"skipped": str(exc)}
-    res, _, mpc = closed_loop(problem, "realtime", rate_weight=problem.params.get("rate_weight", 0.0))
+    rate_weight = problem.params.get("rate_weight", 0.0)
+    res, _, mpc = closed_loop(problem, "realtime", rate_weight=rate_weight)
+    rti, _, _ = closed_loop(load_problem("panda", {"duration": duration}), "rti", rate_weight=rate_weight)
     return {"timing": res["timing"], "fallbacks": res["fallbacks"], "failures": res["failures"], "J": res["J"],
             "numerics": mpc.numerics, "numerics_reason": mpc.numerics_reason,
-            "qp": f"{mpc.solver.name} ({mpc.solver.path})"}
+            "qp": f"{mpc.solver.name} ({mpc.solver.path})",
+            "rti": {k: rti[k] for k in ("timing", "latency", "prepared_levels", "fallbacks", "failures", "J")}}
 
 
 def run(duration: float = 4.0, modes: Sequence[str] = ("realtime", "converged"), with_reference: bool = True,
@@ -264,6 +271,11 @@ def run(duration: float = 4.0, modes: Sequence[str] = ("realtime", "converged"),
              f"max {t['max_ms']:7.2f}; J {res['J']:.3f}; rows {res['violations']['clf_rows']:.1e}/"
              f"{res['violations']['priority_rows']:.1e}; fallbacks {res['fallbacks']}, deadline hits "
              f"{res['deadline_hits']}")
+        if res["prepared_levels"]:
+            lat = res["latency"]
+            echo(f"{'':>10}  feedback latency (state to input; the preparation follows the input): median "
+                 f"{lat['median_ms']:7.2f} ms, p95 {lat['p95_ms']:7.2f}, p99 {lat['p99_ms']:7.2f}, max "
+                 f"{lat['max_ms']:7.2f}; {res['prepared_levels']} prepared level solves")
     if "converged" in results["modes"]:
         Jc = results["modes"]["converged"]["J"]
         for res in results["modes"].values():
@@ -297,6 +309,9 @@ def run(duration: float = 4.0, modes: Sequence[str] = ("realtime", "converged"),
             t = pr["timing"]
             echo(f"panda (realtime, {pr['numerics']} numerics, QP {pr['qp']}): median {t['median_ms']:.2f} ms, p99 "
                  f"{t['p99_ms']:.2f}, max {t['max_ms']:.2f}; fallbacks {pr['fallbacks']}")
+            r, lat = pr["rti"], pr["rti"]["latency"]
+            echo(f"panda (rti): step median {r['timing']['median_ms']:.2f} ms; feedback latency median "
+                 f"{lat['median_ms']:.2f} ms, p99 {lat['p99_ms']:.2f}; fallbacks {r['fallbacks']}")
     if out is not None:
         Path(out).parent.mkdir(parents=True, exist_ok=True)
         Path(out).write_text(json.dumps(results, indent=2) + "\n")

@@ -73,6 +73,7 @@ MODE_SOLVERS = {
                              condensed=True),
     "reference": ModeSolvers("CLARABEL", dict(REFERENCE_SETTINGS)),
     "codegen": ModeSolvers("OSQP", {"OSQP": CODEGEN_OSQP}, "codegen"),
+    "rti": ModeSolvers("OSQP", {"OSQP": REALTIME_OSQP}, "direct", condensed=True),
 }
 
 

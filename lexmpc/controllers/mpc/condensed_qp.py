@@ -40,6 +40,8 @@ Two ways to solve it:
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import cvxpy as cp
@@ -61,21 +63,29 @@ class Condensing:
     docstring), with their work arrays kept from call to call (fresh large arrays cost page faults
     at every call: milliseconds at N = 100).
 
+    With ``initial_state=True`` the prediction also carries d x_{k+1} / d x_0 = A_k .. A_0 in the nx
+    columns after column 0 (P_k = [g_k S_k Gamma_k]), and the quadratic their products
+    Gamma^T Q S: the data of a condensing prepared before the measured x_0 is known, which then enters
+    linearly (the real-time iteration's feedback, :meth:`CondensedLevelQP.prepare`).
+
     Args:
         N: intervals of the horizon.
         nx: state dimension.
         nu: input dimension.
+        initial_state: keep the sensitivity to x_0 (columns 1..nx).
     """
 
-    def __init__(self, N: int, nx: int, nu: int):
+    def __init__(self, N: int, nx: int, nu: int, initial_state: bool = False):
         self.N, self.nx, self.nu = N, nx, nu
-        cols = 1 + N * nu
+        #: columns before the inputs' (1, or 1 + nx with the sensitivity to x_0)
+        self.lead = 1 + (nx if initial_state else 0)
+        cols = self.lead + N * nu
         self._AT = np.zeros((N, nx + 1, nx + 1))        # [x_{k+1}; 1]^T = [x_k; 1]^T [A_k^T 0; c_k^T 1]
         self._AT[:, nx, nx] = 1.0
         self._PT = np.zeros((N, cols, nx + 1))          # PT_k = [P_k; e_0^T]^T
         self._PT[:, 0, nx] = 1.0
         k = np.arange(N)
-        self._B_at = (k[:, None, None], (1 + k[:, None] * nu + np.arange(nu))[:, :, None], np.arange(nx))
+        self._B_at = (k[:, None, None], (self.lead + k[:, None] * nu + np.arange(nu))[:, :, None], np.arange(nx))
         self._Y = np.zeros((2 * N + 1, nx, cols))        # Y[2k] = K_k, Y[2k+1] = Lambda_{k+1}, Y[2N] = Lambda_0
         self._IA = np.zeros((N, nx, 2 * nx))             # [I A_{k+1}^T]
         self._IA[:, :, :nx] = np.eye(nx)
@@ -84,7 +94,8 @@ class Condensing:
         self._BL = np.zeros((N, nu, cols))
 
     def prediction(self, A: np.ndarray, B: np.ndarray, c: np.ndarray) -> np.ndarray:
-        """P (N, nx, 1 + N nu) with x_{k+1} = P_k [1; u] = g_k + Gamma_k u (column 0: g_k).
+        """P (N, nx, 1 + N nu) with x_{k+1} = P_k [1; u] = g_k + Gamma_k u (column 0: g_k); with the
+        sensitivity to x_0, P (N, nx, 1 + nx + N nu) and x_{k+1} = P_k [1; x_0 - xbar_0; u].
 
         Built block row by block row, P_k = [A_k c_k] [P_{k-1}; e_0^T] + [0 .. B_k .. 0], on the columns
         left of B_k only (Gamma is lower block-triangular), in transposed storage so that each step is
@@ -104,9 +115,11 @@ class Condensing:
         AT[:, :nx, :nx] = np.swapaxes(A, 1, 2)
         AT[:, nx, :nx] = c
         PT[0, 0, :nx] = c[0]
+        if self.lead > 1:
+            PT[0, 1:self.lead, :nx] = AT[0, :nx, :nx]   # d x_1 / d x_0 = A_0
         PT[self._B_at] = np.swapaxes(B, 1, 2)
         for k in range(1, N):
-            w = 1 + k * nu                              # Gamma_{k-1} is zero right of its own block
+            w = self.lead + k * nu                      # Gamma_{k-1} is zero right of its own block
             np.dot(PT[k - 1, :w], AT[k], out=PT[k, :w])
         return np.swapaxes(PT[:, :, :nx], 1, 2)
 
@@ -140,6 +153,30 @@ class Condensing:
         np.take(Y, self._lam_at, axis=0, out=self._Lam)
         np.matmul(np.swapaxes(B, 1, 2), self._Lam, out=self._BL)
         return self._BL.reshape(N * nu, cols)
+
+
+@dataclass
+class PreparedCondensing:
+    """A condensing prepared around a trajectory from the predicted state x_ref (:meth:`CondensedLevelQP.prepare`).
+
+    Attributes:
+        x_ref: the predicted x_0 the linearization starts from.
+        P: the prediction [g S Gamma] (N, nx, 1 + nx + N nu).
+        H: the Hessian block of the inputs, 2 (Gamma^T Q Gamma + phi h I + rate terms).
+        q: its linear term at x_0 = x_ref; q_x: its derivative in x_0.
+        Ct: the terminal rows Gt Gamma_{N-1}; ct, ct_x: Gt g_{N-1} and Gt S_{N-1}.
+        limits: (S Gamma, b - S g, S S_k) of the joint limits along the horizon, or None.
+    """
+
+    x_ref: np.ndarray
+    P: np.ndarray
+    H: np.ndarray
+    q: np.ndarray
+    q_x: np.ndarray
+    Ct: np.ndarray
+    ct: np.ndarray
+    ct_x: np.ndarray
+    limits: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
 
 class CondensedLevelQP:
@@ -194,6 +231,8 @@ class CondensedLevelQP:
         self._data: tuple[Linearization, FirstStepRows, StepRates | None] | None = None
         self._backends: dict[tuple, QPBackend] = {}
         self._solution: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._rti: Condensing | None = None
+        self._prepared: PreparedCondensing | None = None
 
     def _rate_terms(self, rates: InputRates, h: float) -> cp.Expression:
         """The rate cost (returned) and the rate bounds (added to the constraints), as in LevelQP."""
@@ -258,12 +297,26 @@ class CondensedLevelQP:
     def _fill_dense(self, lin: Linearization, rows: FirstStepRows, rates: StepRates | None,
                     P: np.ndarray) -> None:
         """The dense form's data at this linearization (module docstring)."""
-        nu, m = self.nu, self.N * self.nu
-        d, r = self._dense, self._rows
+        m = self.N * self.nu
+        d = self._dense
         wW = self._condensing.quadratic(lin.A, lin.B, P, lin.E, lin.e, lin.R, lin.r)
         np.add(wW[:, 1:], wW[:, 1:].T, out=d.H[:m, :m])      # 2 W, exactly symmetric
         d.H[:m, :m] += self._H0[:m, :m]
         np.multiply(wW[:, 0], 2.0, out=d.q[:m])
+        GtP = lin.Gt @ P[-1]
+        limits = None
+        if self.S is not None:
+            SP = (self.S @ P).reshape(-1, 1 + m)
+            limits = (SP[:, 1:], np.asarray(lin.bl) - SP[:, 0])
+        self._fill_rows(GtP[:, 1:], lin.ht - GtP[:, 0], rows, rates, limits)
+
+    def _fill_rows(self, Ct: np.ndarray, ct: np.ndarray, rows: FirstStepRows, rates: StepRates | None,
+                   limits: tuple[np.ndarray, np.ndarray] | None) -> None:
+        """The dense form's bounds and rows: the terminal rows Ct u <= ct, the first-step rows, the
+        input (and first-step rate) bounds, the joint limits along the horizon (Cl u <= cl).
+        """
+        nu, m = self.nu, self.N * self.nu
+        d, r = self._dense, self._rows
         d.lower[:m], d.upper[:m] = self._lower0[:m], self._upper0[:m]
         if rates is not None and self.rates is not None:
             if self.s0 is not None:
@@ -277,19 +330,83 @@ class CondensedLevelQP:
                 d.lower[:nu][mask] = np.maximum(d.lower[:nu][mask], lo[mask])
                 d.upper[:nu][mask] = np.minimum(d.upper[:nu][mask], hi[mask])
         upper = d.upper[m:]                                  # the rows' upper bounds
-        GtP = lin.Gt @ P[-1]
-        d.C[r["terminal"], :m] = GtP[:, 1:]
-        upper[r["terminal"]] = lin.ht - GtP[:, 0]
+        d.C[r["terminal"], :m] = Ct
+        upper[r["terminal"]] = ct
         Gh, hh = self._hard_rows(rows)
         d.C[r["hard"], :nu] = Gh
         upper[r["hard"]] = hh
         if self.delta is not None:
             d.C[r["soft"], :nu] = rows.Gs
             upper[r["soft"]] = rows.hs
+        if limits is not None:
+            d.C[r["limits"], :m] = limits[0]
+            upper[r["limits"]] = limits[1]
+
+    # ----- the real-time iteration: condensing prepared before x_0 is measured --------------------
+    def prepare(self, lin: Linearization, x_ref: np.ndarray) -> None:
+        """Condense the linearization ``lin``, taken around a trajectory starting at the predicted
+        state ``x_ref``, keeping its sensitivity to x_0 (:class:`Condensing` with ``initial_state``):
+        :meth:`solve_prepared` then embeds the measured x_0 linearly,
+
+            q = q_ref + Q_x (x_0 - x_ref),
+            terminal rows  Gt Gamma_{N-1} u <= h_t - Gt (g_{N-1} + S_{N-1} (x_0 - x_ref))
+
+        (the same for the joint limits), which is all the feedback does besides the first-step rows
+        and the solve. Every product of the condensing happens here.
+        """
+        if self._rti is None:
+            self._rti = Condensing(self.N, self.nx, self.nu, initial_state=True)
+        lead, m = 1 + self.nx, self.N * self.nu
+        P = self._rti.prediction(lin.A, lin.B, lin.c)
+        wW = self._rti.quadratic(lin.A, lin.B, P, lin.E, lin.e, lin.R, lin.r)
+        W = wW[:, lead:]
+        GtP = lin.Gt @ P[-1]
+        limits = None
         if self.S is not None:
-            SP = (self.S @ P).reshape(-1, 1 + m)
-            d.C[r["limits"], :m] = SP[:, 1:]
-            upper[r["limits"]] = np.asarray(lin.bl) - SP[:, 0]
+            SP = (self.S @ P).reshape(-1, lead + m)
+            limits = (SP[:, lead:].copy(), np.asarray(lin.bl) - SP[:, 0], SP[:, 1:lead].copy())
+        self._prepared = PreparedCondensing(
+            x_ref=np.array(x_ref, float), P=P.copy(), H=W + W.T + self._H0[:m, :m], q=2.0 * wW[:, 0],
+            q_x=2.0 * wW[:, 1:lead], Ct=GtP[:, lead:].copy(), ct=GtP[:, 0].copy(), ct_x=GtP[:, 1:lead].copy(),
+            limits=limits)
+
+    @property
+    def prepared(self) -> bool:
+        """A prepared condensing waits for :meth:`solve_prepared`."""
+        return self._prepared is not None
+
+    def solve_prepared(self, solver: QPSolver, x0: np.ndarray, ht: np.ndarray, rows: FirstStepRows,
+                       rates: StepRates | None = None) -> SolveOutcome:
+        """The feedback of the real-time iteration: the prepared QP (:meth:`prepare`) with the measured
+        x_0, the terminal bounds' right-hand sides ``ht`` (of the linearization, with this step's
+        bounds), this step's first-step rows and rates; on the dense path only. The preparation is
+        used once. Never raises on a failure (as :meth:`solve`).
+        """
+        t0 = time.perf_counter()
+        self._solution = None
+        prep, self._prepared = self._prepared, None
+        try:
+            if prep is None:
+                raise ValueError("CondensedLevelQP.solve_prepared: nothing prepared")
+            if solver.path != "dense":
+                raise ValueError(f"the prepared QP is solved on the dense path, not {solver.path!r}")
+            backend = self.backend(solver)
+            dx = x0 - prep.x_ref
+            m, d = self.N * self.nu, self._dense
+            d.H[:m, :m] = prep.H
+            np.add(prep.q, prep.q_x @ dx, out=d.q[:m])
+            limits = None
+            if prep.limits is not None:
+                Cl, cl, cl_x = prep.limits
+                limits = (Cl, cl - cl_x @ dx)
+            self._fill_rows(prep.Ct, ht - prep.ct - prep.ct_x @ dx, rows, rates, limits)
+        except (MissingExtraError, KeyboardInterrupt, SystemExit):
+            raise
+        except Exception as exc:
+            return failed("bad_data", t0, describe(exc))
+        lead = 1 + self.nx
+        P = prep.P
+        return self._finish(solver, backend, t0, lambda u: P[:, :, 0] + P[:, :, 1:lead] @ dx + P[:, :, lead:] @ u)
 
     def _values(self, lin: Linearization, rows: FirstStepRows, rates: StepRates | None,
                 P: np.ndarray) -> list[tuple[cp.Parameter, Any]]:
@@ -354,6 +471,11 @@ class CondensedLevelQP:
             raise
         except Exception as exc:
             return failed("bad_data", t0, describe(exc))
+        return self._finish(solver, backend, t0, lambda u: P[:, :, 0] + P[:, :, 1:] @ u)
+
+    def _finish(self, solver: QPSolver, backend: QPBackend, t0: float,
+                states: Callable[[np.ndarray], np.ndarray]) -> SolveOutcome:
+        """Solve the data set on ``backend``; keep x_1..x_N (``states`` of u), U and mu when finite."""
         out = solver.solve(backend)
         out.time = time.perf_counter() - t0          # the condensing is part of the solve
         if not out.ok:
@@ -362,7 +484,7 @@ class CondensedLevelQP:
             u = np.asarray(backend.value(self.u), float)
             mu = backend.dual(self.constraints["terminal"])
             mu = np.zeros(self.Gt.shape[0]) if mu is None else np.maximum(np.asarray(mu, float), 0.0)
-            x = P[:, :, 0] + P[:, :, 1:] @ u
+            x = states(u)
         except Exception as exc:
             return failed("solver_error", t0, describe(exc))
         if not (np.all(np.isfinite(x)) and np.all(np.isfinite(u)) and np.all(np.isfinite(mu))):

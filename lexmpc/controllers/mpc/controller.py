@@ -23,6 +23,14 @@ start u_0 is projected onto its hard rows (barrier and CLF rows, input bounds); 
 them all, level 1 conflicts with the limits: the step reports it (status BARRIER_CONFLICT, counted as
 a failure) and applies the filtered nominal input.
 
+The real-time iteration (mode ``rti``, docs/realtime.md): after the input of a step is known, each
+level linearizes its NLP around its solution shifted by one interval and rolled out from the predicted
+next state, and condenses its QP (the preparation); when the next state arrives, the levels only put
+it, their first-step rows and their terminal bounds into the prepared QP and solve it once (the
+feedback), then roll the result out and restore the terminal bounds as every mode does. A step
+without a preparation for its time (the first, after a fallback, a control period other than h) runs
+the realtime mode's SQP. ``StepResult.latency`` is the feedback's time, ``preparation_time`` the rest.
+
 Input rates (``rate_weight``, ``rate_max``; lexmpc/controllers/rates.py, docs/mpc.md, section 7): the
 rate cost enters every level's cost, and the rate bounds are hard in every level and limit the
 nominal rollout. Where level 1's CLF rows cannot be met within the rate bounds, they are relaxed to
@@ -41,6 +49,7 @@ import numpy as np
 from ...exceptions import SpecError, describe
 from ...limits.joint_limits import JointLimits
 from ...limits.safety_filter import SafetyFilter
+from ...model.discretization import rk4_zoh
 from ...model.system import System
 from ...qp import resolve, uses_condensed
 from ...tasks.binding import check_outputs_once
@@ -82,8 +91,8 @@ class LexMPC(Controller):
         sqp_iterations: the SQP's iteration cap per level (default: the mode's).
         sqp_tol: the SQP's step tolerance (default: the mode's).
         model_substeps: RK4 steps per interval of the model and of the nominal rollout.
-        mode: ``"default"``, ``"realtime"``, ``"converged"``, ``"reference"`` or ``"codegen"``
-            (docs/realtime.md).
+        mode: ``"default"``, ``"realtime"``, ``"converged"``, ``"reference"``, ``"codegen"`` or
+            ``"rti"`` (the real-time iteration: preparation and feedback; docs/realtime.md).
         settings: the QP solver's settings, overriding the mode's.
         shift_warm_start: also try the previous step's solution shifted by one interval.
         direct: force the direct OSQP path on or off (default: the mode's).
@@ -148,6 +157,10 @@ class LexMPC(Controller):
         #: the input rates (cost and bounds), or None
         self.rates = InputRates.build(system.nu, rate_weight, rate_max)
         self._inputs = InputMemory()
+        #: the applied plan of the last step (the rti mode predicts the next state from it)
+        self._plan: Plan | None = None
+        #: (t, references, grid) the preparation built for the next step
+        self._next_grid: tuple[float, References, Grid] | None = None
         bounded = self.rates is not None and self.rates.has_bounds
         #: the law rolled out for the warm starts: kappa, through the safety filter with joint limits
         self.warm_law = self.nominal if self.barriers is None else MinNormLaw(system, hierarchy, barriers=self.barriers)
@@ -224,7 +237,48 @@ class LexMPC(Controller):
                                       f"the MPC failed ({describe(exc)})")
         if self.rates is not None:
             self._inputs.remember(t, result.u)
+        if self.rti:
+            ready = time.perf_counter()
+            self._prepare(t, x, result.u, references)
+            result.preparation_time = time.perf_counter() - ready
+            result.solve_time += result.preparation_time
         return result
+
+    @property
+    def rti(self) -> bool:
+        """The real-time iteration (mode ``rti``): each step prepares the next (module docstring)."""
+        return self.mode == "rti"
+
+    def _grid(self, t: float, references: References) -> Grid:
+        """The horizon's grid at t: the one the preparation built for t with the same references, or a new one."""
+        ready, self._next_grid = self._next_grid, None
+        if ready is not None and ready[0] == t and ready[1] is references:
+            return ready[2]
+        return Grid.build(t, self.h, self.N, references, self.hierarchy.names)
+
+    def _prepare(self, t: float, x: np.ndarray, u: np.ndarray, references: References) -> None:
+        """The preparation of the step at t + h for every level, from the state the model predicts
+        under u (the applied plan's x_1 when u is its u_0). Never raises: a level that cannot be
+        prepared runs the regular SQP at the next step.
+        """
+        plan, self._plan = self._plan, None
+        try:
+            if plan is not None and np.array_equal(u, plan.U[0]):
+                x_next = plan.X[1]
+            else:
+                x_next = rk4_zoh(self.system, x, u, self.h, self.substeps)
+            if not np.all(np.isfinite(x_next)):
+                return
+            t_next = t + self.h
+            grid = Grid.build(t_next, self.h, self.N, references, self.hierarchy.names)
+            self._next_grid = (t_next, references, grid)
+            rates = self.step_rates(t_next)
+            for level in self.levels:
+                level.prepare(grid, x_next, references, rates)
+        except (ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
+            for level in self.levels:
+                level.forget()
+            log.debug("lexmpc: the preparation of the step at t = %g failed: %s", t + self.h, describe(exc))
 
     def step_rates(self, t: float) -> StepRates | None:
         """The rates of a step at t: the options with the previous input (None without rates)."""
@@ -237,7 +291,7 @@ class LexMPC(Controller):
               rates: StepRates | None) -> StepResult:
         filters = self._filter_failures()
         until = None if self.deadline is None else start + self.deadline
-        grid = Grid.build(t, self.h, self.N, references, self.hierarchy.names)
+        grid = self._grid(t, references)
         ts = TaskSpace(self.system, self.hierarchy, t, x, references.at(t))
         X, U = nominal_rollout(self.system, self.warm_law.kappa, x, grid, references, self.substeps, rates,
                                compiled=self.compiled)
@@ -249,7 +303,8 @@ class LexMPC(Controller):
                 reports += [LevelReport(lv.p, Status.SKIPPED) for lv in self.levels[level.p - 1:]]
                 deadline_hit, stopped = True, level.p
                 break
-            outcome = level.run(ts, grid, x, plan, references, self.solver, self.sqp, t, deadline=until, rates=rates)
+            solve = level.feedback if self.rti else level.run
+            outcome = solve(ts, grid, x, plan, references, self.solver, self.sqp, t, deadline=until, rates=rates)
             reports.append(outcome.report)
             deadline_hit |= outcome.report.status is Status.DEADLINE
             plan = outcome.plan
@@ -261,6 +316,7 @@ class LexMPC(Controller):
                 lv.forget()                 # levels not solved this step: their memory would be stale
         lo, hi = (self.u_min, self.u_max) if rates is None else rates.first_box()
         u, excess = clip_to_bounds(plan.U[0].copy(), lo, hi)                      # 4. apply u*_{k-1}(t)
+        self._plan = plan
         return StepResult(u=u, status=tuple(r.status for r in reports), fallback=fallback,
                           failures=sum(not (r.status.usable or r.status is Status.SKIPPED) for r in reports),
                           solve_time=time.perf_counter() - start, levels=tuple(reports), deadline_hit=deadline_hit,

@@ -41,7 +41,7 @@ from ..base import Fallback, FallbackKind, LevelReport, Status
 from ..rates import InputRates, StepRates
 from ..rows import FirstStepRows, first_step_rows
 from .condensed_qp import CondensedLevelQP
-from .horizon import Grid, Law, rollout, terminal_values
+from .horizon import Grid, Law, rollout
 from .level_nlp import LevelNLP, restore_feasibility
 from .level_qp import LevelQP
 from .modes import SQPSettings
@@ -103,6 +103,19 @@ class _Memory:
     t: float
 
 
+@dataclass
+class _Prepared:
+    """A preparation of the real-time iteration: for which step, the terminal bounds the linearization
+    was taken with and its right-hand sides (moved to the step's bounds in the feedback), and the
+    inputs it was taken around.
+    """
+
+    t: float
+    V_bound: np.ndarray
+    ht: np.ndarray
+    U: np.ndarray
+
+
 class MPCLevel:
     """Level p of the lexicographic MPC: (17) for p = 1, (18) for p >= 2.
 
@@ -150,6 +163,7 @@ class MPCLevel:
         self.condensed = condensed
         self.qp = self.make_qp(condensed)
         self._memory: _Memory | None = None
+        self._prepared: _Prepared | None = None
 
     def make_qp(self, condensed: bool = False) -> LevelQP | CondensedLevelQP:
         """A new QP of this level: the sparse :class:`LevelQP` or the :class:`CondensedLevelQP`."""
@@ -169,10 +183,11 @@ class MPCLevel:
         return float(np.sum(self.slack_weights * np.maximum(rows.Gs @ u0 - rows.hs, 0.0) ** 2))
 
     def nlp(self, grid: Grid, x0: np.ndarray, above: Plan, rates: StepRates | None = None) -> LevelNLP:
-        """The level's NLP, with the terminal bounds of the plan ``above``."""
-        return LevelNLP(self.system, self.cost_tasks, self.tasks, grid, x0, self.phi, self.substeps,
-                        V_bound=terminal_values(self.system, self.tasks, above.X[-1], grid), limits=self.limits,
-                        rates=rates, compiled=self.compiled)
+        """The level's NLP, with the terminal bounds of the plan ``above`` (compiled V where available)."""
+        nlp = LevelNLP(self.system, self.cost_tasks, self.tasks, grid, x0, self.phi, self.substeps,
+                       V_bound=np.zeros(len(self.tasks)), limits=self.limits, rates=rates, compiled=self.compiled)
+        nlp.bound_by(nlp.terminal_values(above.X))
+        return nlp
 
     # ----- one step -----------------------------------------------------------------------------
     def run(self, ts: TaskSpace, grid: Grid, x0: np.ndarray, above: Plan, references: References,
@@ -183,23 +198,95 @@ class MPCLevel:
         Returns:
             The :class:`LevelOutcome`.
         """
-        rows = self.rows(ts, above.U[0])
-        relaxed = False
-        if self.warm_filter is not None:
-            projected = self._project_warm_start(self.warm_filter, rows, above, rates)
-            if projected is None:           # the projection failed, or no input meets the barrier rows
-                self.forget()
-                bounded = rates is not None and rates.rates.has_bounds
-                status = Status.SOLVER_FAILED if bounded else Status.BARRIER_CONFLICT
-                cause = "the warm start's projection failed" if bounded else "conflicts with the joint limits"
-                return LevelOutcome(LevelReport(self.p, status), above,
-                                    Fallback(FallbackKind.NOMINAL_INPUT, self.p, cause,
-                                             filtered=self.barriers is not None))
-            above, rows, relaxed = projected
+        first = self._first_rows(ts, above, rates)
+        if isinstance(first, LevelOutcome):
+            return first
+        above, rows, relaxed = first
         data = self.build(ts, grid, x0, above, references, rows, rates)
         outcome = self.solve(data, solver, sqp, t, deadline)
         if relaxed:
             outcome.report.rate_conflict = True
+        return outcome
+
+    def _first_rows(self, ts: TaskSpace, above: Plan,
+                    rates: StepRates | None) -> tuple[Plan, FirstStepRows, bool] | LevelOutcome:
+        """The rows at x(t) and the plan above, its u_0 projected onto them when the level has a warm
+        filter (``_project_warm_start``); whether the rows were relaxed; or the outcome of a conflict.
+        """
+        rows = self.rows(ts, above.U[0])
+        if self.warm_filter is None:
+            return above, rows, False
+        projected = self._project_warm_start(self.warm_filter, rows, above, rates)
+        if projected is None:           # the projection failed, or no input meets the barrier rows
+            self.forget()
+            bounded = rates is not None and rates.rates.has_bounds
+            status = Status.SOLVER_FAILED if bounded else Status.BARRIER_CONFLICT
+            cause = "the warm start's projection failed" if bounded else "conflicts with the joint limits"
+            return LevelOutcome(LevelReport(self.p, status), above,
+                                Fallback(FallbackKind.NOMINAL_INPUT, self.p, cause, filtered=self.barriers is not None))
+        return projected
+
+    # ----- the real-time iteration ----------------------------------------------------------------
+    def prepare(self, grid: Grid, x_pred: np.ndarray, references: References, rates: StepRates | None = None) -> bool:
+        """The preparation phase of the real-time iteration, for the step at ``grid.t[0]``, before its
+        state is measured: linearize the level's NLP around its last solution shifted by one interval
+        and rolled out from the predicted state ``x_pred``, and condense the QP
+        (:meth:`CondensedLevelQP.prepare`). The terminal bounds are not known yet (they come from the
+        plan above at the next step); the linearization's right-hand sides are kept and moved to them
+        in :meth:`feedback`.
+
+        Returns:
+            True when prepared; False without a last solution one interval before, on the sparse QP, or
+            when the linearization is not finite (the next step then runs the regular SQP).
+        """
+        self._prepared = None
+        if not isinstance(self.qp, CondensedLevelQP) or self._memory is None:
+            return False
+        plan = self._shifted(x_pred, grid, references, rates)
+        if plan is None:
+            return False
+        nlp = LevelNLP(self.system, self.cost_tasks, self.tasks, grid, x_pred, self.phi, self.substeps,
+                       V_bound=np.zeros(len(self.tasks)), limits=self.limits, rates=rates, compiled=self.compiled)
+        mu = self._memory.multipliers
+        lin = nlp.linearize(plan.X, plan.U, np.zeros(len(self.tasks)) if mu is None else mu)
+        if not all(np.all(np.isfinite(a)) for a in (lin.A, lin.B, lin.c, lin.E, lin.e, lin.R, lin.Gt, lin.ht)):
+            return False
+        self.qp.prepare(lin, x_pred)
+        self._prepared = _Prepared(float(grid.t[0]), nlp.V_bound, lin.ht, plan.U)
+        return True
+
+    def feedback(self, ts: TaskSpace, grid: Grid, x0: np.ndarray, above: Plan, references: References,
+                 solver: QPSolver, sqp: SQPSettings, t: float, deadline: float | None = None,
+                 rates: StepRates | None = None) -> LevelOutcome:
+        """The feedback phase of the real-time iteration: the measured x(t), this step's first-step rows
+        and terminal bounds into the prepared QP, one solve, the rollout of its inputs from x(t); a
+        result that breaks a terminal bound goes back towards the plan above (feasible), as in
+        :meth:`solve`. Without a preparation for t, or when the prepared QP fails (counted in the
+        report's ``qp_failures``), the level runs :meth:`run` instead. The arguments are :meth:`run`'s.
+
+        Returns:
+            The :class:`LevelOutcome` (``report.prepared`` says which).
+        """
+        prep, self._prepared = self._prepared, None
+        if prep is None or abs(prep.t - t) > 1e-9 or not isinstance(self.qp, CondensedLevelQP):
+            return self.run(ts, grid, x0, above, references, solver, sqp, t, deadline, rates)
+        first = self._first_rows(ts, above, rates)
+        if isinstance(first, LevelOutcome):
+            return first
+        above, rows, relaxed = first
+        nlp = self.nlp(grid, x0, above, rates)
+        out = self.qp.solve_prepared(solver, x0, prep.ht - prep.V_bound + nlp.V_bound, rows, rates)
+        if not out.ok:
+            outcome = self.run(ts, grid, x0, above, references, solver, sqp, t, deadline, rates)
+            outcome.report.qp_failures += 1
+            return outcome
+        _, U, mu = self.qp.solution()
+        X = nlp.rollout(U)
+        sol = LevelSolution(U=U, X=X, V_terminal=nlp.terminal_values(X), status=Status.MAX_ITER, iterations=1,
+                            qp_time=out.time, step_norms=[float(np.max(np.abs(U - prep.U)))], multipliers=mu)
+        outcome = self._conclude(sol, LevelData(rows, nlp, above, above), t)
+        outcome.report.prepared = True
+        outcome.report.rate_conflict = relaxed
         return outcome
 
     def build(self, ts: TaskSpace, grid: Grid, x0: np.ndarray, above: Plan, references: References,
@@ -241,6 +328,13 @@ class MPCLevel:
         sol = solve_sqp(self.qp, solver, nlp, rows, warm.U, lambda u0: self.slack_cost(rows, u0), sqp.max_iter,
                         sqp.tol, X0=warm.X, multipliers0=None if self._memory is None else self._memory.multipliers,
                         max_backtracks=sqp.max_backtracks, deadline=deadline)
+        return self._conclude(sol, data, t)
+
+    def _conclude(self, sol: LevelSolution, data: LevelData, t: float) -> LevelOutcome:
+        """The outcome of a solve: the fallback of a failure (the memory dropped), else the solution,
+        moved back towards the warm start when it breaks a terminal bound, and remembered.
+        """
+        rows, nlp, warm = data.rows, data.nlp, data.warm
         if not sol.status.usable:
             self.forget()
             cause = f"failed ({sol.status.value}: {sol.solver_status})" if sol.solver_status else "failed"
@@ -263,6 +357,7 @@ class MPCLevel:
     def forget(self) -> None:
         """Drop the memory of the last solve (a step that did not solve this level leaves it stale)."""
         self._memory = None
+        self._prepared = None
 
     @property
     def last_solution(self) -> tuple[np.ndarray, np.ndarray | None] | None:

@@ -100,9 +100,15 @@ class LevelNLP:
         self.cost_tasks, self.terminal_tasks = cost_tasks, terminal_tasks
         self.phi_h = phi * grid.h
         self.sqrt_w = np.concatenate([np.full(2 * t.dim, np.sqrt(t.cost_weight * grid.h)) for t in cost_tasks])
-        self.tol = TERMINAL_TOL_ABS + TERMINAL_TOL_REL * V_bound
-        self.V_bound = V_bound + self.tol
         self.chol = [t.clf.L_eps for t in terminal_tasks]
+        self.bound_by(V_bound)
+
+    def bound_by(self, V_star: np.ndarray) -> None:
+        """Set the terminal bounds to V*_l (relaxed: V_bound = V* + tol, module docstring)."""
+        #: the relaxation of each terminal bound
+        self.tol = TERMINAL_TOL_ABS + TERMINAL_TOL_REL * V_star
+        #: Vbar_l, the relaxed terminal bounds
+        self.V_bound = V_star + self.tol
 
     # ----- nonlinear evaluations -------------------------------------------------------------
     def rollout(self, U: np.ndarray) -> np.ndarray:

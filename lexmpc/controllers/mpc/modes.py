@@ -24,4 +24,7 @@ MODES = {
     "converged": SQPSettings(max_iter=100, tol=1e-6, max_backtracks=8),
     "reference": SQPSettings(max_iter=100, tol=1e-9, max_backtracks=8),
     "codegen": SQPSettings(max_iter=2, tol=1e-3, max_backtracks=4),
+    # the real-time iteration: one QP per level on a condensing prepared before the state arrives;
+    # these settings are those of the steps that have no preparation (the first, or after a failure)
+    "rti": SQPSettings(max_iter=2, tol=1e-3, max_backtracks=4),
 }
