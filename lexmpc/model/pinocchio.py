@@ -169,6 +169,10 @@ class PinocchioSystem(System):
         """Ddq by the articulated-body algorithm (aba)."""
         return each_state(lambda qi, vi, ui: self.pin.aba(self.model, self.data, qi, vi, ui), q, dq, u, shape=(self.n,))
 
+    def forward_dynamics_floats(self, q, dq, u):
+        """Ddq of one state by aba, called directly (the RK4 of one state skips ``each_state``'s loop)."""
+        return self.pin.aba(self.model, self.data, np.array(q), np.array(dq), np.array(u)).tolist()
+
     def casadi_xdot(self, x: Any, u: Any) -> Any:
         """(dq, M^-1 (u - C dq - G)) on CasADi symbols, by the RNEA over the model's data
         (lexmpc/model/pinocchio_symbolic.py; pip's Pinocchio has no CasADi bindings).
