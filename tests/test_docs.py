@@ -27,3 +27,15 @@ def test_the_readme_example_runs():
     out = subprocess.run([sys.executable, "-c", block.group(1)], capture_output=True, text=True, cwd=ROOT)
     assert out.returncode == 0, out.stderr
     assert "max_iter" in out.stdout or "converged" in out.stdout
+
+
+def test_the_benchmark_tables_are_the_benchmarks():
+    """The modes table of the README and docs/realtime.md, and the growth and parts tables of
+    docs/realtime.md, are what scripts/bench_tables.py prints from docs/bench/bench.json."""
+    out = subprocess.run([sys.executable, "scripts/bench_tables.py", "docs/bench/bench.json"], capture_output=True,
+                         text=True, cwd=ROOT, check=True).stdout
+    modes, _, growth, _, parts = out.split("\n\n")[:5]
+    realtime = (ROOT / "docs" / "realtime.md").read_text()
+    assert modes in (ROOT / "README.md").read_text()
+    for table in (modes, growth, parts):
+        assert table in realtime

@@ -1,0 +1,91 @@
+"""The tables of docs/realtime.md and the README's real-time section, printed from a ``lexmpc bench``
+result (default docs/bench/bench.json), so that the pages show what the benchmark measured.
+
+    python scripts/bench_tables.py [docs/bench/bench.json]
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+
+def fmt(v: float, digits: int = 1) -> str:
+    return f"{v:.{digits}f}"
+
+
+def rows(v: float) -> str:
+    return "0" if v == 0 else f"{v:.1g}"
+
+
+def modes_table(b: dict) -> list[str]:
+    out = ["| mode | median [ms] | p95 | p99 | max | feedback latency, median / p99 [ms] | J (10 s) | J vs converged "
+           "| J at 1 s vs converged | row violations (CLF / priority) | fallbacks | deadline hits |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    conv = b["modes"].get("converged")
+    for mode, r in b["modes"].items():
+        t, lat, v = r["timing"], r["latency"], r["violations"]
+        latency = f"{fmt(lat['median_ms'], 2)} / {fmt(lat['p99_ms'], 2)}" if r["prepared_levels"] else "= step"
+        rel = f"{100 * r['J_relative_to_converged']:+.1f}%" if "J_relative_to_converged" in r else ""
+        at1 = f"{100 * (r['J_at_s']['1'] / conv['J_at_s']['1'] - 1):+.1f}%" if conv else ""
+        out.append(f"| {mode} | {fmt(t['median_ms'])} | {fmt(t['p95_ms'])} | {fmt(t['p99_ms'])} | {fmt(t['max_ms'])} "
+                   f"| {latency} | {fmt(r['J'])} | {rel} | {at1} | {rows(v['clf_rows'])} / {rows(v['priority_rows'])} "
+                   f"| {r['fallbacks']} | {r['deadline_hits']} |")
+    return out
+
+
+def growth_table(b: dict) -> list[str]:
+    g = b["growth"]
+    out = ["| N | condensed QP [ms] | sparse QP [ms] | the mode's default [ms] |", "| --- | --- | --- | --- |"]
+    for r in g["intervals"]:
+        out.append(f"| {r['N']} | {fmt(r['condensed']['median_ms'])} | {fmt(r['sparse']['median_ms'])} "
+                   f"| {fmt(r['median_ms'])} |")
+    out.append("")
+    out.append(f"N = 100 / N = 25: {g['ratio_N100_over_N25']:.1f} for the default choice "
+               f"({g['ratio_N100_over_N25_condensed']:.1f} condensed, {g['ratio_N100_over_N25_sparse']:.1f} sparse). "
+               "Levels: " + ", ".join(f"{r['levels']}" for r in g["levels"]) + " levels: "
+               + ", ".join(fmt(r["median_ms"]) for r in g["levels"]) + " ms.")
+    return out
+
+
+def parts_table(b: dict) -> list[str]:
+    c, n = b["parts"]["compiled"]["median_ms"], b["parts"]["numpy"]["median_ms"]
+    out = ["| part | compiled | numpy |", "| --- | --- | --- |"]
+    for k in c:
+        if k != "whole step":
+            out.append(f"| {k} | {c[k]:.2f} | {n.get(k, 0.0):.2f} |")
+    out.append(f"| **whole step** | **{c['whole step']:.2f}** | **{n['whole step']:.2f}** "
+               f"({b['parts']['ratio_numpy_over_compiled']:.1f}x) |")
+    return out
+
+
+def main() -> None:
+    path = Path(sys.argv[1] if len(sys.argv) > 1 else "docs/bench/bench.json")
+    b = json.loads(path.read_text())
+    print("\n".join(modes_table(b)))
+    print()
+    ref = b.get("reference", {})
+    if "ipopt" in ref:
+        print(f"IPOPT {ref['ipopt']['median_ms']:.1f} ms median over {ref['states']} states; converged cold "
+              f"{ref['converged_cold']['median_ms']:.1f} ms ({ref['ratio_ipopt_over_converged_cold']:.1f}x), in its "
+              f"closed loop {ref['converged_closed_loop']['median_ms']:.1f} ms "
+              f"({ref['ratio_ipopt_over_converged_closed_loop']:.1f}x); largest input difference "
+              f"{ref['max_abs_u_difference_cold']:.1e}")
+        print()
+    if "growth" in b:
+        print("\n".join(growth_table(b)))
+        print()
+    if "parts" in b:
+        print("\n".join(parts_table(b)))
+        print()
+    p = b.get("panda", {})
+    if "timing" in p:
+        print(f"Panda: realtime {p['timing']['median_ms']:.1f} ms median, p99 {p['timing']['p99_ms']:.1f}, "
+              f"fallbacks {p['fallbacks']}; rti step {p['rti']['timing']['median_ms']:.1f} ms, feedback latency "
+              f"{p['rti']['latency']['median_ms']:.1f} ms median, p99 {p['rti']['latency']['p99_ms']:.1f}, fallbacks "
+              f"{p['rti']['fallbacks']}")
+
+
+if __name__ == "__main__":
+    main()
