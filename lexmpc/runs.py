@@ -4,7 +4,9 @@
                      (K = 0..m-1), then V.TASK per task, then step_time, then the extension columns
                      status (the statuses of the step's stages, joined by |) and fallback (the
                      fallback used, empty when none)
-    summary.json     problem, controller, parameters, overridden, controller_options, labels,
+    summary.json     problem, controller, parameters, overridden, plant_parameters (what the simulator's
+                     plant was built from: the parameters, with the plant.* overrides), plant_overridden,
+                     controller_options, labels,
                      metrics {J, iae, effort, max_abs_u, time_to_halve}, timing {median_s, p95_s,
                      p99_s, max_s, first_s}, latency {the same keys: state to input, without the
                      rti mode's preparation}, prepared_levels, failures, fallbacks, deadline_hits, diverged,
@@ -241,6 +243,8 @@ def summarize(problem: Problem, log: Log, controller_options: dict | None = None
     p = problem.params
     return {"problem": problem.name, "controller": log.controller,
             "parameters": _json_safe(p.as_dict()), "overridden": list(p.overridden),
+            "plant_parameters": _json_safe(problem.plant_params.as_dict()),
+            "plant_overridden": [f"plant.{k}" for k in problem.plant_keys],
             "controller_options": dict(controller_options or {}), "labels": problem.labels,
             "metrics": log.metrics(p.get("phi", 0.1)), "timing": timing(log.step_time),
             "latency": timing(log.latency), "prepared_levels": int(log.prepared_levels),

@@ -26,6 +26,7 @@ from .model.discretization import rk4_zoh
 from .model.system import System
 from .progress import Progress
 from .tasks.binding import check_outputs_once
+from .tasks.hierarchy import Hierarchy
 from .tasks.references import References
 from .validation import instance, positive, whole_number
 
@@ -219,7 +220,8 @@ def _checked_setpoints(references: References, times: np.ndarray) -> list[dict]:
 
 def simulate(system: System, controller: Controller, x0: Any, references: References, duration: float,
              dt: float = 0.02, substeps: int = 10, progress: bool | str | None = None, name: str | None = None,
-             max_state: float = MAX_STATE) -> Log:
+             max_state: float = MAX_STATE, plant: System | None = None,
+             plant_hierarchy: Hierarchy | None = None) -> Log:
     """Run ``controller`` on ``system`` from ``x0`` for ``duration`` seconds.
 
     The run ends early, with a partial log, when the plant diverges (a non-finite state or one
@@ -241,11 +243,22 @@ def simulate(system: System, controller: Controller, x0: Any, references: Refere
             ``"plain"``, ``"none"``; True and False mean ``"bar"`` and ``"none"``, None ``"auto"``.
         name: the run's name in the log (default: the system's).
         max_state: the largest |x_i| the plant may reach before the run counts as diverged.
+        plant: the system integrated, when it differs from the controller's model ``system``
+            (plant/model mismatch; the same coordinates and inputs). Default: ``system``.
+        plant_hierarchy: the tasks whose outputs the log records, with the plant's own kinematics
+            (the same names and dimensions as the references' hierarchy). Default: the references'.
 
     Returns:
         The :class:`Log`.
     """
     instance("system", system, System, "a lexmpc.System")
+    model = system
+    if plant is not None:
+        instance("plant", plant, System, "a lexmpc.System")
+        if (plant.n, plant.nu) != (system.n, system.nu):
+            raise SpecError("plant", f"must have the model's {system.n} coordinates and {system.nu} inputs, got "
+                                     f"{plant.n} and {plant.nu}")
+        system = plant
     instance("controller", controller, Controller, "a lexmpc.Controller")
     instance("references", references, References, "lexmpc.References")
     x = system.check_state(x0, "x0")
@@ -256,6 +269,11 @@ def simulate(system: System, controller: Controller, x0: Any, references: Refere
     if duration < dt * (1.0 - 1e-9) or steps < 1:
         raise SpecError("duration", f"{duration:g} s is shorter than one control period (dt = {dt:g} s)")
     tasks = references.hierarchy.tasks
+    if plant_hierarchy is not None:
+        instance("plant_hierarchy", plant_hierarchy, Hierarchy, "a lexmpc.Hierarchy")
+        if [(t.name, t.dim) for t in plant_hierarchy.tasks] != [(t.name, t.dim) for t in tasks]:
+            raise SpecError("plant_hierarchy", "must have the references' tasks (names and dimensions, in order)")
+        tasks = plant_hierarchy.tasks
     n = system.n
     T = np.arange(steps) * dt
     setpoints_at = _checked_setpoints(references, T)
@@ -290,8 +308,8 @@ def simulate(system: System, controller: Controller, x0: Any, references: Refere
                 wall[k] = time.perf_counter() - t0
                 u = np.asarray(res.u, dtype=float)
                 if u.shape != (system.nu,) or not np.all(np.isfinite(u)):
-                    lo, hi = system.input_bounds()
-                    u = np.clip(system.gravity(x[:n]), lo, hi)
+                    lo, hi = model.input_bounds()
+                    u = np.clip(model.gravity(x[:n]), lo, hi)
                     cause = res.fallback.cause if res.fallback is not None and res.status == (Status.ERROR,) \
                         else "non-finite input"
                     res = dataclasses.replace(res, u=u, failures=max(res.failures, 1),

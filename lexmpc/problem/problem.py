@@ -8,7 +8,7 @@ of ``lexmpc.problems``; third-party plugins register under the entry-point group
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -24,7 +24,7 @@ from ..simulation import Log, simulate
 from ..tasks.hierarchy import Hierarchy
 from ..tasks.references import References, Schedule
 from ..validation import finite_vector, positive, whole_number
-from .parameters import Parameters, Rule
+from .parameters import Parameters, Rule, split_override
 
 
 @dataclass
@@ -85,6 +85,10 @@ class Problem:
         controller_defaults: the problem's own defaults of controller options, {controller name:
             {option: value}}; what the caller gives wins (the Panda's MPC uses CLARABEL: OSQP hits its
             iteration limit there).
+        plant: the problem built with the ``plant.*`` overrides on top (plant/model mismatch): its
+            system is what :meth:`simulate` integrates and its tasks what the log records, while the
+            controllers keep :attr:`system`; None when the plant is the model.
+        plant_keys: the parameters set for the plant alone (``plant.KEY``), without the prefix.
     """
 
     name: str
@@ -95,6 +99,13 @@ class Problem:
     labels: dict = field(default_factory=dict)
     barriers: JointLimits | None = None
     controller_defaults: dict[str, dict[str, Any]] = field(default_factory=dict)
+    plant: Problem | None = None
+    plant_keys: tuple[str, ...] = ()
+
+    @property
+    def plant_params(self) -> Parameters:
+        """The parameters of the plant the simulator integrates (the model's without a mismatch)."""
+        return self.params if self.plant is None else self.plant.params
 
     def controller_options(self, name: str, **options: Any) -> dict[str, Any]:
         """The options of controller ``name`` on this problem: the caller's, then the problem's own
@@ -142,8 +153,11 @@ class Problem:
         """
         sc = self.scenario
         x0, refs = sc.validated(self.system, self.hierarchy)
+        plant = self.plant
         return simulate(self.system, controller, x0, refs, sc.duration if duration is None else duration,
-                        dt=sc.dt, substeps=sc.substeps, progress=progress, name=self.name)
+                        dt=sc.dt, substeps=sc.substeps, progress=progress, name=self.name,
+                        plant=None if plant is None else plant.system,
+                        plant_hierarchy=None if plant is None else plant.hierarchy)
 
 
 @dataclass
@@ -180,9 +194,18 @@ class ProblemPlugin:
         Joint limits follow from the parameters ``q_min``, ``q_max`` and ``dq_max`` when the problem
         declares them and its build did not set any.
         """
+        model_overrides, plant_overrides = split_plant_overrides(overrides)
         params = Parameters(self.parameter_defaults(), self.docs, self.rules)
-        if overrides:
-            params.update(overrides)
+        if model_overrides:
+            params.update(model_overrides)
+        problem = self._build(params)
+        if plant_overrides:
+            problem.plant = self._plant(problem, model_overrides, plant_overrides)
+            problem.plant_keys = tuple(plant_overrides)
+        return problem
+
+    def _build(self, params: Parameters) -> Problem:
+        """The problem of ``params``, its joint limits from them, checked at the initial state."""
         problem = self.build(params)
         if problem.barriers is None and all(k in params for k in ("q_min", "q_max", "dq_max")):
             lim = JointLimits(problem.system.n, params["q_min"], params["q_max"], params["dq_max"])
@@ -191,6 +214,80 @@ class ProblemPlugin:
             InputRates.build(problem.system.nu, params.get("rate_weight", 0.0), params.get("rate_max"))
         check_model_at_start(problem)
         return problem
+
+    def _plant(self, model: Problem, model_overrides: dict | list[str],
+               plant_overrides: dict[str, Any]) -> Problem | None:
+        """The plant: the model's parameters with the ``plant.*`` overrides on top, built the same way
+        (None when they equal the model's); refused when a key is unknown, or when values other than the
+        model's leave the dynamics as they are (``plant.duration``, say).
+        """
+        params = Parameters(self.parameter_defaults(), self.docs, self.rules)
+        if model_overrides:
+            params.update(model_overrides)
+        for key, value in plant_overrides.items():
+            if key not in params:
+                raise UnknownNameError(f"plant.{key}", f"plant.{key}", [f"plant.{k}" for k in params.keys()])
+            try:
+                params.set(key, value)
+            except SpecError as exc:
+                raise SpecError(f"plant.{key}", str(exc).split(": ", 1)[-1]) from None
+        if all(np.array_equal(np.asarray(params[k]), np.asarray(model.params[k])) for k in plant_overrides):
+            return None                     # the plant's values are the model's: no mismatch
+        plant = self._build(params)
+        keys = ", ".join(f"plant.{k}" for k in plant_overrides)
+        a, b = model.system, plant.system
+        if (a.n, a.nu) != (b.n, b.nu):
+            raise SpecError(keys, f"the plant must have the model's coordinates and inputs ({a.n} and {a.nu}), "
+                                  f"got {b.n} and {b.nu}")
+        if not dynamics_differ(a, b, model.scenario):
+            raise SpecError(keys, "does not change the plant's dynamics (M, C dq + G and the input bounds are "
+                                  "the model's); to change what the controller and the plant share, set the "
+                                  "key without 'plant.'")
+        return plant
+
+
+def split_plant_overrides(overrides: dict | list[str] | None) -> tuple[dict | list[str], dict[str, Any]]:
+    """(the model's overrides, {key: value} of the ``plant.KEY`` ones), from a dict or ``KEY=VALUE`` texts."""
+    if not overrides:
+        return [], {}
+    plant: dict[str, Any] = {}
+    if isinstance(overrides, dict):
+        model: dict | list[str] = {}
+        for key, value in overrides.items():
+            if isinstance(key, str) and key.startswith("plant."):
+                plant[key[len("plant."):]] = value
+            else:
+                model[key] = value
+        return model, plant
+    if isinstance(overrides, (str, bytes)) or not isinstance(overrides, Iterable):
+        raise SpecError("overrides", f"expected a dict or a list of 'KEY=VALUE' texts, got {overrides!r}")
+    texts: list[str] = []
+    for item in overrides:
+        key, text = split_override(item)
+        if key.startswith("plant."):
+            if key[len("plant."):] in plant:
+                raise SpecError("--set", f"{key} is given twice; give it once")
+            plant[key[len("plant."):]] = text
+        else:
+            texts.append(item)
+    return texts, plant
+
+
+def dynamics_differ(a: System, b: System, scenario: Scenario) -> bool:
+    """Whether two systems' M, C dq + G or input bounds differ at the initial state or nearby states."""
+    x0 = np.concatenate([np.asarray(scenario.q0, float), np.asarray(scenario.dq0, float)])
+    rng = np.random.default_rng(0)
+    states = [x0] + [x0 + 0.1 * rng.standard_normal(x0.size) for _ in range(3)]
+    n = a.n
+    if any(not np.array_equal(u, v) for u, v in zip(a.input_bounds(), b.input_bounds())):
+        return True
+    with np.errstate(all="ignore"):
+        for x in states:
+            q, dq = x[:n], x[n:]
+            if not (np.allclose(a.mass_matrix(q), b.mass_matrix(q), rtol=1e-12, atol=0.0)
+                    and np.allclose(a.bias(q, dq), b.bias(q, dq), rtol=1e-12, atol=0.0)):
+                return True
+    return False
 
 
 def check_model_at_start(problem: Problem) -> None:
