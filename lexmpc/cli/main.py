@@ -5,6 +5,9 @@
     lexmpc plot DIR [DIR ...] --out FIGDIR         paper-style figures of runs
     lexmpc paper [--out DIR]                       the paper's case study, every controller, figures
     lexmpc bench [--duration S] [--modes ...]      MPC modes' compute time against CasADi + IPOPT
+    lexmpc sweep STUDY.toml --out DIR [--workers N | --scheduler ADDRESS] [--dry-run] [--keep-runs]
+                                                   a study's runs on Dask, resumable (docs/sweeps.md)
+    lexmpc sweep-plot DIR [--metric J]             a study's figures
 
 Exit status: 0 done; 2 bad input (the message names the field and what is allowed; nothing has
 run); 3 the run diverged (the partial run is written, "diverged": true); 130 interrupted by SIGINT or
@@ -76,6 +79,21 @@ def _parser() -> argparse.ArgumentParser:
                    help="closed-loop seconds of the Panda in the realtime mode (0: skip)")
     b.add_argument("--short", action="store_true", help="a quick run that proves the benchmark works (CI)")
     b.add_argument("--out", type=Path, default=Path("runs/bench.json"), help="JSON of every figure")
+
+    sw = sub.add_parser("sweep", help="a study: many runs (controllers x grid x Monte-Carlo samples) on Dask")
+    sw.add_argument("study", type=Path, help="the study file (TOML; docs/sweeps.md)")
+    sw.add_argument("--out", type=Path, required=True, help="the study's folder (results.parquet, results.csv, ...)")
+    where = sw.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, help="processes of the local Dask cluster (default: the cores)")
+    where.add_argument("--scheduler", metavar="ADDRESS", help="a running Dask scheduler, e.g. tcp://host:8786")
+    sw.add_argument("--dry-run", action="store_true", help="print the cells (and which are finished), run nothing")
+    sw.add_argument("--keep-runs", action="store_true", help="also write each cell's run folder under OUT/runs/")
+    sw.add_argument("--no-plots", action="store_true", help="do not draw the figures at the end")
+    _progress_options(sw)
+    sp = sub.add_parser("sweep-plot", help="figures of a study's results (a metric against the swept keys)")
+    sp.add_argument("folder", type=Path, help="the study's folder (with results.parquet)")
+    sp.add_argument("--metric", default="J", help="the column to draw (default J)")
+    sp.add_argument("--out", type=Path, help="where the PNG files go (default: FOLDER/figures)")
 
     pa.add_argument("--publish", type=Path, metavar="DIR",
                     help="also copy the table, results and figures into DIR (the docs use docs/paper)")
@@ -221,7 +239,49 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
-COMMANDS = {"problems": cmd_problems, "run": cmd_run, "plot": cmd_plot, "paper": cmd_paper, "bench": cmd_bench}
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """``lexmpc sweep STUDY.toml --out DIR``: a study's cells on Dask, resumable (docs/sweeps.md)."""
+    import signal
+
+    from ..experiments.study import Study
+    from ..experiments.sweep import ProgressLine, dry_run, require_sweep, summary_text, sweep
+    study = Study.load(args.study)
+    if args.workers is not None:
+        whole_number("--workers", args.workers)
+    if args.dry_run:
+        dry_run(study, args.out)
+        return 0
+    require_sweep()
+    if args.out.exists() and not args.out.is_dir():
+        return _fail(f"--out: {args.out} is a file; give a folder")
+
+    def stop(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, stop)
+    try:
+        report = sweep(study, args.out, args.workers, args.scheduler, args.keep_runs,
+                       progress=None if args.progress == "none" else ProgressLine())
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    print(summary_text(report, args.out))
+    if report.table is not None and not args.no_plots and not report.interrupted:
+        from ..experiments.sweep_plot import plot_study
+        for path in plot_study(args.out):
+            print(path)
+    return INTERRUPTED if report.interrupted else 0
+
+
+def cmd_sweep_plot(args: argparse.Namespace) -> int:
+    """``lexmpc sweep-plot DIR``: the study's figures."""
+    from ..experiments.sweep_plot import plot_study
+    for path in plot_study(args.folder, args.metric, args.out):
+        print(path)
+    return 0
+
+
+COMMANDS = {"problems": cmd_problems, "run": cmd_run, "plot": cmd_plot, "paper": cmd_paper, "bench": cmd_bench,
+            "sweep": cmd_sweep, "sweep-plot": cmd_sweep_plot}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
