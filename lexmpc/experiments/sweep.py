@@ -155,7 +155,8 @@ def sweep(study: Study, out: Path, workers: int | None = None, scheduler: str | 
         scheduler: the address of a running Dask scheduler (``tcp://host:8786``) instead.
         keep_runs: write each cell's run folder under ``out/runs/KEY``.
         echo: where the messages go.
-        progress: called with {done, failed, diverged, running, left, rate, eta_s} as cells finish.
+        progress: called with {done, failed, diverged, running, queued, left, total, rate, eta_s} as
+            cells finish.
 
     Returns:
         The :class:`SweepReport`.
@@ -191,7 +192,8 @@ def sweep(study: Study, out: Path, workers: int | None = None, scheduler: str | 
                 client = Client(scheduler, timeout=30)
             keep = {k: str(out / "runs" / k) if keep_runs else None for k in todo}
             futures = {client.submit(run_cell, specs[k][1], keep[k], key=f"cell-{k}", pure=False): k for k in todo}
-            running = len(futures)
+            slots = max(1, sum(client.nthreads().values()))      # cells that can run at once
+            pending = len(futures)
             for future in as_completed(futures):
                 k = futures[future]
                 try:
@@ -202,9 +204,10 @@ def sweep(study: Study, out: Path, workers: int | None = None, scheduler: str | 
                 _write_cell(out, k, row)
                 done[k] = row
                 computed += 1
-                running -= 1
+                pending -= 1
                 if progress is not None:
-                    progress(_counts(done, specs, running, computed, time.perf_counter() - t0))
+                    progress(_counts(done, specs, min(slots, pending), pending - min(slots, pending), computed,
+                                     time.perf_counter() - t0))
         except KeyboardInterrupt:
             interrupted = True
             echo(f"interrupted: {computed} cells run now, {len(todo) - computed} left; the same command runs them")
@@ -222,12 +225,13 @@ def sweep(study: Study, out: Path, workers: int | None = None, scheduler: str | 
     return report
 
 
-def _counts(done: dict, specs: dict, running: int, computed: int, elapsed: float) -> dict:
+def _counts(done: dict, specs: dict, running: int, queued: int, computed: int, elapsed: float) -> dict:
     rows = [done[k] for k in specs if k in done]
     rate = computed / elapsed if elapsed > 0 else 0.0
     left = len(specs) - len(rows)
     return {"done": len(rows), "failed": sum(r["status"] == "failed" for r in rows),
-            "diverged": sum(r["status"] == "diverged" for r in rows), "running": running, "left": left,
+            "diverged": sum(r["status"] == "diverged" for r in rows), "running": running, "queued": queued,
+            "left": left,
             "total": len(specs), "rate": rate, "eta_s": left / rate if rate > 0 else float("inf")}
 
 
@@ -330,7 +334,7 @@ class ProgressLine:
         self.last = now
         eta = "?" if not np.isfinite(c["eta_s"]) else f"{c['eta_s']:.0f} s"
         text = (f"cells {c['done']}/{c['total']} (failed {c['failed']}, diverged {c['diverged']}), running "
-                f"{c['running']}, {c['rate']:.2f} cells/s, ~{eta} left")
+                f"{c['running']}, queued {c['queued']}, {c['rate']:.2f} cells/s, ~{eta} left")
         if self.tty:
             self.stream.write("\r" + text + ("\n" if final else ""))
         else:

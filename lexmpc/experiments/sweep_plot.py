@@ -8,7 +8,9 @@
     METRIC_box.png             box plots over the cells, per controller (and per grid point when the
                                grid has at most 8 points)
 
-Only cells with status "ok" are drawn; each figure's title counts the diverged and failed ones.
+Only cells with status "ok" are drawn (an axis spanning more than two decades is logarithmic); each
+figure's title counts the diverged and failed ones, and against a random key they are marked with an
+x at the bottom, where their value was.
 """
 
 from __future__ import annotations
@@ -74,6 +76,11 @@ def plot_study(folder: str | Path, metric: str = "J", out: str | Path | None = N
                         med.append(float(np.median(y[sel])))
                 colour = np.asarray(dots.get_facecolor(), float)[0, :3]
                 ax.plot(mid, med, color=tuple(colour.tolist()), linewidth=2)
+            lost = bad[bad["controller"] == c]
+            if not lost.empty and key not in grid:         # where the cells that did not finish ok are
+                ax.plot(lost[key].to_numpy(float), np.full(len(lost), 0.03), "x", color=ax.lines[-1].get_color(),
+                        transform=ax.get_xaxis_transform(), label=f"{c}: not ok ({len(lost)})")
+        _log_if_wide(ax, ok[metric])
         ax.set_xlabel(key)
         ax.set_ylabel(metric)
         ax.set_title(f"{name}: {metric} against {key}" + ("\n" + note if note else ""), fontsize=9)
@@ -120,6 +127,7 @@ def plot_study(folder: str | Path, metric: str = "J", out: str | Path | None = N
                 text = ", ".join(f"{v:g}" if isinstance(v, float) else str(v) for v in np.atleast_1d(value))
                 labels.append(f"{c}\n{text}")
     ax.boxplot(data, tick_labels=labels)
+    _log_if_wide(ax, ok[metric])
     ax.set_ylabel(metric)
     ax.set_title(f"{name}: {metric} over the cells" + ("\n" + note if note else ""), fontsize=9)
     ax.tick_params(axis="x", labelsize=7)
@@ -130,6 +138,14 @@ def plot_study(folder: str | Path, metric: str = "J", out: str | Path | None = N
     plt.close(fig)
     paths.append(path)
     return paths
+
+
+def _log_if_wide(ax: object, values: object) -> None:
+    """A logarithmic y axis when the values are positive and span more than two decades."""
+    v = np.asarray(values, float)
+    v = v[np.isfinite(v)]
+    if v.size and np.min(v) > 0 and np.max(v) / np.min(v) > 100:
+        ax.set_yscale("log")                       # type: ignore[attr-defined]
 
 
 def _safe(key: str) -> str:
