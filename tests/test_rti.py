@@ -97,3 +97,13 @@ def test_the_command_records_latency_and_prepared_levels(tmp_path):
     assert summary["prepared_levels"] == 2 * (summary["steps"] - 1)
     assert set(summary["latency"]) == set(summary["timing"])
     assert summary["latency"]["median_s"] < summary["timing"]["median_s"]
+
+
+def test_without_the_dense_path_every_step_runs_the_sqp_and_says_so(caplog):
+    problem = load_problem("cart-arm", {"duration": 0.1})
+    with caplog.at_level("WARNING", logger="lexmpc"):
+        mpc = problem.controller("mpc", mode="rti", solver="CLARABEL")
+    assert "dense path" in caplog.text
+    log = problem.simulate(mpc, progress=False)
+    assert log.prepared_levels == 0 and log.fallbacks == 0
+    assert all(lv.qp_failures == 0 and lv.status.usable for r in log.results for lv in r.levels)

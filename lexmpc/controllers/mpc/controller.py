@@ -29,7 +29,9 @@ next state, and condenses its QP (the preparation); when the next state arrives,
 it, their first-step rows and their terminal bounds into the prepared QP and solve it once (the
 feedback), then roll the result out and restore the terminal bounds as every mode does. A step
 without a preparation for its time (the first, after a fallback, a control period other than h) runs
-the realtime mode's SQP. ``StepResult.latency`` is the feedback's time, ``preparation_time`` the rest.
+the realtime mode's SQP, and so does every step when the level QPs are not on the dense path (a
+solver other than DAQP or PROXQP, or N nu above the condensed QP's limit; a warning says so).
+``StepResult.latency`` is the feedback's time, ``preparation_time`` the rest.
 
 Input rates (``rate_weight``, ``rate_max``; lexmpc/controllers/rates.py, docs/mpc.md, section 7): the
 rate cost enters every level's cost, and the rate bounds are hard in every level and limit the
@@ -187,6 +189,10 @@ class LexMPC(Controller):
         tail_law = self.warm_law.kappa
         if self.compiled is not None and self.compiled.has_nominal and self.barriers is None:
             tail_law = self.compiled.kappa
+        if mode == "rti" and self.solver.path != "dense":
+            log.warning("lexmpc: the rti mode prepares its level QPs on the dense path (the condensed QP with "
+                        "DAQP or PROXQP); with %s on the %s path every step runs the realtime mode's SQP",
+                        self.solver.name, self.solver.path)
         self.levels = [MPCLevel(p, system, hierarchy, self.N, self.h, self.phi, self.substeps, tail_law,
                                 self.barriers, shift_warm_start, warm_filter=first_filter if p == 1 else None,
                                 rates=self.rates, compiled=self.compiled, condensed=self.condensed)
@@ -262,6 +268,8 @@ class LexMPC(Controller):
         prepared runs the regular SQP at the next step.
         """
         plan, self._plan = self._plan, None
+        if self.solver.path != "dense":
+            return
         try:
             if plan is not None and np.array_equal(u, plan.U[0]):
                 x_next = plan.X[1]
