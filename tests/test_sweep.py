@@ -4,10 +4,14 @@ scheduler, gives the same table), resume (nothing finished is run again, also af
 plant mismatch in the results, the figures; and the study file's checks, before anything runs."""
 
 import json
+import os
+import sys
 
+import cloudpickle
 import numpy as np
 import pandas as pd
 import pytest
+from distributed import Client, LocalCluster, WorkerPlugin
 
 from lexmpc import SpecError
 from lexmpc.cli import main
@@ -21,6 +25,23 @@ STUDY = {"problem": "cart-arm", "controllers": ["nominal", "pd"], "duration": 0.
          "grid": {"kp": [50.0, 1e6]}, "random": {"samples": 3, "seed": 7, "plant.m1": {"normal": [1.0, 0.6]}}}
 #: columns that hold wall-clock times (they differ between runs)
 TIMES = ["step_median_s", "step_p99_s", "wall_s"]
+
+cloudpickle.register_pickle_by_value(sys.modules[__name__])     # the workers receive the plugin below
+
+
+class KillWorker(WorkerPlugin):
+    """Kills the worker process as a cell starts: the first cell once (a marker file says it happened),
+    and the cell named ``always`` every time."""
+
+    def __init__(self, marker: str, always: str):
+        self.marker, self.always = marker, always
+
+    def transition(self, key, start, finish, **kwargs):
+        if finish != "executing" or not str(key).startswith("cell-"):
+            return
+        if str(key) == f"cell-{self.always}" or not os.path.exists(self.marker):
+            open(self.marker, "a").close()
+            os._exit(1)
 
 
 def write(tmp_path, data, name="study.toml"):
@@ -112,6 +133,21 @@ def test_a_running_scheduler_and_an_interruption(tmp_path):
     assert rest.skipped == 3 and rest.computed == len(study.cells()) - 3 and not rest.interrupted
     assert len(pd.read_parquet(tmp_path / "s" / "results.parquet")) == len(study.cells())
     assert {"done", "failed", "running", "rate", "eta_s"} <= set(seen[0])
+
+
+def test_a_worker_that_dies_has_its_cell_run_again_and_a_cell_that_always_kills_is_a_failed_row(tmp_path):
+    study = Study.from_dict({"problem": "cart-arm", "controllers": ["pd"], "duration": 0.1,
+                             "random": {"samples": 4, "seed": 1, "plant.m1": {"uniform": [0.8, 1.2]}}})
+    deadly = study.cells()[3].key(study)
+    marker = tmp_path / "died"
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster:
+        with Client(cluster) as client:
+            client.register_plugin(KillWorker(str(marker), deadly))
+            report = sweep(study, tmp_path / "s", scheduler=cluster.scheduler_address, echo=lambda s: None)
+    assert marker.exists() and report.computed == 4 and report.failed == 1
+    table = pd.read_parquet(tmp_path / "s" / "results.parquet").set_index("key")
+    assert table.loc[deadly, "status"] == "failed" and "worker" in table.loc[deadly, "message"]
+    assert (table.drop(index=deadly)["status"] == "ok").all()
 
 
 def test_the_command_dry_run_and_figures(tmp_path, capsys):
