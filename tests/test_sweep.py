@@ -199,3 +199,29 @@ def test_each_cells_draws_come_from_its_own_seed():
     assert len({c.seed for c in a}) == 6
     other = Study.from_dict({**STUDY, "random": {**STUDY["random"], "seed": 9}}).cells()
     assert [c.draws for c in other] != [c.draws for c in a]
+
+
+def test_an_unreachable_scheduler_and_a_missing_plot_extra_are_said_plainly(tmp_path, monkeypatch, capsys):
+    import dask.distributed
+
+    def unreachable(*args, **kwargs):
+        raise OSError("Timed out trying to connect")
+
+    monkeypatch.setattr(dask.distributed, "Client", unreachable)
+    path = write(tmp_path, {"problem": "cart-arm", "controllers": ["pd"], "duration": 0.1})
+    assert main(["sweep", str(path), "--out", str(tmp_path / "o"), "--scheduler", "tcp://nowhere:1"]) == 2
+    assert "--scheduler: cannot reach a Dask scheduler at 'tcp://nowhere:1'" in capsys.readouterr().err
+    monkeypatch.undo()
+    import builtins
+    real_import = builtins.__import__
+
+    def no_matplotlib(name, *args, **kwargs):
+        if name == "matplotlib" or name.startswith("matplotlib."):
+            raise ImportError(name)
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", no_matplotlib)
+    assert main(["sweep", str(path), "--out", str(tmp_path / "p"), "--workers", "1", "--progress", "none"]) == 0
+    captured = capsys.readouterr()
+    assert "no figures" in captured.err and "lexmpc[plot]" in captured.err
+    assert (tmp_path / "p" / "results.parquet").exists()

@@ -266,9 +266,13 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         signal.signal(signal.SIGTERM, previous)
     print(summary_text(report, args.out))
     if report.table is not None and not args.no_plots and not report.interrupted:
+        from ..exceptions import MissingExtraError
         from ..experiments.sweep_plot import plot_study
-        for path in plot_study(args.out):
-            print(path)
+        try:
+            for path in plot_study(args.out):
+                print(path)
+        except MissingExtraError as exc:        # the results are written; only the figures are missing
+            print(f"lexmpc: no figures: {exc}", file=sys.stderr)
     return INTERRUPTED if report.interrupted else 0
 
 

@@ -189,7 +189,11 @@ def sweep(study: Study, out: Path, workers: int | None = None, scheduler: str | 
                                        silence_logs=logging.ERROR, env=WORKER_ENV)
                 client = Client(cluster)
             else:
-                client = Client(scheduler, timeout=30)
+                try:
+                    client = Client(scheduler, timeout=10)
+                except (OSError, TimeoutError, ValueError) as exc:
+                    raise SpecError("--scheduler", f"cannot reach a Dask scheduler at {scheduler!r} "
+                                                   f"({describe(exc)}); start one, or give --workers") from None
             keep = {k: str(out / "runs" / k) if keep_runs else None for k in todo}
             futures = {client.submit(run_cell, specs[k][1], keep[k], key=f"cell-{k}", pure=False): k for k in todo}
             slots = max(1, sum(client.nthreads().values()))      # cells that can run at once

@@ -20,12 +20,15 @@ from pathlib import Path
 
 import numpy as np
 
-from ..exceptions import LexMPCError, SpecError
+from ..exceptions import LexMPCError, MissingExtraError, SpecError
 
 
 def plot_study(folder: str | Path, metric: str = "J", out: str | Path | None = None) -> list[Path]:
     """Draw the study's figures (module docstring) and return their paths."""
-    import matplotlib
+    try:
+        import matplotlib
+    except ImportError:
+        raise MissingExtraError("matplotlib", "plot", "the figures of a study") from None
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import pandas as pd
