@@ -135,19 +135,31 @@ def test_a_running_scheduler_and_an_interruption(tmp_path):
     assert {"done", "failed", "running", "rate", "eta_s"} <= set(seen[0])
 
 
-def test_a_worker_that_dies_has_its_cell_run_again_and_a_cell_that_always_kills_is_a_failed_row(tmp_path):
-    study = Study.from_dict({"problem": "cart-arm", "controllers": ["pd"], "duration": 0.1,
-                             "random": {"samples": 4, "seed": 1, "plant.m1": {"uniform": [0.8, 1.2]}}})
-    deadly = study.cells()[3].key(study)
+def killed_sweep(tmp_path, study, always):
+    """The study on a 2-process local cluster whose workers die as a cell starts (KillWorker)."""
     marker = tmp_path / "died"
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster:
         with Client(cluster) as client:
-            client.register_plugin(KillWorker(str(marker), deadly))
+            client.register_plugin(KillWorker(str(marker), always))
             report = sweep(study, tmp_path / "s", scheduler=cluster.scheduler_address, echo=lambda s: None)
-    assert marker.exists() and report.computed == 4 and report.failed == 1
-    table = pd.read_parquet(tmp_path / "s" / "results.parquet").set_index("key")
+    return marker.exists(), report, pd.read_parquet(tmp_path / "s" / "results.parquet").set_index("key")
+
+
+def test_a_worker_that_dies_has_its_cell_run_again(tmp_path):
+    study = Study.from_dict({"problem": "cart-arm", "controllers": ["pd"], "duration": 0.1,
+                             "random": {"samples": 4, "seed": 1, "plant.m1": {"uniform": [0.8, 1.2]}}})
+    died, report, table = killed_sweep(tmp_path, study, always="none")
+    assert died and report.computed == 4 and report.failed == 0 and (table["status"] == "ok").all()
+
+
+def test_a_cell_that_kills_every_worker_it_meets_is_a_failed_row(tmp_path):
+    """Dask gives up on it after distributed.scheduler.allowed-failures; the study goes on. (A cell queued
+    on a worker that such a cell kills counts that death too, so the deadly cell runs alone here.)"""
+    study = Study.from_dict({"problem": "cart-arm", "controllers": ["pd"], "duration": 0.1})
+    deadly = study.cells()[0].key(study)
+    died, report, table = killed_sweep(tmp_path, study, always=deadly)
+    assert died and report.computed == 1 and report.failed == 1
     assert table.loc[deadly, "status"] == "failed" and "worker" in table.loc[deadly, "message"]
-    assert (table.drop(index=deadly)["status"] == "ok").all()
 
 
 def test_the_command_dry_run_and_figures(tmp_path, capsys):
