@@ -160,6 +160,7 @@ def test_a_cell_that_kills_every_worker_it_meets_is_a_failed_row(tmp_path):
     died, report, table = killed_sweep(tmp_path, study, always=deadly)
     assert died and report.computed == 1 and report.failed == 1
     assert table.loc[deadly, "status"] == "failed" and "worker" in table.loc[deadly, "message"]
+    assert not (tmp_path / "s" / "cells" / f"{deadly}.json").exists()      # the next run tries it again
 
 
 def test_the_command_dry_run_and_figures(tmp_path, capsys):

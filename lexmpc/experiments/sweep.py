@@ -13,8 +13,9 @@
 A cell never stops the study: a run that diverges is a row with status "diverged", one that raises a
 row with status "failed" and the error. A worker that dies has its cells run again elsewhere (Dask
 retries them, ``distributed.scheduler.allowed-failures``); a cell whose worker dies every time is a
-failed row. Ctrl-C (or SIGTERM) stops the study and writes the table of the cells finished so far;
-the same command then runs only the cells left.
+failed row of this run's table, but not a finished cell: the next run of the study tries it again.
+Ctrl-C (or SIGTERM) stops the study and writes the table of the cells finished so far; the same
+command then runs only the cells left.
 """
 
 from __future__ import annotations
@@ -202,10 +203,10 @@ def sweep(study: Study, out: Path, workers: int | None = None, scheduler: str | 
                 k = futures[future]
                 try:
                     row = future.result()
-                except Exception as exc:       # the worker died every time Dask tried it
-                    row = {"status": "failed", "message": f"the worker running it died ({describe(exc)})",
-                           "wall_s": float("nan")}
-                _write_cell(out, k, row)
+                    _write_cell(out, k, row)
+                except Exception as exc:       # the worker died every time Dask tried it: a row of this
+                    row = {"status": "failed",  # table, not a finished cell (the next run tries it again)
+                           "message": f"the worker running it died ({describe(exc)})", "wall_s": float("nan")}
                 done[k] = row
                 computed += 1
                 pending -= 1
