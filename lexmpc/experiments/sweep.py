@@ -251,12 +251,17 @@ def _finished(out: Path) -> dict[str, dict]:
     return done
 
 
-def _write_cell(out: Path, key: str, row: dict) -> None:
-    """One finished cell, written whole or not at all (a temporary file renamed)."""
-    path = Path(out) / "cells" / f"{key}.json"
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(row, default=_json_default, allow_nan=True))
+def _replace(path: Path, write: Callable[[Path], object]) -> None:
+    """Write ``path`` whole or not at all: ``write`` fills a temporary file beside it, then renamed."""
+    tmp = path.with_name(path.name + ".tmp")
+    write(tmp)
     os.replace(tmp, path)
+
+
+def _write_cell(out: Path, key: str, row: dict) -> None:
+    """One finished cell's row, as ``out/cells/KEY.json``."""
+    text = json.dumps(row, default=_json_default, allow_nan=True)
+    _replace(Path(out) / "cells" / f"{key}.json", lambda p: p.write_text(text))
 
 
 def _json_default(value: Any) -> Any:
@@ -289,11 +294,8 @@ def write_table(study: Study, out: Path, specs: dict[str, tuple[Cell, dict]], do
     front = [*FIRST_COLUMNS, *study.swept, *CELL_COLUMNS]
     table = table[front + [c for c in table.columns if c not in front]]
     parquet = Path(out) / "results.parquet"
-    for path, write in ((parquet, lambda p: table.to_parquet(p, index=False)),
-                        (Path(out) / "results.csv", lambda p: table.to_csv(p, index=False))):
-        tmp = path.with_name(path.name + ".tmp")
-        write(tmp)
-        os.replace(tmp, path)
+    _replace(parquet, lambda p: table.to_parquet(p, index=False))
+    _replace(Path(out) / "results.csv", lambda p: table.to_csv(p, index=False))
     return parquet
 
 
@@ -310,10 +312,8 @@ def write_study(study: Study, out: Path, cells: int) -> None:
             "grid_points": study.points, "samples": study.samples, "swept": study.swept,
             "python": sys.version.split()[0], "platform": platform.platform(), "versions": versions,
             "written": datetime.now(UTC).isoformat(timespec="seconds")}
-    path = Path(out) / "study.json"
-    tmp = path.with_name("study.json.tmp")
-    tmp.write_text(json.dumps(info, indent=2, default=str) + "\n")
-    os.replace(tmp, path)
+    text = json.dumps(info, indent=2, default=str) + "\n"
+    _replace(Path(out) / "study.json", lambda p: p.write_text(text))
 
 
 def _short(value: Any) -> str:
