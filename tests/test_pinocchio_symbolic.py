@@ -1,7 +1,7 @@
 """Robots from URDF on CasADi symbols (lexmpc/model/pinocchio_symbolic.py): the RNEA, M, the bias,
 frame placements and the SO(3) logarithm against Pinocchio on random states; the compiled nominal law
 of the Panda (3-dimensional levels) against the numpy law; the compiled MPC of the cart-arm's URDF
-against its numpy MPC; the Panda's horizon, too large to pay off, kept on numpy with the reason."""
+against its numpy MPC; the Panda's horizon, compiled as called blocks, against its numpy MPC."""
 import numpy as np
 import pytest
 
@@ -95,7 +95,15 @@ def test_the_cart_arm_urdf_mpc_compiles_and_equals_numpy_stepped_on_the_same_sta
         x = x + 0.02 * np.concatenate([x[s.n:], s.forward_dynamics(x[:s.n], x[s.n:], ua)])
 
 
-def test_the_pandas_horizon_is_too_large_to_pay_off_and_stays_on_numpy():
+def test_the_pandas_horizon_compiles_as_blocks_and_equals_numpy_stepped_on_the_same_states():
     problem = _problem("panda")
-    mpc = LexMPC(problem.system, problem.hierarchy, mode="realtime", intervals=5, horizon=0.1)
-    assert mpc.numerics == "numpy" and "too large" in mpc.numerics_reason
+    s, H = problem.system, problem.hierarchy
+    a = LexMPC(s, H, mode="realtime", compiled=False, intervals=5, horizon=0.1)
+    b = LexMPC(s, H, mode="realtime", intervals=5, horizon=0.1)
+    assert b.numerics in ("c", "vm") and b.compiled is not None and b.compiled.blocks
+    assert b.nominal_numerics == b.numerics
+    x, refs = problem.scenario.validated(s, H)
+    for k in range(10):
+        ua, ub = a.step(0.02 * k, x, refs).u, b.step(0.02 * k, x, refs).u
+        assert np.abs(ua - ub).max() < 1e-8 * (1 + np.abs(ua).max())
+        x = x + 0.02 * np.concatenate([x[s.n:], s.forward_dynamics(x[:s.n], x[s.n:], ua)])

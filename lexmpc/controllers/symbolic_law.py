@@ -138,12 +138,16 @@ def model_terms(system: System, x: Any) -> tuple[Any, Any, Any]:
     return ca.inv(Minv), Minv, drift
 
 
-def level_terms(system: System, hierarchy: Hierarchy, x: Any, r: Any) -> tuple[list, list, list]:
-    """Per level: J_p, the wanted accelerations a_p = mu_p + ddy_d (min-norm commands (47)), and b_p (37)."""
+def level_terms(system: System, hierarchy: Hierarchy, x: Any, r: Any,
+                drift: Any = None) -> tuple[list, list, list]:
+    """Per level: J_p, the wanted accelerations a_p = mu_p + ddy_d (min-norm commands (47)), and b_p (37);
+    ``drift`` = -M^-1 (C dq + G) when the caller has it (default: from the state equation).
+    """
     ca = require_casadi()
     n = system.n
     q, dq = x[:n], x[n:]
-    _, _, drift = model_terms(system, x)
+    if drift is None:
+        _, _, drift = model_terms(system, x)
     refs: dict[str, tuple[Any, Any, Any]] = {}
     offset = 0
     for t in hierarchy.tasks:
@@ -304,3 +308,38 @@ def kappa_expr(system: System, hierarchy: Hierarchy, x: Any, r: Any, zeros: list
     u, flag = stack_solve_expr(M, Minv, Js, accels, bs, zeros, damping_threshold)
     u_min, u_max = system.input_bounds()
     return ca.fmin(ca.fmax(u, ca.DM(u_min)), ca.DM(u_max)), flag
+
+
+def kappa_blocks(system: System, hierarchy: Hierarchy, zeros: list[int],
+                 damping_threshold: float = DAMPING_THRESHOLD) -> Any:
+    """The law of :func:`kappa_expr` as an MX function (x, r) -> (u, flag) of two SX blocks, for models
+    too large to inline (lexmpc/model/symbolic_blocks.py):
+
+        law_terms (x, r)                   -> M, M^-1 (LDL^T), J_p, a_p, b_p of every level
+        stack     (M, M^-1, J_p, a_p, b_p) -> u clipped to U (51), the near-singular flag
+
+    The maths is :func:`stack_solve_expr`'s on free symbols; only where M^-1 comes from differs (an
+    LDL^T solve instead of the derivative of the state equation in u), which moves rounding alone.
+    """
+    from ..model.symbolic_blocks import ldl_solve
+    ca = require_casadi()
+    n, nx = system.n, system.nx
+    x, r = ca.SX.sym("x", nx), ca.SX.sym("r", reference_size(hierarchy))
+    a = ca.SX.sym("a", n)
+    tau = ca.vertcat(system.casadi_inverse_dynamics(x[:n], x[n:], a))
+    M = ca.substitute(ca.jacobian(tau, a), a, ca.DM.zeros(n))
+    M = 0.5 * (M + M.T)
+    R = ldl_solve(M, ca.horzcat(ca.SX.eye(n), ca.substitute(tau, a, ca.DM.zeros(n))))
+    Minv = 0.5 * (R[:, :n] + R[:, :n].T)
+    Js, accels, bs = level_terms(system, hierarchy, x, r, drift=-R[:, n])
+    terms = ca.Function("law_terms", [x, r], [M, Minv, *Js, *accels, *bs])
+    Ms, Minvs = ca.SX.sym("M", n, n), ca.SX.sym("Minv", n, n)
+    J_in = [ca.SX.sym(f"J{p}", J.shape[0], n) for p, J in enumerate(Js)]
+    a_in = [ca.SX.sym(f"a{p}", J.shape[0]) for p, J in enumerate(Js)]
+    b_in = [ca.SX.sym(f"b{p}", J.shape[0]) for p, J in enumerate(Js)]
+    u, flag = stack_solve_expr(Ms, Minvs, J_in, a_in, b_in, zeros, damping_threshold)
+    u_min, u_max = system.input_bounds()
+    u = ca.fmin(ca.fmax(u, ca.DM(u_min)), ca.DM(u_max))
+    stack = ca.Function("stack", [Ms, Minvs, *J_in, *a_in, *b_in], [u, flag])
+    xm, rm = ca.MX.sym("x", nx), ca.MX.sym("r", reference_size(hierarchy))
+    return ca.Function("kappa", [xm, rm], stack.call(terms.call([xm, rm])))

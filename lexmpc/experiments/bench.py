@@ -174,13 +174,13 @@ PARTS = (("nominal rollout", "lexmpc.controllers.mpc.controller", "nominal_rollo
          ("merit (costs, terminal values)", "lexmpc.controllers.mpc.level_nlp", "LevelNLP.terminal_values"))
 
 
-def parts(duration: float, **options: Any) -> dict:
+def parts(duration: float, problem_name: str = "cart-arm", **options: Any) -> dict:
     """Median time per step [ms] of each part of the realtime mode's step (:data:`PARTS`), and of the
-    whole step, over a closed loop of the case study. The parts are timed by wrapping the functions
+    whole step, over a closed loop of ``problem_name`` (the case study by default). The parts are timed by wrapping the functions
     (a few microseconds of overhead per call); nested calls count once, in the outer part.
     """
     import importlib
-    problem = load_problem("cart-arm", {"duration": duration})
+    problem = load_problem(problem_name, {"duration": duration})
     mpc = LexMPC(problem.system, problem.hierarchy, input_weight=problem.params["phi"], mode="realtime", **options)
     spent: dict[str, float] = {}
     depth = [0]

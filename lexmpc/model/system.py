@@ -345,6 +345,26 @@ class System(ABC):
         n = self.n
         return mechanical_xdot(evaluate(self.mass_matrix, x[:n]), evaluate(self.bias, x[:n], x[n:]), x[n:], u)
 
+    def casadi_inverse_dynamics(self, q: Any, dq: Any, ddq: Any) -> Any:
+        """Tau = M(q) ddq + C(q, dq) dq + G(q) (19) on CasADi symbols (the compiled dynamics blocks of
+        large models, lexmpc/model/symbolic_blocks.py, differentiate it).
+
+        By default :meth:`mass_matrix` and :meth:`bias` run on the symbols; a robot from URDF runs the
+        RNEA.
+
+        Args:
+            q: generalized coordinates, a CasADi symbol of n entries.
+            dq: generalized velocities, a CasADi symbol of n entries.
+            ddq: accelerations, a CasADi symbol of n entries.
+
+        Returns:
+            tau, a CasADi expression of n entries.
+        """
+        import casadi as ca
+
+        from .symbolic_arrays import evaluate
+        return ca.mtimes(evaluate(self.mass_matrix, q), ddq) + evaluate(self.bias, q, dq)
+
     @property
     def has_casadi_model(self) -> bool:
         """True when :meth:`casadi_xdot` gives a symbolic state equation (tried once, then remembered)."""

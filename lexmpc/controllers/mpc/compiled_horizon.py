@@ -24,6 +24,7 @@ import numpy as np
 from ...model.compiled import FastCall, compile_library
 from ...model.discretization import rk4_zoh
 from ...model.symbolic import require_casadi, xdot_expr
+from ...model.symbolic_blocks import BLOCKS_ABOVE, dynamics_blocks, rk4_blocks
 from ...model.system import System
 from ...tasks.hierarchy import Hierarchy
 from ...tasks.task import Task
@@ -31,6 +32,7 @@ from ..nominal import MinNormLaw
 from ..stack import DAMPING_THRESHOLD
 from ..symbolic_law import (
     compilable,
+    kappa_blocks,
     kappa_expr,
     output_terms,
     reference_size,
@@ -62,6 +64,9 @@ def _rk4_expr(system: System, x: Any, u: Any, h: float, substeps: int) -> Any:
 #: in 356 ms against 108 ms in numpy (LEXMPC_COMPILE=0); the largest teaching system, the cart-chain,
 #: has 11,009 and compiles in a few seconds
 MAX_INSTRUCTIONS = 20_000
+#: the same bound for dynamics compiled as called blocks (lexmpc/model/symbolic_blocks.py), where
+#: each block is generated once and called: the Panda's horizon has about ... of them
+MAX_BLOCK_INSTRUCTIONS = 150_000
 
 
 class TooLarge(ValueError):
@@ -112,11 +117,16 @@ class CompiledHorizon:
         self.system, self.hierarchy, self.N = system, hierarchy, N
         nx, nu = system.nx, system.nu
         x, u = ca.SX.sym("x", nx), ca.SX.sym("u", nu)
-        step = ca.Function("phi", [x, u], [_rk4_expr(system, x, u, h, substeps)])
-        xn = step(x, u)
-        fns = [_named("rollout", step.mapaccum(N))]
-        jac = ca.Function("phi_jac", [x, u], [xn, ca.densify(ca.jacobian(xn, x)), ca.densify(ca.jacobian(xn, u))])
-        fns.append(jac.map("jacobians", "serial", N, [], []))
+        #: the dynamics compile as called blocks (lexmpc/model/symbolic_blocks.py), not inlined
+        self.blocks = int(ca.Function("xdot", [x, u], [xdot_expr(system, x, u)]).n_instructions()) > BLOCKS_ABOVE
+        if self.blocks:
+            step, jac = rk4_blocks(*dynamics_blocks(system), nx, nu, h, substeps)
+        else:
+            step = ca.Function("phi", [x, u], [_rk4_expr(system, x, u, h, substeps)])
+            xn = step(x, u)
+            jac = ca.Function("phi_jac", [x, u], [xn, ca.densify(ca.jacobian(xn, x)),
+                                                  ca.densify(ca.jacobian(xn, u))])
+        fns = [_named("rollout", step.mapaccum(N)), jac.map("jacobians", "serial", N, [], [])]
         self.tasks = list(hierarchy.tasks)
         n = system.n
         m_all = sum(t.dim for t in self.tasks)
@@ -151,17 +161,22 @@ class CompiledHorizon:
         if nominal and zeros is not None:
             self.nominal_reason = compilable(system, hierarchy, zeros)
         if nominal and zeros is not None and not self.nominal_reason:
-            r = ca.SX.sym("r", reference_size(hierarchy))
-            uk, flag = kappa_expr(system, hierarchy, x, r, zeros, damping_threshold)
-            law = ca.Function("kappa", [x, r], [uk, flag])
-            stage = ca.Function("stage", [x, r], [step(x, uk), uk, flag])
+            if self.blocks:
+                law = kappa_blocks(system, hierarchy, zeros, damping_threshold)
+                xs, r = ca.MX.sym("x", nx), ca.MX.sym("r", reference_size(hierarchy))
+                uk, flag = law(xs, r)
+            else:
+                xs, r = x, ca.SX.sym("r", reference_size(hierarchy))
+                uk, flag = kappa_expr(system, hierarchy, x, r, zeros, damping_threshold)
+                law = ca.Function("kappa", [x, r], [uk, flag])
+            stage = ca.Function("stage", [xs, r], [step(xs, uk), uk, flag])
             fns += [law, _named("nominal", stage.mapaccum(N))]
             self.has_nominal = True
             self._law = MinNormLaw(system, hierarchy, damping_threshold)
             self._h, self._substeps = h, substeps
         #: the size of the functions (CasADi's instructions of each, its maps and accumulations inside)
         self.instructions = sum(_instructions(f) for f in fns)
-        if self.instructions > MAX_INSTRUCTIONS:
+        if self.instructions > (MAX_BLOCK_INSTRUCTIONS if self.blocks else MAX_INSTRUCTIONS):
             raise TooLarge(f"the symbolic model is too large to compile usefully ({self.instructions} "
                            f"instructions, more than {MAX_INSTRUCTIONS}: its forward dynamics solve M ddq = "
                            "u - bias symbolically); numpy is faster")
