@@ -8,8 +8,12 @@ import pytest
 ca = pytest.importorskip("casadi")
 
 from lexmpc.controllers.nominal import MinNormLaw  # noqa: E402
-from lexmpc.controllers.symbolic_law import kappa_blocks, reference_size, stack_references  # noqa: E402
-from lexmpc.controllers.symbolic_law import structural_zeros  # noqa: E402
+from lexmpc.controllers.symbolic_law import (  # noqa: E402
+    kappa_blocks,
+    reference_size,
+    stack_references,
+    structural_zeros,
+)
 from lexmpc.model.discretization import rk4_zoh, rk4_zoh_jacobians  # noqa: E402
 from lexmpc.model.symbolic_blocks import dynamics_blocks, ldl_solve, rk4_blocks  # noqa: E402
 from lexmpc.problem import load_problem  # noqa: E402
@@ -48,7 +52,8 @@ def test_panda_blocks_equal_pinocchios_aba_and_its_analytic_derivatives():
         f, Fx, Fu = (np.array(a) for a in fdj(np.concatenate([q, v]), u))
         ddq = pin.aba(s.model, s.data, q, v, u)
         scale = 1 + np.abs(ddq).max()
-        worst["ddq"] = max(worst["ddq"], np.abs(xdot[n:] - ddq).max() / scale, np.abs(f.ravel()[n:] - ddq).max() / scale)
+        worst["ddq"] = max(worst["ddq"], np.abs(xdot[n:] - ddq).max() / scale,
+                           np.abs(f.ravel()[n:] - ddq).max() / scale)
         assert np.array_equal(xdot[:n], v) and np.array_equal(Fx[:n, n:], np.eye(n)) and not Fx[:n, :n].any()
         worst["d/dq"] = max(worst["d/dq"], np.abs(Fx[n:, :n] - d_q).max() / (1 + np.abs(d_q).max()))
         worst["d/ddq"] = max(worst["d/ddq"], np.abs(Fx[n:, n:] - d_v).max() / (1 + np.abs(d_v).max()))

@@ -176,8 +176,9 @@ PARTS = (("nominal rollout", "lexmpc.controllers.mpc.controller", "nominal_rollo
 
 def parts(duration: float, problem_name: str = "cart-arm", **options: Any) -> dict:
     """Median time per step [ms] of each part of the realtime mode's step (:data:`PARTS`), and of the
-    whole step, over a closed loop of ``problem_name`` (the case study by default). The parts are timed by wrapping the functions
-    (a few microseconds of overhead per call); nested calls count once, in the outer part.
+    whole step, over a closed loop of ``problem_name`` (the case study by default). The parts are
+    timed by wrapping the functions (a few microseconds of overhead per call); nested calls count
+    once, in the outer part.
     """
     import importlib
     problem = load_problem(problem_name, {"duration": duration})
