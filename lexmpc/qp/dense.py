@@ -24,9 +24,16 @@ import numpy as np
 from ..exceptions import SolverError, describe
 from .backend import SolveOutcome, failed
 from .block_parameter import BlockParameter
+from .least_distance import solve_rows_only, within_bounds
 
 #: the solvers of the dense path
 DENSE_SOLVERS = ("DAQP", "PROXQP")
+
+#: from this many variables a DAQP solve first tries the QP without its simple bounds, reduced to a
+#: least-distance problem of the size of its rows (lexmpc/qp/least_distance.py), and keeps the answer
+#: when it meets them: on the Panda's level QPs (176 variables, 5-6 rows) 0.36 ms against 1.2-2.3 ms
+#: for DAQP on the whole QP, equal to 2e-14
+ROWS_ONLY_FROM = 100
 
 #: DAQP's exit flags other than 1 (optimal), as statuses
 DAQP_EXITS = {2: "soft_optimal", -1: "infeasible", -2: "cycling", -3: "unbounded", -4: "iteration_limit",
@@ -86,6 +93,8 @@ class DenseBackend:
         self.z: np.ndarray | None = None
         self.lam: np.ndarray | None = None      # multipliers of the rows of C (>= 0 at an active upper bound)
         self.iterations = 0
+        #: solves answered without the simple bounds (lexmpc/qp/least_distance.py)
+        self.rows_only = 0
 
     def set(self, param: Any, value: Any) -> None:
         """Not on the dense path (its data are the DenseQP's arrays)."""
@@ -120,6 +129,12 @@ class DenseBackend:
     def _daqp(self) -> tuple[str, np.ndarray, np.ndarray]:
         import daqp
         p = self.problem
+        if p.q.size >= ROWS_ONLY_FROM and p.C.shape[0] <= p.q.size // 4:
+            status, z, lam = solve_rows_only(p.H, p.q, p.C, p.lower[p.nb:], p.upper[p.nb:], self.settings)
+            if status == "optimal" and z is not None and lam is not None \
+                    and within_bounds(z[:p.nb], p.lower[:p.nb], p.upper[:p.nb]):
+                self.iterations, self.rows_only = 0, self.rows_only + 1
+                return status, z, lam
         x, _, exitflag, info = daqp.solve(p.H, p.q, p.C, p.upper, p.lower, **self.settings)
         self.iterations = int(info.get("iterations", 0))
         status = "optimal" if exitflag == 1 else DAQP_EXITS.get(int(exitflag), f"exitflag_{int(exitflag)}")
