@@ -16,8 +16,9 @@ multipliers.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -117,6 +118,24 @@ class LevelNLP:
             with np.errstate(over="ignore", invalid="ignore"):
                 return self.compiled.rollout(self.x0, U)
         return rollout(self.system, self.x0, U, self.grid.h, self.substeps)
+
+    def first_of(self, U: np.ndarray, accept: Callable[[np.ndarray, np.ndarray], Any]) -> tuple[int, np.ndarray | None]:
+        """(i, X_i) of the first candidate U_i of U (K, N, nu), in order, whose rollout X_i passes
+        ``accept(X, U)`` (batched: one answer per trajectory); (-1, None) when none does.
+
+        Compiled numerics roll the candidates out one at a time and stop at the first accepted (one
+        rollout is compiled code, so the later ones are saved); numpy rolls them out in one batch.
+        Both give the same answer.
+        """
+        if self.compiled is not None:
+            for i, Ui in enumerate(U):
+                Xi = self.rollout(Ui)
+                if bool(np.asarray(accept(Xi[None], Ui[None]))[0]):
+                    return i, Xi
+            return -1, None
+        X = self.rollout(U)
+        ok = np.nonzero(np.asarray(accept(X, U)))[0]
+        return (int(ok[0]), X[ok[0]]) if ok.size else (-1, None)
 
     def stage_cost(self, X: np.ndarray, U: np.ndarray) -> np.ndarray | float:
         """H sum_k phi |u_k|^2 + h sum_{k>=1} sum_i lambda_i |eta_i(x_k)|^2 over the cost tasks, plus
@@ -236,9 +255,8 @@ def restore_feasibility(problem: LevelNLP, U0: np.ndarray, U: np.ndarray,
     if problem.acceptable(X_first):
         return U_first, X_first, float(alphas[0])
     a = np.asarray(alphas[1:])[:, None, None]
-    U_try = U0 + a * (U - U0)                       # the other candidates at once, one batched rollout
-    X_try = problem.rollout(U_try)
-    ok = np.nonzero(np.asarray(problem.acceptable(X_try)))[0]
-    if ok.size:
-        return U_try[ok[0]], X_try[ok[0]], float(alphas[1 + ok[0]])
+    U_try = U0 + a * (U - U0)                       # the other candidates in order (LevelNLP.first_of)
+    i, X_i = problem.first_of(U_try, lambda X, _: problem.acceptable(X))
+    if X_i is not None:
+        return U_try[i], X_i, float(alphas[1 + i])
     return U0, (problem.rollout(U0) if X0 is None else X0), 0.0

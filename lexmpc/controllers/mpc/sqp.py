@@ -21,6 +21,8 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
+from typing import Any
 
 import numpy as np
 
@@ -68,6 +70,12 @@ class LevelSolution:
     solver_status: str = ""
     solver_reason: str = ""
     qp_failures: int = 0
+
+
+def lower_merit(merit: Callable[[np.ndarray, np.ndarray, float], np.ndarray], rho: float, m0: Any,
+                X: np.ndarray, U: np.ndarray) -> np.ndarray:
+    """True for each trajectory (X, U) whose merit at ``rho`` is below ``m0`` (a backtracking test)."""
+    return merit(X, U, rho) < m0
 
 
 def solve_sqp(qp: LevelQP | CondensedLevelQP, solver: QPSolver, nlp: LevelNLP, rows: FirstStepRows, U0: np.ndarray,
@@ -136,17 +144,16 @@ def solve_sqp(qp: LevelQP | CondensedLevelQP, solver: QPSolver, nlp: LevelNLP, r
             mu = mu_qp if curvature else mu
             break
         # backtracking on the merit: the full step alone first (usually taken), then all shorter
-        # step lengths 1/2, 1/4, ... together in one batched rollout
+        # step lengths 1/2, 1/4, ... in order, the first better one taken (LevelNLP.first_of)
         U_try = U + d
         X_try = nlp.rollout(U_try)
         accepted = bool(merit(X_try, U_try, rho) < m0)
         if not accepted and max_backtracks > 1:
             alphas = 0.5 ** np.arange(1, max_backtracks)
             U_b = U + alphas[:, None, None] * d
-            X_b = nlp.rollout(U_b)
-            better = np.nonzero(merit(X_b, U_b, rho) < m0)[0]
-            if better.size:
-                U_try, X_try, accepted = U_b[better[0]], X_b[better[0]], True
+            i, X_i = nlp.first_of(U_b, partial(lower_merit, merit, rho, m0))
+            if X_i is not None:
+                U_try, X_try, accepted = U_b[i], X_i, True
         if accepted:
             U, X = U_try, X_try
             if keep_iterates:
