@@ -7,7 +7,7 @@ import pytest
 daqp = pytest.importorskip("daqp")
 
 from lexmpc.qp.dense import ROWS_ONLY_FROM, DenseBackend, DenseQP  # noqa: E402
-from lexmpc.qp.least_distance import solve_rows_only, within_bounds  # noqa: E402
+from lexmpc.qp.least_distance import solve_by_row_generation, solve_rows_only, within_bounds  # noqa: E402
 
 
 def _qp(rng, n, m, box):
@@ -56,3 +56,27 @@ def test_a_hessian_that_is_not_positive_definite_is_reported_not_raised():
     H = -np.eye(4)
     status, z, lam = solve_rows_only(H, np.ones(4), np.ones((1, 4)), np.array([-1.0]), np.array([1.0]))
     assert status == "not_positive_definite" and z is None and lam is None
+
+
+def test_row_generation_equals_daqp_on_a_qp_with_many_inactive_rows():
+    """Hundreds of rows of which a few are active (the joint limits along a horizon): the working set
+    grows by the broken rows only, and the answer is DAQP's on the whole QP."""
+    rng = np.random.default_rng(5)
+    n, m = 150, 400
+    H, _, C, lo, up = _qp(rng, n, m, box=1e3)
+    z0 = rng.normal(size=n)
+    q = -H @ (z0 + 0.05 * rng.normal(size=n))              # the unconstrained optimum near z0
+    width = np.where(rng.uniform(size=m) < 0.03, 1e-3, 10.0)  # about 3% of the rows tight around z0
+    lo[n:], up[n:] = C @ z0 - width, C @ z0 + width
+    x, _, flag, info = daqp.solve(H, q, C, up, lo)
+    assert flag == 1
+    ref = np.asarray(info["lam"])[n:]
+    status, z, lam = solve_by_row_generation(H, q, C, lo[n:], up[n:], start=np.arange(4))
+    assert status == "optimal"
+    assert np.abs(z - x).max() < 1e-10 * (1 + np.abs(x).max())
+    assert np.abs(lam - ref).max() < 1e-9 * (1 + np.abs(ref).max())
+    assert 0 < np.count_nonzero(ref) < 40
+    backend = DenseBackend(DenseQP(H, q, C, lo, up, nb=n), "DAQP")
+    assert backend.solve().ok and backend.rows_only == 1
+    assert backend.solve().ok and backend.rows_only == 2           # the second starts from the active rows
+    assert np.abs(backend.z - x).max() < 1e-10 * (1 + np.abs(x).max())

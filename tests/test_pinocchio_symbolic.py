@@ -107,3 +107,21 @@ def test_the_pandas_horizon_compiles_as_blocks_and_equals_numpy_stepped_on_the_s
         ua, ub = a.step(0.02 * k, x, refs).u, b.step(0.02 * k, x, refs).u
         assert np.abs(ua - ub).max() < 1e-8 * (1 + np.abs(ua).max())
         x = x + 0.02 * np.concatenate([x[s.n:], s.forward_dynamics(x[:s.n], x[s.n:], ua)])
+
+
+def test_with_joint_limits_the_compiled_law_is_filtered_and_equals_numpy_stepped_on_the_same_states():
+    """The Panda with its URDF's joint limits: the compiled law, M^-1 and drift feed the safety filter
+    stage by stage (nominal rollout and warm-start tails); inputs equal the numpy MPC's."""
+    problem = _problem("panda")
+    s, H = problem.system, problem.hierarchy
+    assert problem.barriers is not None
+    a = LexMPC(s, H, mode="realtime", compiled=False, intervals=5, horizon=0.1, barriers=problem.barriers,
+               solver="DAQP")
+    b = LexMPC(s, H, mode="realtime", intervals=5, horizon=0.1, barriers=problem.barriers, solver="DAQP")
+    assert b.compiled is not None and b.compiled.has_law and not b.compiled.has_nominal
+    assert b.nominal_numerics == b.numerics != "numpy" and b.nominal_reason == ""
+    x, refs = problem.scenario.validated(s, H)
+    for k in range(10):
+        ua, ub = a.step(0.02 * k, x, refs).u, b.step(0.02 * k, x, refs).u
+        assert np.abs(ua - ub).max() < 1e-8 * (1 + np.abs(ua).max())
+        x = x + 0.02 * np.concatenate([x[s.n:], s.forward_dynamics(x[:s.n], x[s.n:], ua)])

@@ -81,8 +81,21 @@ class JointLimits:
         Returns:
             ``(G, h)`` of shapes (count, n) and (count,).
         """
-        Minv, bias, q, dq = ts.Minv, ts.bias, ts.q, ts.dq
-        drift = Minv @ bias                                  # ddq = M^-1 u - M^-1 (C dq + G)
+        return self.rows_at(ts.q, ts.dq, ts.Minv, ts.Minv @ ts.bias)
+
+    def rows_at(self, q: np.ndarray, dq: np.ndarray, Minv: np.ndarray,
+                drift: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The barrier rows G u <= h of :meth:`rows` from the model's terms at one state.
+
+        Args:
+            q: generalized coordinates (n,).
+            dq: generalized velocities (n,).
+            Minv: M(q)^-1 (n, n).
+            drift: M^-1 (C dq + G) (n,), so that ddq = M^-1 u - drift.
+
+        Returns:
+            ``(G, h)`` of shapes (count, n) and (count,).
+        """
         G, h = [], []
         for i in self._hi:
             G.append(Minv[i])

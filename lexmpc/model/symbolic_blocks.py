@@ -96,6 +96,20 @@ def dynamics_blocks(system: System) -> tuple[Any, Any]:
     return fd, fdj
 
 
+def inverse_mass_and_drift(system: System) -> Any:
+    """The SX function ``model_terms`` x -> (M^-1, M^-1 (C dq + G)) (LDL^T of M; what the joint
+    limits' barrier rows read, lexmpc/limits/joint_limits.py).
+    """
+    ca = require_casadi()
+    n = system.n
+    x, a = ca.SX.sym("x", system.nx), ca.SX.sym("a", n)
+    tau = ca.vertcat(system.casadi_inverse_dynamics(x[:n], x[n:], a))
+    zero = ca.DM.zeros(n)
+    M = ca.substitute(ca.jacobian(tau, a), a, zero)
+    R = ldl_solve(0.5 * (M + M.T), ca.horzcat(ca.SX.eye(n), ca.substitute(tau, a, zero)))
+    return ca.Function("model_terms", [x], [ca.densify(0.5 * (R[:, :n] + R[:, :n].T)), ca.densify(R[:, n])])
+
+
 def rk4_blocks(fd: Any, fdj: Any, nx: int, nu: int, h: float, substeps: int) -> tuple[Any, Any]:
     """MX functions ``phi`` (x, u) -> x+ and ``phi_jac`` (x, u) -> (x+, A, B) of ``substeps`` RK4
     steps over h with u held, calling ``fd`` and ``fdj`` (the chain rule of

@@ -24,7 +24,7 @@ import numpy as np
 from ..exceptions import SolverError, describe
 from .backend import SolveOutcome, failed
 from .block_parameter import BlockParameter
-from .least_distance import solve_rows_only, within_bounds
+from .least_distance import solve_by_row_generation, within_bounds
 
 #: the solvers of the dense path
 DENSE_SOLVERS = ("DAQP", "PROXQP")
@@ -34,6 +34,10 @@ DENSE_SOLVERS = ("DAQP", "PROXQP")
 #: when it meets them: on the Panda's level QPs (176 variables, 5-6 rows) 0.36 ms against 1.2-2.3 ms
 #: for DAQP on the whole QP, equal to 2e-14
 ROWS_ONLY_FROM = 100
+#: with nothing active before, the working set of the rows starts with the first rows (the level QP
+#: puts its terminal and first-step rows first, lexmpc/controllers/mpc/condensed_qp.py); any row the
+#: working set's optimum breaks joins it
+START_ROWS = 16
 
 #: DAQP's exit flags other than 1 (optimal), as statuses
 DAQP_EXITS = {2: "soft_optimal", -1: "infeasible", -2: "cycling", -3: "unbounded", -4: "iteration_limit",
@@ -95,6 +99,9 @@ class DenseBackend:
         self.iterations = 0
         #: solves answered without the simple bounds (lexmpc/qp/least_distance.py)
         self.rows_only = 0
+        #: the rows active at the last solve (where the next one's working set starts), and their count
+        self._active: np.ndarray | None = None
+        self._m = 0
 
     def set(self, param: Any, value: Any) -> None:
         """Not on the dense path (its data are the DenseQP's arrays)."""
@@ -129,16 +136,23 @@ class DenseBackend:
     def _daqp(self) -> tuple[str, np.ndarray, np.ndarray]:
         import daqp
         p = self.problem
-        if p.q.size >= ROWS_ONLY_FROM and p.C.shape[0] <= p.q.size // 4:
-            status, z, lam = solve_rows_only(p.H, p.q, p.C, p.lower[p.nb:], p.upper[p.nb:], self.settings)
+        n, m = p.q.size, p.C.shape[0]
+        if n >= ROWS_ONLY_FROM:
+            start = self._active if self._active is not None and self._active.size and self._m == m \
+                else np.arange(min(m, START_ROWS))
+            status, z, lam = solve_by_row_generation(p.H, p.q, p.C, p.lower[p.nb:], p.upper[p.nb:], start,
+                                                     self.settings, max_rows=n // 4)
             if status == "optimal" and z is not None and lam is not None \
                     and within_bounds(z[:p.nb], p.lower[:p.nb], p.upper[:p.nb]):
                 self.iterations, self.rows_only = 0, self.rows_only + 1
+                self._active, self._m = np.nonzero(lam)[0], m
                 return status, z, lam
         x, _, exitflag, info = daqp.solve(p.H, p.q, p.C, p.upper, p.lower, **self.settings)
         self.iterations = int(info.get("iterations", 0))
         status = "optimal" if exitflag == 1 else DAQP_EXITS.get(int(exitflag), f"exitflag_{int(exitflag)}")
-        return status, np.asarray(x, float), np.asarray(info["lam"], float)[p.nb:]
+        lam = np.asarray(info["lam"], float)[p.nb:]
+        self._active, self._m = np.nonzero(lam)[0], m
+        return status, np.asarray(x, float), lam
 
     def _proxqp(self) -> tuple[str, np.ndarray, np.ndarray]:
         from proxsuite import proxqp

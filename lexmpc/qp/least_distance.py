@@ -24,7 +24,8 @@ from scipy.linalg import LinAlgError, cho_solve, cholesky, solve_triangular
 
 
 def solve_rows_only(H: np.ndarray, q: np.ndarray, C: np.ndarray, lower: np.ndarray, upper: np.ndarray,
-                    settings: dict | None = None) -> tuple[str, np.ndarray | None, np.ndarray | None]:
+                    settings: dict | None = None,
+                    factor: np.ndarray | None = None) -> tuple[str, np.ndarray | None, np.ndarray | None]:
     """(status, z, multipliers of the rows of C) of the QP of the module docstring.
 
     Args:
@@ -34,16 +35,19 @@ def solve_rows_only(H: np.ndarray, q: np.ndarray, C: np.ndarray, lower: np.ndarr
         lower: their lower bounds (m,), -inf for none.
         upper: their upper bounds (m,), inf for none.
         settings: DAQP's keyword settings.
+        factor: the lower Cholesky factor L of H when the caller has it.
 
     Returns:
         ``("optimal", z, lam)``, or a status other than "optimal" with None (H not positive
         definite, DAQP's exit flag).
     """
     import daqp
-    try:
-        L = cholesky(H, lower=True, check_finite=False)
-    except LinAlgError:
-        return "not_positive_definite", None, None
+    if factor is None:
+        try:
+            factor = cholesky(H, lower=True, check_finite=False)
+        except LinAlgError:
+            return "not_positive_definite", None, None
+    L = factor
     z_u = -cho_solve((L, True), q, check_finite=False)
     m = C.shape[0]
     if m == 0:
@@ -51,7 +55,8 @@ def solve_rows_only(H: np.ndarray, q: np.ndarray, C: np.ndarray, lower: np.ndarr
     Mt = solve_triangular(L, C.T, lower=True, check_finite=False)      # L^-1 C^T = M^T (n, m)
     Q, R = np.linalg.qr(Mt)
     d = C @ z_u
-    v, _, exitflag, info = daqp.solve(np.eye(m), np.zeros(m), np.ascontiguousarray(R.T), upper - d, lower - d,
+    k = R.shape[0]                                                     # min(n, m)
+    v, _, exitflag, info = daqp.solve(np.eye(k), np.zeros(k), np.ascontiguousarray(R.T), upper - d, lower - d,
                                       **(settings or {}))
     if exitflag != 1:
         return f"exitflag_{int(exitflag)}", None, None
@@ -65,3 +70,55 @@ def within_bounds(z: np.ndarray, lower: np.ndarray, upper: np.ndarray, rtol: flo
         return bool(np.all(z <= upper + rtol * (1.0 + np.abs(upper)))
                     and np.all(z >= lower - rtol * (1.0 + np.abs(lower))))
 
+
+
+def violated_rows(C: np.ndarray, z: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+                  rtol: float = 1e-12) -> np.ndarray:
+    """Indices of the rows of C that z breaks (beyond ``rtol`` (1 + |bound|))."""
+    r = C @ z
+    with np.errstate(invalid="ignore"):
+        bad = (r > upper + rtol * (1.0 + np.abs(upper))) | (r < lower - rtol * (1.0 + np.abs(lower)))
+    return np.nonzero(bad)[0]
+
+
+def solve_by_row_generation(H: np.ndarray, q: np.ndarray, C: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+                            start: np.ndarray, settings: dict | None = None, max_rows: int | None = None,
+                            rounds: int = 8) -> tuple[str, np.ndarray | None, np.ndarray | None]:
+    """The QP of :func:`solve_rows_only` on a working set of its rows, grown by the rows its optimum
+    breaks until it breaks none: then that optimum is the QP's own (a relaxation's optimum that is
+    feasible is optimal), with zero multipliers on the rows left out.
+
+    Args:
+        H: the Hessian (n, n), symmetric positive definite.
+        q: the linear term (n,).
+        C: the rows (m, n).
+        lower: their lower bounds (m,), -inf for none.
+        upper: their upper bounds (m,), inf for none.
+        start: the rows to start from (say, those active at the last solve).
+        settings: DAQP's keyword settings.
+        max_rows: give up (status "too_many_rows") when the working set would exceed this.
+        rounds: give up (status "rounds") after this many solves.
+
+    Returns:
+        ``(status, z, lam)`` with lam over every row of C; status "optimal" or why not.
+    """
+    try:
+        L = cholesky(H, lower=True, check_finite=False)
+    except LinAlgError:
+        return "not_positive_definite", None, None
+    m = C.shape[0]
+    limit = m if max_rows is None else max_rows
+    work = np.unique(np.asarray(start, dtype=int))
+    for _ in range(rounds):
+        status, z, lam_w = solve_rows_only(H, q, C[work], lower[work], upper[work], settings, factor=L)
+        if status != "optimal" or z is None or lam_w is None:
+            return status, None, None
+        bad = violated_rows(C, z, lower, upper)
+        if bad.size == 0:
+            lam = np.zeros(m)
+            lam[work] = lam_w
+            return "optimal", z, lam
+        work = np.union1d(work, bad)
+        if work.size > limit:
+            return "too_many_rows", None, None
+    return "rounds", None, None

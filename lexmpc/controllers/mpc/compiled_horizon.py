@@ -24,7 +24,7 @@ import numpy as np
 from ...model.compiled import FastCall, compile_library
 from ...model.discretization import rk4_zoh
 from ...model.symbolic import require_casadi, xdot_expr
-from ...model.symbolic_blocks import BLOCKS_ABOVE, dynamics_blocks, rk4_blocks
+from ...model.symbolic_blocks import BLOCKS_ABOVE, dynamics_blocks, inverse_mass_and_drift, rk4_blocks
 from ...model.system import System
 from ...tasks.hierarchy import Hierarchy
 from ...tasks.task import Task
@@ -101,18 +101,22 @@ class CompiledHorizon:
         h: the interval [s].
         substeps: RK4 steps per interval.
         nominal: also compile the nominal law (False: rollouts and derivatives only).
+        filtered: the rollout's law passes through a safety filter (joint limits): the law, M^-1 and
+            the drift M^-1 (C dq + G) and one interval Phi are compiled, and the rollout filters each
+            input in numpy (:meth:`law_terms`), instead of the one compiled nominal rollout.
         compile_c: False keeps CasADi's virtual machine (default: C where a compiler exists).
 
     Attributes:
         backend: "c" (generated C) or "vm" (CasADi's virtual machine).
         reason: why the virtual machine runs ("" with C).
-        has_nominal: the nominal law is compiled.
+        has_nominal: the nominal rollout is compiled (one call).
+        has_law: the nominal law kappa is compiled (with or without the rollout).
         nominal_reason: why it is not ("" when it is).
     """
 
     def __init__(self, system: System, hierarchy: Hierarchy, N: int, h: float, substeps: int,
                  nominal: bool = True, compile_c: bool | None = None,
-                 damping_threshold: float = DAMPING_THRESHOLD):
+                 damping_threshold: float = DAMPING_THRESHOLD, filtered: bool = False):
         ca = require_casadi()
         self.system, self.hierarchy, self.N = system, hierarchy, N
         nx, nu = system.nx, system.nu
@@ -153,8 +157,12 @@ class CompiledHorizon:
                 ca.Function("eta_values_N", [x, yd, dyd], [eta_all]).map("eta_values_N", "serial", N, [], []),
                 ca.Function("terminal", [x, yd, dyd], [ca.vertcat(*Vs)])]
         self.has_nominal = False
+        #: the law kappa alone is compiled (with joint limits: the rollout filters each input in numpy)
+        self.has_law = False
+        #: one interval Phi is compiled on its own (:meth:`step`)
+        self.has_step = False
         #: why the nominal law runs in numpy ("" when it is compiled)
-        self.nominal_reason = "" if nominal else "joint limits: the rollout's law goes through the safety filter"
+        self.nominal_reason = "" if nominal else "switched off (nominal=False)"
         #: evaluations of the nominal law left to numpy at near-singular states (symbolic_law.py)
         self.numpy_law_evaluations = 0
         zeros = structural_zeros(system, hierarchy) if nominal and not symbolic_reason(system, hierarchy) else None
@@ -169,9 +177,16 @@ class CompiledHorizon:
                 xs, r = x, ca.SX.sym("r", reference_size(hierarchy))
                 uk, flag = kappa_expr(system, hierarchy, x, r, zeros, damping_threshold)
                 law = ca.Function("kappa", [x, r], [uk, flag])
-            stage = ca.Function("stage", [xs, r], [step(xs, uk), uk, flag])
-            fns += [law, _named("nominal", stage.mapaccum(N))]
-            self.has_nominal = True
+            fns.append(law)
+            if filtered:
+                # what the safety filter's barrier rows need (JointLimits.rows_at), and one interval
+                fns += [inverse_mass_and_drift(system), _named("phi", step)]
+                self.has_step = True
+            else:
+                stage = ca.Function("stage", [xs, r], [step(xs, uk), uk, flag])
+                fns.append(_named("nominal", stage.mapaccum(N)))
+                self.has_nominal = True
+            self.has_law = True
             self._law = MinNormLaw(system, hierarchy, damping_threshold)
             self._h, self._substeps = h, substeps
         #: the size of the functions (CasADi's instructions of each, its maps and accumulations inside)
@@ -217,6 +232,19 @@ class CompiledHorizon:
                 X[k + 1] = rk4_zoh(self.system, X[k], U[k], self._h, self._substeps)
                 self.numpy_law_evaluations += 1
         return X, U
+
+    def law_terms(self, x: np.ndarray, setpoints: dict) -> tuple[np.ndarray, bool, np.ndarray, np.ndarray]:
+        """(kappa(x) before any safety filter, the near-singular flag, M^-1, M^-1 (C dq + G)) at one
+        state (``filtered`` horizons only).
+        """
+        u, flag = self._call("kappa", x, stack_references(self.hierarchy, setpoints))
+        Minv, drift = self._call("model_terms", x)
+        n = self.system.n
+        return u, bool(flag[0]), Minv.reshape(n, n).T, drift
+
+    def step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Phi(x, u): one interval of the model (``filtered`` horizons only)."""
+        return self._call("phi", x, u)[0]
 
     def kappa(self, t: float, x: np.ndarray, setpoints: dict) -> np.ndarray:
         """kappa(x) of the nominal law at one state (the law's signature); numpy where near-singular."""
@@ -277,13 +305,14 @@ _CACHE: dict[tuple, CompiledHorizon | None] = {}
 
 
 def build_compiled_horizon(system: System, hierarchy: Hierarchy, N: int, h: float, substeps: int,
-                           nominal: bool = True, compile_c: bool | None = None) -> tuple[CompiledHorizon | None, str]:
+                           nominal: bool = True, compile_c: bool | None = None,
+                           filtered: bool = False) -> tuple[CompiledHorizon | None, str]:
     """The :class:`CompiledHorizon` of a configuration, or (None, why) when it cannot be built.
 
     Kept per (system, hierarchy, N, h, substeps, nominal) object identity within a process, so that
     several controllers on the same problem build it once.
     """
-    key = (id(system), id(hierarchy), N, h, substeps, nominal, compile_c)
+    key = (id(system), id(hierarchy), N, h, substeps, nominal, compile_c, filtered)
     try:
         import casadi  # noqa: F401
     except ImportError:
@@ -293,7 +322,7 @@ def build_compiled_horizon(system: System, hierarchy: Hierarchy, N: int, h: floa
         return None, why
     if key not in _CACHE:
         try:
-            _CACHE[key] = CompiledHorizon(system, hierarchy, N, h, substeps, nominal, compile_c)
+            _CACHE[key] = CompiledHorizon(system, hierarchy, N, h, substeps, nominal, compile_c, filtered=filtered)
         except TooLarge as exc:
             return None, str(exc)
         except Exception as exc:        # a symbolic form that fails to build: numpy stays

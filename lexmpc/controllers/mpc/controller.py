@@ -73,7 +73,7 @@ from ..base import (
 from ..nominal import MinNormLaw
 from ..rates import InputMemory, InputRates, StepRates
 from .compiled_horizon import build_compiled_horizon
-from .horizon import Grid, nominal_rollout
+from .horizon import Grid, Law, nominal_rollout
 from .level import MPCLevel, Plan
 from .modes import MODES, SQPSettings
 
@@ -177,7 +177,7 @@ class LexMPC(Controller):
         self.compiled, why = None, "switched off (compiled=False)"
         if compiled is not False:
             self.compiled, why = build_compiled_horizon(system, hierarchy, self.N, self.h, self.substeps,
-                                                        nominal=self.barriers is None)
+                                                        filtered=self.barriers is not None)
             if self.compiled is None:
                 if compiled:
                     raise SpecError("compiled", f"the compiled model numerics are unavailable: {why}")
@@ -188,15 +188,17 @@ class LexMPC(Controller):
         self.numerics_reason = why if self.compiled is None else self.compiled.reason
         #: where the nominal rollout's law runs: "c", "vm" or "numpy" (the compiled stack takes some
         #: level structures only, lexmpc/controllers/symbolic_law.py), and why numpy ("" otherwise)
-        nominal_compiled = self.compiled is not None and self.compiled.has_nominal
+        nominal_compiled = self.compiled is not None and self.compiled.has_law
         self.nominal_numerics = self.numerics if nominal_compiled else "numpy"
         self.nominal_reason = "" if nominal_compiled else \
             (why if self.compiled is None else self.compiled.nominal_reason)
         if self.compiled is not None and not nominal_compiled:
             log.info("lexmpc: the MPC's nominal rollout runs in numpy: %s", self.nominal_reason)
-        tail_law = self.warm_law.kappa
-        if self.compiled is not None and self.compiled.has_nominal and self.barriers is None:
-            tail_law = self.compiled.kappa
+        #: the law of the nominal rollout and of the warm starts' tails (kappa, filtered with joint limits)
+        self.rollout_law: Law = self.warm_law.kappa
+        if self.compiled is not None and self.compiled.has_law:
+            self.rollout_law = self.compiled.kappa if self.barriers is None else self._filtered_kappa
+        tail_law = self.rollout_law
         if mode == "rti" and self.solver.path != "dense":
             log.warning("lexmpc: the rti mode prepares its level QPs on the dense path (the condensed QP with "
                         "DAQP or PROXQP); with %s on the %s path every step runs the realtime mode's SQP",
@@ -205,6 +207,20 @@ class LexMPC(Controller):
                                 self.barriers, shift_warm_start, warm_filter=first_filter if p == 1 else None,
                                 rates=self.rates, compiled=self.compiled, condensed=self.condensed)
                        for p in range(1, hierarchy.solved_levels + 1)]
+
+    def _filtered_kappa(self, t: float, x: np.ndarray, setpoints: dict) -> np.ndarray:
+        """:meth:`MinNormLaw.kappa` with joint limits from the compiled law and model terms: kappa(x),
+        then the safety filter on the barrier rows at x, then the input bounds (numpy's law where the
+        compiled one flags a near-singular state).
+        """
+        assert self.compiled is not None and self.barriers is not None and self.warm_law.filter is not None
+        u, near, Minv, drift = self.compiled.law_terms(x, setpoints)
+        if near:
+            self.compiled.numpy_law_evaluations += 1
+            return self.warm_law.kappa(t, x, setpoints)
+        n = self.system.n
+        G, h = self.barriers.rows_at(x[:n], x[n:], Minv, drift)
+        return clip_to_bounds(self.warm_law.filter.apply(G, h, u)[0], self.u_min, self.u_max)[0]
 
     def info(self) -> dict:
         """What the MPC computes with, as ``summary.json`` records it (its ``controller_info``).
@@ -338,7 +354,7 @@ class LexMPC(Controller):
         until = None if self.deadline is None else start + self.deadline
         grid = self._grid(t, references)
         ts = TaskSpace(self.system, self.hierarchy, t, x, references.at(t))
-        X, U = nominal_rollout(self.system, self.warm_law.kappa, x, grid, references, self.substeps, rates,
+        X, U = nominal_rollout(self.system, self.rollout_law, x, grid, references, self.substeps, rates,
                                compiled=self.compiled)
         plan = Plan(U, X)                                                   # 1. the nominal plan
         reports: list[LevelReport] = []

@@ -86,7 +86,8 @@ def nominal_rollout(system: System, law: Law, x0: np.ndarray, grid: Grid, refs: 
     With rate bounds each u_k is clipped to them (from u_{k-1}, or the previous input for k = 0), so
     that the rollout is a feasible point of every level. ``compiled`` (a
     :class:`lexmpc.controllers.mpc.compiled_horizon.CompiledHorizon` with its nominal law; not with
-    rate bounds) does the whole rollout in one compiled call.
+    rate bounds) does the whole rollout in one compiled call; a compiled horizon with the law alone
+    (joint limits, ``law`` filters) gives the intervals Phi.
     """
     N = grid.N
     bounded = rates is not None and rates.rates.has_bounds
@@ -96,13 +97,15 @@ def nominal_rollout(system: System, law: Law, x0: np.ndarray, grid: Grid, refs: 
     X = np.empty((N + 1, x0.size))
     U = np.empty((N, system.nu))
     X[0] = x0
+    step: Callable[[np.ndarray, np.ndarray], np.ndarray] = compiled.step if compiled is not None and \
+        getattr(compiled, "has_step", False) else (lambda x, u: rk4_zoh(system, x, u, grid.h, substeps))
     # a plan that blows up ends in the MPC's numerical-failure fallback (gravity compensation, counted)
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
         for k in range(N):
             U[k] = law(grid.t[k], X[k], refs.at(grid.t[k]))
             if bounded and rates is not None:
                 U[: k + 1] = rates.limit(U[: k + 1], start=k)
-            X[k + 1] = rk4_zoh(system, X[k], U[k], grid.h, substeps)
+            X[k + 1] = step(X[k], U[k])
     return X, U
 
 
