@@ -124,10 +124,12 @@ def build(params) -> Problem:
               "titles": {"position": "Hand position (level 1)", "orientation": "Hand orientation error (level 2)",
                          "posture": "Posture (level 3)"},
               "inputs": [f"tau{k + 1} [N m]" for k in range(7)]}
-    # OSQP reaches its iteration limit on this robot's MPC and pointwise levels (light wrist, 7 joints);
-    # CLARABEL does not (pointwise with u_ref = G(q), 5 s: 149 of 250 steps fail on OSQP, none on CLARABEL)
+    # OSQP reaches its iteration limit on this robot's pointwise QPs (light wrist, 7 joints); CLARABEL
+    # does not (pointwise with u_ref = G(q), 5 s: 149 of 250 steps fail on OSQP, none on CLARABEL). The
+    # MPC keeps its modes' default, the condensed level QP with DAQP (no fallback over 5 s in the
+    # realtime and default modes, scripts/panda_controllers.py)
     return Problem("panda", robot, hierarchy, scenario, params, labels,
-                   controller_defaults={"mpc": {"solver": "CLARABEL"}, "pointwise": {"solver": "CLARABEL"}})
+                   controller_defaults={"pointwise": {"solver": "CLARABEL"}})
 
 
 def _tool_rotation(robot: PinocchioSystem, q: np.ndarray) -> np.ndarray:

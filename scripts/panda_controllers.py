@@ -4,8 +4,8 @@
                                         [--controllers pd,nominal,pointwise,mpc-realtime,mpc-default]
 
 Each controller runs the default scenario (hand position > hand orientation > posture) for
-``--duration`` seconds; the MPC runs with CLARABEL (the problem's default QP solver: OSQP reaches its
-iteration limit on this robot's QPs) in its realtime and default modes. It writes each run under
+``--duration`` seconds; the MPC runs with its modes' default QP (the condensed level QP with DAQP)
+in its realtime and default modes. It writes each run under
 RUNS/NAME/, the task and input figures and ``panda.json`` under OUT/, and prints one line per
 controller: the per-step compute time (median, p95, max), the fallbacks in all and at level 1, the
 final errors |y - y_d| of the three tasks, and on how many steps V of level 1 (the hand position) rose.

@@ -17,7 +17,7 @@ RUNS = [("cart-arm-20s", "cart-arm, 20 s", "0.01"), ("cart-arm-50s", "cart-arm, 
         ("initial-20s", "cart-arm, other initial state, 20 s", ""),
         ("realtime-20s", "cart-arm, `realtime` mode, 20 s", ""), ("point-mass-8s", "point-mass, 8 s", "0.01"),
         ("planar-arm-6s", "planar-arm, 6 s", "0.01"), ("cart-chain-6s", "cart-chain, 6 s", "0.01"),
-        ("planar-circle-8s", "planar-circle, 8 s", "0"), ("panda-5s", "Panda, 5 s (CLARABEL)", "0.01")]
+        ("planar-circle-8s", "planar-circle, 8 s", "0"), ("panda-5s", "Panda, 5 s", "0.01")]
 #: table 7.5: (file, the row's name, the default reference)
 POINTWISE = [("cart-arm-50s", "cart-arm, 50 s", "gravity"), ("planar-arm-6s", "planar-arm, 6 s", "gravity"),
              ("cart-chain-6s", "cart-chain, 6 s", "gravity"),

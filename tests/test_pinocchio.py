@@ -180,7 +180,7 @@ def test_bad_urdf_input_is_named(pair):
 
 @pytest.mark.slow
 def test_panda_mpc_runs_five_seconds_without_level_one_fallback(panda):
-    """5 s of the Panda scenario under the MPC (realtime mode, CLARABEL, the URDF's joint limits as
+    """5 s of the Panda scenario under the MPC (realtime mode, its default QP, the URDF's joint limits as
     barrier rows): no fallback and no limit conflict at level 1, and the hand closes on its target."""
     log = panda.simulate(panda.controller("mpc", mode="realtime"), duration=5.0, progress=False)
     assert not log.diverged and np.all(np.isfinite(log.u))
