@@ -28,7 +28,7 @@ def modes_table(b: dict) -> list[str]:
         t, lat, v = r["timing"], r["latency"], r["violations"]
         latency = f"{fmt(lat['median_ms'], 2)} / {fmt(lat['p99_ms'], 2)}" if r["prepared_levels"] else "= step"
         rel = f"{100 * r['J_relative_to_converged']:+.1f}%" if "J_relative_to_converged" in r else ""
-        at1 = f"{100 * (r['J_at_s']['1'] / conv['J_at_s']['1'] - 1):+.1f}%" if conv else ""
+        at1 = f"{100 * (r['J_at_s']['1'] / conv['J_at_s']['1'] - 1):+.1f}%" if conv and '1' in conv['J_at_s'] else ""
         out.append(f"| {mode} | {fmt(t['median_ms'])} | {fmt(t['p95_ms'])} | {fmt(t['p99_ms'])} | {fmt(t['max_ms'])} "
                    f"| {latency} | {fmt(r['J'])} | {rel} | {at1} | {rows(v['clf_rows'])} / {rows(v['priority_rows'])} "
                    f"| {r['fallbacks']} | {r['deadline_hits']} |")
@@ -50,13 +50,14 @@ def growth_table(b: dict) -> list[str]:
 
 
 def parts_table(b: dict) -> list[str]:
+    """The parts of a step (``b["parts"]``, or the Panda's ``b["panda"]["parts"]``), compiled and numpy."""
     c, n = b["parts"]["compiled"]["median_ms"], b["parts"]["numpy"]["median_ms"]
     out = ["| part | compiled | numpy |", "| --- | --- | --- |"]
     for k in c:
         if k != "whole step":
             out.append(f"| {k} | {c[k]:.2f} | {n.get(k, 0.0):.2f} |")
     out.append(f"| **whole step** | **{c['whole step']:.2f}** | **{n['whole step']:.2f}** "
-               f"({b['parts']['ratio_numpy_over_compiled']:.1f}x) |")
+               f"({n['whole step'] / c['whole step']:.1f}x) |")
     return out
 
 
@@ -85,6 +86,13 @@ def main() -> None:
               f"fallbacks {p['fallbacks']}; rti step {p['rti']['timing']['median_ms']:.1f} ms, feedback latency "
               f"{p['rti']['latency']['median_ms']:.1f} ms median, p99 {p['rti']['latency']['p99_ms']:.1f}, fallbacks "
               f"{p['rti']['fallbacks']}")
+    if "joint_limits" in p:
+        jl = p["joint_limits"]
+        print(f"Panda with the URDF's joint limits (barrier rows): realtime {jl['timing']['median_ms']:.1f} ms median, "
+              f"p99 {jl['timing']['p99_ms']:.1f}, fallbacks {jl['fallbacks']}")
+    if "parts" in p:
+        print()
+        print("\n".join(parts_table(p)))
 
 
 if __name__ == "__main__":

@@ -15,8 +15,9 @@ What it measures, in one process (timings exclude the first call, which builds a
 - parts: where the realtime mode's step goes (nominal rollout, linearization, QP, line search and
   restoration rollouts and merits, the rest), per step, with the compiled and with the numpy model
   numerics in the same run (and their ratio);
-- the Panda (7 DOF) in the realtime mode: per-step timing and fallbacks over a closed loop, and in
-  the rti mode its feedback latency;
+- the Panda (7 DOF) in the realtime mode: per-step timing and fallbacks over a closed loop, the
+  parts of its step with compiled and with numpy numerics, the same with the URDF's joint limits as
+  barrier rows (what ``lexmpc run panda`` runs), and in the rti mode its feedback latency;
 - in the rti mode (any mode that prepares), the feedback latency (state to input) apart from the
   whole step, whose rest is the preparation of the next.
 """
@@ -242,10 +243,16 @@ def panda(duration: float) -> dict:
     rate_weight = problem.params.get("rate_weight", 0.0)
     res, _, mpc = closed_loop(problem, "realtime", rate_weight=rate_weight)
     rti, _, _ = closed_loop(load_problem("panda", {"duration": duration}), "rti", rate_weight=rate_weight)
+    limited = load_problem("panda", {"duration": duration})
+    lim, _, _ = closed_loop(limited, "realtime", rate_weight=rate_weight, barriers=limited.barriers)
+    keys = ("timing", "fallbacks", "failures", "J")
     return {"timing": res["timing"], "fallbacks": res["fallbacks"], "failures": res["failures"], "J": res["J"],
             "numerics": mpc.numerics, "numerics_reason": mpc.numerics_reason,
             "qp": f"{mpc.solver.name} ({mpc.solver.path})",
-            "rti": {k: rti[k] for k in ("timing", "latency", "prepared_levels", "fallbacks", "failures", "J")}}
+            "rti": {k: rti[k] for k in ("timing", "latency", "prepared_levels", "fallbacks", "failures", "J")},
+            "joint_limits": {k: lim[k] for k in keys},
+            "parts": {"compiled": parts(duration, "panda", rate_weight=rate_weight),
+                      "numpy": parts(duration, "panda", rate_weight=rate_weight, compiled=False)}}
 
 
 def run(duration: float = 4.0, modes: Sequence[str] = ("realtime", "converged"), with_reference: bool = True,
@@ -313,6 +320,12 @@ def run(duration: float = 4.0, modes: Sequence[str] = ("realtime", "converged"),
             r, lat = pr["rti"], pr["rti"]["latency"]
             echo(f"panda (rti): step median {r['timing']['median_ms']:.2f} ms; feedback latency median "
                  f"{lat['median_ms']:.2f} ms, p99 {lat['p99_ms']:.2f}; fallbacks {r['fallbacks']}")
+            jl = pr["joint_limits"]
+            echo(f"panda (realtime, the URDF's joint limits as barrier rows): median {jl['timing']['median_ms']:.2f} "
+                 f"ms, p99 {jl['timing']['p99_ms']:.2f}; fallbacks {jl['fallbacks']}")
+            for kind, prof in pr["parts"].items():
+                echo(f"panda, parts of a realtime step ({kind} numerics: {prof['numerics']}), median ms: "
+                     + ", ".join(f"{k} {v:.2f}" for k, v in prof["median_ms"].items()))
     if out is not None:
         Path(out).parent.mkdir(parents=True, exist_ok=True)
         Path(out).write_text(json.dumps(results, indent=2) + "\n")
