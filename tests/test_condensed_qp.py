@@ -281,7 +281,8 @@ def test_the_option_resolves_and_refuses_what_does_not_exist():
     assert resolve("codegen").path == "codegen" and resolve("default").path == "dense"
     assert resolve("default", condensed=False).path == "cvxpy" and resolve("reference").path == "cvxpy"
     # above CONDENSED_MAX_INPUTS inputs the modes keep the sparse QP
-    assert resolve("realtime", inputs=300).path == "direct" and resolve("default", inputs=300).path == "cvxpy"
+    assert resolve("realtime", inputs=301).path == "direct" and resolve("default", inputs=301).path == "cvxpy"
+    assert resolve("realtime", inputs=300).path == "dense"
     problem = load_problem("cart-arm")
     system, hierarchy = problem.system, problem.hierarchy
     for kwargs in ({"mode": "realtime", "condensed": True, "direct": True},
@@ -294,7 +295,7 @@ def test_the_option_resolves_and_refuses_what_does_not_exist():
             QPSolver(name, path="dense")
     mpc = LexMPC(system, hierarchy, mode="default", condensed=True, direct=False)
     assert mpc.solver.path == "cvxpy" and all(isinstance(lv.qp, CondensedLevelQP) for lv in mpc.levels)
-    assert not LexMPC(system, hierarchy, mode="realtime", intervals=100).condensed
+    assert not LexMPC(system, hierarchy, mode="realtime", intervals=101).condensed
 
 
 def test_the_command_line_takes_the_option(tmp_path, capsys):

@@ -47,9 +47,11 @@ log = logging.getLogger("lexmpc")
 PATHS = ("cvxpy", "direct", "codegen", "dense")
 #: the solver of the condensed QP when none is named, in every mode
 CONDENSED_DEFAULT = "DAQP"
-#: the largest N nu for which a mode that condenses by default does (lexmpc bench, growth: the case
-#: study's condensed and sparse realtime steps cross between N = 50 and N = 100, N nu = 150..300)
-CONDENSED_MAX_INPUTS = 200
+#: the largest N nu for which a mode that condenses by default does: at N = 100 on the case study
+#: (N nu = 300) a condensed level QP takes 3.7 ms against 9.3 ms for the sparse one on the direct OSQP
+#: path (python3 scripts/condensed_qp_bench.py, DAQP on a working set of the rows, lexmpc/qp/dense.py);
+#: above it the dense Cholesky factorization grows as (N nu)^3 and nothing was measured
+CONDENSED_MAX_INPUTS = 300
 
 
 @dataclass(frozen=True)
