@@ -98,8 +98,10 @@ def test_the_cart_arm_urdf_mpc_compiles_and_equals_numpy_stepped_on_the_same_sta
 def test_the_pandas_horizon_compiles_as_blocks_and_equals_numpy_stepped_on_the_same_states():
     problem = _problem("panda")
     s, H = problem.system, problem.hierarchy
-    a = LexMPC(s, H, mode="realtime", compiled=False, intervals=5, horizon=0.1)
-    b = LexMPC(s, H, mode="realtime", intervals=5, horizon=0.1)
+    # the default horizon (25 intervals of 20 ms): the library lexmpc bench and lexmpc run build too,
+    # compiled once per cache
+    a = LexMPC(s, H, mode="realtime", compiled=False)
+    b = LexMPC(s, H, mode="realtime")
     assert b.numerics in ("c", "vm") and b.compiled is not None and b.compiled.blocks
     assert b.nominal_numerics == b.numerics
     x, refs = problem.scenario.validated(s, H)
@@ -115,9 +117,8 @@ def test_with_joint_limits_the_compiled_law_is_filtered_and_equals_numpy_stepped
     problem = _problem("panda")
     s, H = problem.system, problem.hierarchy
     assert problem.barriers is not None
-    a = LexMPC(s, H, mode="realtime", compiled=False, intervals=5, horizon=0.1, barriers=problem.barriers,
-               solver="DAQP")
-    b = LexMPC(s, H, mode="realtime", intervals=5, horizon=0.1, barriers=problem.barriers, solver="DAQP")
+    a = LexMPC(s, H, mode="realtime", compiled=False, barriers=problem.barriers)
+    b = LexMPC(s, H, mode="realtime", barriers=problem.barriers)
     assert b.compiled is not None and b.compiled.has_law and not b.compiled.has_nominal
     assert b.nominal_numerics == b.numerics != "numpy" and b.nominal_reason == ""
     x, refs = problem.scenario.validated(s, H)
