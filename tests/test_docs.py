@@ -30,12 +30,12 @@ def test_the_readme_example_runs():
 
 
 def test_the_benchmark_tables_are_the_benchmarks():
-    """The modes table of the README and docs/realtime.md, and the growth and parts tables of
+    """The modes table of the README and docs/realtime.md, and the growth, parts and Panda tables of
     docs/realtime.md, are what scripts/bench_tables.py prints from docs/bench/bench.json."""
     out = subprocess.run([sys.executable, "scripts/bench_tables.py", "docs/bench/bench.json"], capture_output=True,
                          text=True, cwd=ROOT, check=True).stdout
-    modes, _, growth, _, parts = out.split("\n\n")[:5]
+    modes, _, growth, _, parts, panda, panda_parts = out.split("\n\n")[:7]
     realtime = (ROOT / "docs" / "realtime.md").read_text()
     assert modes in (ROOT / "README.md").read_text()
-    for table in (modes, growth, parts):
+    for table in (modes, growth, parts, panda.strip(), panda_parts.strip()):
         assert table in realtime

@@ -8,7 +8,10 @@ One call each, instead of a Python loop over stages:
     eta_i     (x_k, y_d, dy_d)      -> eta_i, E_i = d eta_i / dx  for each task, mapped over the N stages
 
 Phi is the same ZOH-RK4 (``substeps`` RK4 steps) as :func:`lexmpc.model.rk4_zoh`, kappa the nominal
-law of :mod:`lexmpc.controllers.symbolic_law`. Everything is built from the system's and the
+law of :mod:`lexmpc.controllers.symbolic_law`; large dynamics (the Panda's) are called blocks with
+analytic derivatives (:mod:`lexmpc.model.symbolic_blocks`), not one inlined expression. With joint
+limits the law, M^-1 and the drift are compiled and the rollout filters each input in numpy (the
+safety filter). Everything is built from the system's and the
 outputs' equations on CasADi symbols; :func:`build_compiled_horizon` returns None with the reason when they do
 not (the MPC then keeps the numpy path and logs a notice). The libraries are generated into one
 C file per configuration and cached on disk (keyed by the functions' structure and constants).
@@ -58,14 +61,14 @@ def _rk4_expr(system: System, x: Any, u: Any, h: float, substeps: int) -> Any:
 
 
 #: above this many CasADi instructions (in the functions of one horizon, each counted once) compiling
-#: does not pay off: gcc's time grows faster than linearly in a function's length. The Panda's forward
-#: dynamics through a symbolic 7 x 7 solve give 60,615 (171,021 with its nominal law), whose C (10 MB)
-#: gcc -O2 had not compiled after 10 minutes and 10 GB, and whose virtual machine runs a realtime step
-#: in 356 ms against 108 ms in numpy (LEXMPC_COMPILE=0); the largest teaching system, the cart-chain,
-#: has 11,009 and compiles in a few seconds
+#: inlined dynamics does not pay off: gcc's time grows faster than linearly in a function's length.
+#: The Panda's forward dynamics inlined through a symbolic 7 x 7 solve gave 60,615 (171,021 with its
+#: nominal law), whose C (10 MB) gcc -O2 had not compiled after 10 minutes and 10 GB; the largest
+#: teaching system, the cart-chain, has 11,009 and compiles in a few seconds. Large dynamics are
+#: compiled as called blocks instead (BLOCKS_ABOVE, lexmpc/model/symbolic_blocks.py)
 MAX_INSTRUCTIONS = 20_000
-#: the same bound for dynamics compiled as called blocks (lexmpc/model/symbolic_blocks.py), where
-#: each block is generated once and called: the Panda's horizon has about ... of them
+#: the same bound for dynamics compiled as called blocks, where each block is generated once and
+#: called: the Panda's horizon has 111,113 instructions in all and builds in about 24 s
 MAX_BLOCK_INSTRUCTIONS = 150_000
 
 
@@ -192,9 +195,9 @@ class CompiledHorizon:
         #: the size of the functions (CasADi's instructions of each, its maps and accumulations inside)
         self.instructions = sum(_instructions(f) for f in fns)
         if self.instructions > (MAX_BLOCK_INSTRUCTIONS if self.blocks else MAX_INSTRUCTIONS):
+            limit = MAX_BLOCK_INSTRUCTIONS if self.blocks else MAX_INSTRUCTIONS
             raise TooLarge(f"the symbolic model is too large to compile usefully ({self.instructions} "
-                           f"instructions, more than {MAX_INSTRUCTIONS}: its forward dynamics solve M ddq = "
-                           "u - bias symbolically); numpy is faster")
+                           f"instructions, more than {limit}); numpy is faster")
         functions, self.backend, self.reason = compile_library(fns, f"horizon_{system.name}_{N}", compile_c)
         self._f = {name: FastCall(f) for name, f in functions.items()}
         self._task_ids = {t.name: id(t) for t in self.tasks}
