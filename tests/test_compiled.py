@@ -252,3 +252,23 @@ def test_the_summary_says_where_the_nominal_rollout_runs():
     info = partly.info()
     assert info["numerics"] == partly.numerics != "numpy"
     assert info["nominal_numerics"] == "numpy" and "left by the levels above" in info["nominal_reason"]
+
+
+def test_with_joint_limits_the_compiled_law_feeds_the_safety_filter_as_numpy_does():
+    """The point mass driven towards a position limit: the nominal rollouts filter inputs (the filter
+    acts), and the MPC on the compiled path (law, M^-1 and drift compiled; the filter in numpy) gives
+    the numpy MPC's inputs stepped on the same states."""
+    from lexmpc.limits.safety_filter import FilterOutcome
+    problem = load_problem("point-mass", {"q_max": [0.5, np.inf], "q0": [0.3, 0.0], "dq0": [0.5, 0.0]})
+    s, H = problem.system, problem.hierarchy
+    a = LexMPC(s, H, mode="realtime", compiled=False, barriers=problem.barriers)
+    b = LexMPC(s, H, mode="realtime", barriers=problem.barriers)
+    assert b.compiled is not None and b.compiled.has_law and b.compiled.has_step and not b.compiled.has_nominal
+    assert b.nominal_numerics == b.numerics != "numpy"
+    x, refs = problem.scenario.validated(s, H)
+    for k in range(15):
+        ua, ub = a.step(0.02 * k, x, refs).u, b.step(0.02 * k, x, refs).u
+        assert np.abs(ua - ub).max() < 1e-8 * (1 + np.abs(ua).max())
+        x = x + 0.02 * np.concatenate([x[s.n:], s.forward_dynamics(x[:s.n], x[s.n:], ua)])
+    acted = b.warm_law.filter.counts[FilterOutcome.FILTERED]
+    assert acted > 0 and acted == a.warm_law.filter.counts[FilterOutcome.FILTERED]
