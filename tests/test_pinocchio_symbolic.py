@@ -10,7 +10,14 @@ ca = pytest.importorskip("casadi")
 
 from lexmpc.controllers.mpc import LexMPC  # noqa: E402
 from lexmpc.controllers.nominal import MinNormLaw  # noqa: E402
-from lexmpc.controllers.symbolic_law import compilable, kappa_expr, reference_size, stack_references  # noqa: E402
+from lexmpc.controllers.symbolic_law import (  # noqa: E402
+    compilable,
+    kappa_blocks,
+    kappa_expr,
+    reference_size,
+    stack_references,
+    structural_zeros,
+)
 from lexmpc.model.pinocchio_symbolic import SymbolicRobot, log3  # noqa: E402
 from lexmpc.problem import load_problem  # noqa: E402
 
@@ -59,17 +66,15 @@ def test_log3_equals_pinocchio_down_to_small_angles():
             assert np.abs(np.array(f(Rv)).ravel() - pin.log3(Rv)).max() < 1e-12
 
 
-def test_the_panda_nominal_law_compiles_and_equals_the_numpy_law():
-    problem = _problem("panda")
+def _worst_against_the_numpy_law(problem, f, states, seed):
+    """(largest relative difference, states flagged near-singular) of a compiled law f(x, r) -> (u,
+    flag) against the numpy law on random states around the start."""
     s, H = problem.system, problem.hierarchy
-    assert compilable(s, H) == ""                      # 3-D frame levels, a posture level with one left
-    x, r = ca.SX.sym("x", s.nx), ca.SX.sym("r", reference_size(H))
-    f = ca.Function("kappa", [x, r], list(kappa_expr(s, H, x, r)))
     law, refs = MinNormLaw(s, H), problem.references()
     x0, _ = problem.scenario.validated(s, H)
-    rng = np.random.default_rng(2)
+    rng = np.random.default_rng(seed)
     worst, flagged = 0.0, 0
-    for _ in range(200):
+    for _ in range(states):
         xs = x0 + rng.uniform(-0.3, 0.3, x0.size)
         sp = refs.at(rng.uniform(0.0, 5.0))
         u, flag = f(xs, stack_references(H, sp))
@@ -78,8 +83,27 @@ def test_the_panda_nominal_law_compiles_and_equals_the_numpy_law():
             continue
         ref = law.kappa(0.0, xs, sp)
         worst = max(worst, float(np.abs(np.array(u).ravel() - ref).max() / (1 + np.abs(ref).max())))
+    return worst, flagged
+
+
+def test_the_panda_nominal_law_compiles_and_equals_the_numpy_law():
+    problem = _problem("panda")
+    s, H = problem.system, problem.hierarchy
+    assert compilable(s, H) == ""                      # 3-D frame levels, a posture level with one left
+    x, r = ca.SX.sym("x", s.nx), ca.SX.sym("r", reference_size(H))
+    f = ca.Function("kappa", [x, r], list(kappa_expr(s, H, x, r)))
+    worst, flagged = _worst_against_the_numpy_law(problem, f, 200, seed=2)
     print(f"panda law: worst {worst:.1e}, {flagged} flagged")
     assert worst < 1e-8 and flagged < 20
+
+
+def test_the_blocks_nominal_law_of_the_panda_equals_the_numpy_law():
+    """The law as law_terms + stack (lexmpc/controllers/symbolic_law.py, kappa_blocks), M^-1 by LDL^T."""
+    problem = _problem("panda")
+    f = kappa_blocks(problem.system, problem.hierarchy, structural_zeros(problem.system, problem.hierarchy))
+    worst, flagged = _worst_against_the_numpy_law(problem, f, 1000, seed=3)
+    print(f"panda blocks law: worst {worst:.1e} relative on {1000 - flagged} states, {flagged} flagged")
+    assert worst < 1e-8 and flagged < 100
 
 
 def test_the_cart_arm_urdf_mpc_compiles_and_equals_numpy_stepped_on_the_same_states():

@@ -1,19 +1,12 @@
 """Dynamics compiled as called blocks (lexmpc/model/symbolic_blocks.py): the LDL^T solve, the forward
 dynamics and their analytic derivatives against Pinocchio (aba, computeABADerivatives) and against a
-teaching system's numpy equations, the RK4 blocks against the numpy RK4 and its chained Jacobians,
-and the blocks' nominal law against the numpy law on the Panda."""
+teaching system's numpy equations, the RK4 blocks against the numpy RK4 and its chained Jacobians
+(the blocks' nominal law against the numpy law: tests/test_pinocchio_symbolic.py)."""
 import numpy as np
 import pytest
 
 ca = pytest.importorskip("casadi")
 
-from lexmpc.controllers.nominal import MinNormLaw  # noqa: E402
-from lexmpc.controllers.symbolic_law import (  # noqa: E402
-    kappa_blocks,
-    reference_size,
-    stack_references,
-    structural_zeros,
-)
 from lexmpc.model.discretization import rk4_zoh, rk4_zoh_jacobians  # noqa: E402
 from lexmpc.model.symbolic_blocks import dynamics_blocks, ldl_solve, rk4_blocks  # noqa: E402
 from lexmpc.problem import load_problem  # noqa: E402
@@ -78,24 +71,3 @@ def test_rk4_blocks_equal_the_numpy_rk4_and_its_jacobians(name):
         assert np.abs(y.ravel() - xn).max() < 1e-12 * (1 + np.abs(xn).max())
         assert np.abs(Ab - A).max() < 1e-9 * (1 + np.abs(A).max())       # numpy: complex step or analytic
         assert np.abs(Bb - B).max() < 1e-9 * (1 + np.abs(B).max())
-
-
-def test_the_blocks_nominal_law_of_the_panda_equals_the_numpy_law():
-    problem = _problem("panda")
-    s, H = problem.system, problem.hierarchy
-    f = kappa_blocks(s, H, structural_zeros(s, H))
-    law, refs = MinNormLaw(s, H), problem.references()
-    x0, _ = problem.scenario.validated(s, H)
-    rng = np.random.default_rng(3)
-    worst, flagged = 0.0, 0
-    for _ in range(1000):
-        xs = x0 + rng.uniform(-0.3, 0.3, x0.size)
-        sp = refs.at(rng.uniform(0.0, 5.0))
-        u, flag = f(xs, stack_references(H, sp))
-        if float(flag):
-            flagged += 1
-            continue
-        ref = law.kappa(0.0, xs, sp)
-        worst = max(worst, float(np.abs(np.array(u).ravel() - ref).max() / (1 + np.abs(ref).max())))
-    print(f"panda blocks law: worst {worst:.1e} relative on {1000 - flagged} states, {flagged} flagged")
-    assert reference_size(H) > 0 and worst < 1e-8 and flagged < 100
