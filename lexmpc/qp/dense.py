@@ -29,10 +29,11 @@ from .least_distance import solve_by_row_generation, within_bounds
 #: the solvers of the dense path
 DENSE_SOLVERS = ("DAQP", "PROXQP")
 
-#: from this many variables a DAQP solve first tries the QP without its simple bounds, reduced to a
-#: least-distance problem of the size of its rows (lexmpc/qp/least_distance.py), and keeps the answer
-#: when it meets them: on the Panda's level QPs (176 variables, 5-6 rows) 0.36 ms against 1.2-2.3 ms
-#: for DAQP on the whole QP, equal to 2e-14
+#: from this many variables a DAQP solve first tries the QP on a working set of its rows without its
+#: simple bounds, reduced to a least-distance problem of the size of that set (lexmpc/qp/least_distance.py),
+#: and keeps the answer when it breaks no row and no bound: on the Panda's level QPs (176 variables,
+#: 5-6 rows) 0.36 ms against 1.2-2.3 ms for DAQP on the whole QP, equal to 2e-14; the working set is
+#: at most a quarter of the variables
 ROWS_ONLY_FROM = 100
 #: with nothing active before, the working set of the rows starts with the first rows (the level QP
 #: puts its terminal and first-step rows first, lexmpc/controllers/mpc/condensed_qp.py); any row the

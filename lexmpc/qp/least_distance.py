@@ -11,10 +11,11 @@ For min 1/2 z^T H z + q^T z s.t. lower <= C z <= upper with H = L L^T (C has m r
 which DAQP solves in microseconds; its multipliers are those of the rows of C (the constraints are
 the same functions of z in other coordinates). The price is one Cholesky factorization of H and
 triangular solves (LAPACK), against DAQP's own factorization and its inverse for the simple bounds.
-:class:`lexmpc.qp.dense.DenseBackend` uses it for large dense QPs and keeps the answer only when it
-satisfies the simple bounds: then it is the solution of the whole QP (removing constraints that the
-optimum satisfies does not move the optimum of a convex problem), exact on its active set as DAQP's
-own; otherwise the whole QP goes to DAQP.
+:func:`solve_by_row_generation` solves it on a working set of the rows, grown by the rows its optimum
+breaks. :class:`lexmpc.qp.dense.DenseBackend` uses it for large dense QPs and keeps the answer only
+when it breaks no row and no simple bound: then it is the solution of the whole QP (removing
+constraints that the optimum satisfies does not move the optimum of a convex problem), exact on its
+active set as DAQP's own; otherwise the whole QP goes to DAQP.
 """
 
 from __future__ import annotations
@@ -69,7 +70,6 @@ def within_bounds(z: np.ndarray, lower: np.ndarray, upper: np.ndarray, rtol: flo
     with np.errstate(invalid="ignore"):
         return bool(np.all(z <= upper + rtol * (1.0 + np.abs(upper)))
                     and np.all(z >= lower - rtol * (1.0 + np.abs(lower))))
-
 
 
 def violated_rows(C: np.ndarray, z: np.ndarray, lower: np.ndarray, upper: np.ndarray,
