@@ -321,17 +321,13 @@ def kappa_blocks(system: System, hierarchy: Hierarchy, zeros: list[int],
     The maths is :func:`stack_solve_expr`'s on free symbols; only where M^-1 comes from differs (an
     LDL^T solve instead of the derivative of the state equation in u), which moves rounding alone.
     """
-    from ..model.symbolic_blocks import ldl_solve
+    from ..model.symbolic_blocks import inverse_dynamics_terms, inverse_mass
     ca = require_casadi()
     n, nx = system.n, system.nx
     x, r = ca.SX.sym("x", nx), ca.SX.sym("r", reference_size(hierarchy))
-    a = ca.SX.sym("a", n)
-    tau = ca.vertcat(system.casadi_inverse_dynamics(x[:n], x[n:], a))
-    M = ca.substitute(ca.jacobian(tau, a), a, ca.DM.zeros(n))
-    M = 0.5 * (M + M.T)
-    R = ldl_solve(M, ca.horzcat(ca.SX.eye(n), ca.substitute(tau, a, ca.DM.zeros(n))))
-    Minv = 0.5 * (R[:, :n] + R[:, :n].T)
-    Js, accels, bs = level_terms(system, hierarchy, x, r, drift=-R[:, n])
+    _, _, M, bias = inverse_dynamics_terms(system, x)
+    Minv, Minv_bias = inverse_mass(M, bias)
+    Js, accels, bs = level_terms(system, hierarchy, x, r, drift=-Minv_bias)
     terms = ca.Function("law_terms", [x, r], [M, Minv, *Js, *accels, *bs])
     Ms, Minvs = ca.SX.sym("M", n, n), ca.SX.sym("Minv", n, n)
     J_in = [ca.SX.sym(f"J{p}", J.shape[0], n) for p, J in enumerate(Js)]

@@ -69,6 +69,28 @@ def ldl_solve(M: Any, B: Any) -> Any:
     return ca.horzcat(*columns)
 
 
+def inverse_dynamics_terms(system: System, x: Any) -> tuple[Any, Any, Any, Any]:
+    """(tau, a, M, bias) at the state symbol x: tau(q, dq, a) of
+    :meth:`lexmpc.model.System.casadi_inverse_dynamics` on a fresh acceleration symbol a, M = d tau /
+    d a (symmetrized) and bias = tau at a = 0.
+    """
+    ca = require_casadi()
+    n = system.n
+    a = ca.SX.sym("a", n)
+    tau = ca.vertcat(system.casadi_inverse_dynamics(x[:n], x[n:], a))
+    zero = ca.DM.zeros(n)
+    M = ca.substitute(ca.jacobian(tau, a), a, zero)
+    return tau, a, 0.5 * (M + M.T), ca.substitute(tau, a, zero)
+
+
+def inverse_mass(M: Any, bias: Any) -> tuple[Any, Any]:
+    """(M^-1 symmetrized, M^-1 bias) by one LDL^T of M."""
+    ca = require_casadi()
+    n = M.shape[0]
+    R = ldl_solve(M, ca.horzcat(ca.SX.eye(n), bias))
+    return 0.5 * (R[:, :n] + R[:, :n].T), R[:, n]
+
+
 def dynamics_blocks(system: System) -> tuple[Any, Any]:
     """The SX functions ``fd`` and ``fdj`` of the module docstring for ``system``.
 
@@ -78,15 +100,9 @@ def dynamics_blocks(system: System) -> tuple[Any, Any]:
     ca = require_casadi()
     n, nx = system.n, system.nx
     x, u = ca.SX.sym("x", nx), ca.SX.sym("u", system.nu)
-    q, dq = x[:n], x[n:]
-    a = ca.SX.sym("a", n)
-    tau = ca.vertcat(system.casadi_inverse_dynamics(q, dq, a))
-    zero = ca.DM.zeros(n)
-    M = ca.substitute(ca.jacobian(tau, a), a, zero)
-    M = 0.5 * (M + M.T)
-    bias = ca.substitute(tau, a, zero)
+    tau, a, M, bias = inverse_dynamics_terms(system, x)
     ddq = ldl_solve(M, u - bias)
-    xdot = ca.vertcat(dq, ddq)
+    xdot = ca.vertcat(x[n:], ddq)
     fd = ca.Function("fd", [x, u], [xdot])
     D = ca.substitute(ca.jacobian(tau, x), a, ddq)             # d RNEA / d(q, dq) at a = ddq
     R = ldl_solve(M, ca.horzcat(-D, ca.SX.eye(n)))            # [d ddq/dq, d ddq/d dq, M^-1]
@@ -101,13 +117,10 @@ def inverse_mass_and_drift(system: System) -> Any:
     limits' barrier rows read, lexmpc/limits/joint_limits.py).
     """
     ca = require_casadi()
-    n = system.n
-    x, a = ca.SX.sym("x", system.nx), ca.SX.sym("a", n)
-    tau = ca.vertcat(system.casadi_inverse_dynamics(x[:n], x[n:], a))
-    zero = ca.DM.zeros(n)
-    M = ca.substitute(ca.jacobian(tau, a), a, zero)
-    R = ldl_solve(0.5 * (M + M.T), ca.horzcat(ca.SX.eye(n), ca.substitute(tau, a, zero)))
-    return ca.Function("model_terms", [x], [ca.densify(0.5 * (R[:, :n] + R[:, :n].T)), ca.densify(R[:, n])])
+    x = ca.SX.sym("x", system.nx)
+    _, _, M, bias = inverse_dynamics_terms(system, x)
+    Minv, drift = inverse_mass(M, bias)
+    return ca.Function("model_terms", [x], [ca.densify(Minv), ca.densify(drift)])
 
 
 def rk4_blocks(fd: Any, fdj: Any, nx: int, nu: int, h: float, substeps: int) -> tuple[Any, Any]:
