@@ -124,12 +124,11 @@ def build(params) -> Problem:
               "titles": {"position": "Hand position (level 1)", "orientation": "Hand orientation error (level 2)",
                          "posture": "Posture (level 3)"},
               "inputs": [f"tau{k + 1} [N m]" for k in range(7)]}
-    # OSQP reaches its iteration limit on this robot's pointwise QPs (light wrist, 7 joints); CLARABEL
-    # does not (pointwise with u_ref = G(q), 5 s: 149 of 250 steps fail on OSQP, none on CLARABEL). The
-    # MPC keeps its modes' default, the condensed level QP with DAQP (no fallback over 5 s in the
+    # Every controller keeps its default QP: DAQP for the pointwise CLF-QP (5 s with u_ref = G(q): no
+    # failure, 1.1 ms a step against 8.6 ms on CLARABEL; OSQP reaches its iteration limit on 149 of 250
+    # steps on this robot), the condensed level QP with DAQP for the MPC (no fallback over 5 s in the
     # realtime and default modes, scripts/panda_controllers.py)
-    return Problem("panda", robot, hierarchy, scenario, params, labels,
-                   controller_defaults={"pointwise": {"solver": "CLARABEL"}})
+    return Problem("panda", robot, hierarchy, scenario, params, labels)
 
 
 def _tool_rotation(robot: PinocchioSystem, q: np.ndarray) -> np.ndarray:

@@ -61,3 +61,47 @@ def test_every_level_is_dpp():
     problem = load_problem("cart-arm")
     ctrl = PointwiseCLFQP(problem.system, problem.hierarchy)
     assert all(level.cvxpy_problem.is_dpp() for level in ctrl.levels)
+
+
+@pytest.mark.parametrize("overrides", [["rate_weight=0", "pointwise_reference=zero"],
+                                       ["rate_weight=0.01", "pointwise_reference=gravity", "rate_max=[40, 40, 40]"],
+                                       ["pointwise_reference=nominal", "q_min=[-inf, pi/6-0.05, -inf]"]])
+def test_the_dense_path_solves_the_same_qp_as_cvxpy(overrides):
+    """DAQP on the dense form (the default) and CLARABEL at 1e-12 on the CVXPY form give the same
+    input at random states, with the rate terms and bounds, u_ref and joint limits (the rate memory
+    starts from a random previous input); the CLF and priority rows hold exactly on the dense path.
+    The tolerance is CLARABEL's: an interior point ends up to 3e-6 from the optimum where the slack
+    weights of 1e3 meet nearly active rows; the states where it fails are skipped. (OSQP, the
+    checked path's default, fails on more of these QPs.)"""
+    problem = load_problem("cart-arm", overrides)
+    refs = problem.references()
+    dense = problem.controller("pointwise")
+    checked = problem.controller("pointwise", solver="CLARABEL",
+                                 settings={"tol_gap_abs": 1e-12, "tol_gap_rel": 1e-12, "tol_feas": 1e-12})
+    assert dense.solver.path == "dense" and checked.solver.path == "cvxpy"
+    rng = np.random.default_rng(3)
+    compared = 0
+    for x in random_states(rng, 40):
+        x[1] = np.clip(x[1], np.pi / 6, np.pi)           # within the joint limit of the third case
+        u_prev = rng.uniform(-3, 3, 3)
+        for ctrl in (dense, checked):
+            ctrl.reset()
+            ctrl.set_previous_input(0.0, u_prev)
+        a, b = dense.step(0.02, x, refs), checked.step(0.02, x, refs)
+        assert a.fallback is None
+        if b.fallback is not None:          # CLARABEL at 1e-12 stops short on some of these QPs
+            continue
+        compared += 1
+        assert np.max(np.abs(a.u - b.u)) <= 1e-5 * (1.0 + np.max(np.abs(b.u)))
+        for report in a.levels:
+            assert report.hard_residual <= 1e-9
+    assert compared >= 30
+
+
+def test_the_dense_path_gives_the_recorded_closed_loop_of_osqp():
+    """Over 4 s of the case study DAQP (dense) and OSQP (CVXPY, polished) give the same inputs."""
+    problem = load_problem("cart-arm", ["rate_weight=0", "pointwise_reference=zero", "duration=4"])
+    logs = [problem.simulate(problem.controller("pointwise", **options), progress=False)
+            for options in ({}, {"solver": "OSQP"})]
+    assert logs[0].fallbacks == logs[1].fallbacks == 0
+    assert np.max(np.abs(logs[0].u - logs[1].u)) <= 1e-9

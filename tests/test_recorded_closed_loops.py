@@ -37,12 +37,15 @@ PAPER = ["rate_weight=0", "pointwise_reference=zero"]
 #: against the sparse QP in tests/test_condensed_qp.py)
 NUMPY = {"compiled": False}
 RECORDED_REALTIME = {"mode": "realtime", "condensed": False, **NUMPY}
+#: the pointwise CLF-QP as it was recorded: OSQP through CVXPY (its default since issue 12, DAQP on the
+#: dense path, gives the same inputs to 1.1e-12 over these 10 s; tests/test_pointwise.py compares the two)
+RECORDED_POINTWISE = {"solver": "OSQP"}
 
 #: name: (problem, overrides, controller, options, duration [s])
 CASES = {
     "cart-arm/pd": ("cart-arm", [], "pd", {}, 20.0),
     "cart-arm/nominal": ("cart-arm", [], "nominal", {}, 20.0),
-    "cart-arm/pointwise": ("cart-arm", [], "pointwise", {}, 10.0),
+    "cart-arm/pointwise": ("cart-arm", [], "pointwise", RECORDED_POINTWISE, 10.0),
     # the default mode's OSQP settings as recorded (more refinement after polishing since issue 12)
     "cart-arm/mpc-default": ("cart-arm", [], "mpc", {**NUMPY, "condensed": False, "settings": DEFAULT_SETTINGS["OSQP"]},
                              1.0),
@@ -50,7 +53,7 @@ CASES = {
     "cart-arm/mpc-converged": ("cart-arm", [], "mpc", {"mode": "converged", "condensed": False, **NUMPY}, 0.4),
     "cart-arm/mpc-reference": ("cart-arm", [], "mpc", {"mode": "reference", **NUMPY}, 0.4),
     "cart-arm-limits/nominal": ("cart-arm", LIMITS, "nominal", {}, 3.0),
-    "cart-arm-limits/pointwise": ("cart-arm", LIMITS, "pointwise", {}, 3.0),
+    "cart-arm-limits/pointwise": ("cart-arm", LIMITS, "pointwise", RECORDED_POINTWISE, 3.0),
     "point-mass-limits/mpc-realtime": ("point-mass", ["q_max=[0.5, inf]"], "mpc", RECORDED_REALTIME, 2.0),
     "planar-circle/nominal": ("planar-circle", [], "nominal", {}, 4.0),
     "cart-arm-urdf/mpc-realtime": ("cart-arm-urdf", [], "mpc", RECORDED_REALTIME, 0.4),

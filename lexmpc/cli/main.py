@@ -165,7 +165,8 @@ def _controller_options(ap: argparse.ArgumentParser) -> None:
                        help="pointwise: u_ref of its cost |u - u_ref|^2 (default: the problem's "
                             "pointwise_reference, else zero)")
     g = ap.add_argument_group("controller options (pointwise, mpc)")
-    g.add_argument("--solver", help="QP solver by name (OSQP, CLARABEL, ...; default OSQP)")
+    g.add_argument("--solver", help="QP solver by name (DAQP, OSQP, CLARABEL, ...; default DAQP for the "
+                                        "pointwise CLF-QP and the MPC's condensed QP, OSQP for its sparse QP)")
     g.add_argument("--horizon", type=float, help="MPC prediction horizon T [s] (default 0.5)")
     g.add_argument("--intervals", type=int, help="MPC intervals N over the horizon (default 25)")
     g.add_argument("--sqp-iterations", type=int, dest="sqp_iterations", help="SQP iteration cap per level (default 10)")

@@ -12,7 +12,16 @@ input G(q) (``"gravity"``) or the nominal law's input kappa(x) (``"nominal"``). 
 of the previous input; where level 1's CLF rows cannot be met within them, they are relaxed to the
 least violation (``LevelReport.rate_conflict``).
 
-Each level's problem is built once with Parameters for its rows and solved again at every step.
+Each level's problem is built once and solved again at every step: with DAQP (the default) as the
+dense QP of z = (u, delta),
+
+    min 1/2 z^T H z + q^T z,   H = 2 diag(1 + s^2, nu_j),   q = -2 (u_ref + s r, 0),
+    s.t. [G_h 0; G_s -I] z <= [h_h; h_s],   max(u_min, lo) <= u <= min(u_max, hi)
+
+handed to DAQP directly (lexmpc/qp/dense.py; its active set is exact, so the CLF and priority rows
+hold to round-off); with any other solver as the DPP CVXPY problem with Parameters for its rows,
+through ``problem.solve`` (PROXQP too: at the dense path's 1e-12 it stopped at its iteration limit on
+a third of the case study's rate-bounded QPs).
 Fallbacks (documented): a failed level p >= 2 keeps u*_{p-1}; a failed level 1 uses the nominal
 law (clipped to U). Each is logged in the step's status and counted. With joint limits
 (``barriers``, :class:`lexmpc.limits.JointLimits`) their rows come first at every level, above all
@@ -35,6 +44,8 @@ from ..limits.safety_filter import MEETS_TOL, FilterOutcome, SafetyFilter
 from ..model.system import System
 from ..qp import QPBackend, QPSolver, SolveOutcome, input_box
 from ..qp.backend import failed
+from ..qp.dense import DenseQP
+from ..qp.solvers import check_solver
 from ..tasks.binding import check_outputs_once
 from ..tasks.hierarchy import Hierarchy
 from ..tasks.references import References
@@ -105,15 +116,21 @@ class PointwiseLevel:
         cons += input_box(self.u, u_min, u_max).values()
         self.cvxpy_problem = cp.Problem(cp.Minimize(cost), cons)
         self._backends: dict[tuple, QPBackend] = {}    # one per solver (path, name, settings)
+        self.u_min, self.u_max = np.asarray(u_min, float), np.asarray(u_max, float)
+        self.slack_weights = np.asarray(slack_weights, float)
+        n, rows = nu + n_soft, n_hard + n_soft
+        C = np.zeros((rows, n))
+        C[n_hard:, nu:] = -np.eye(n_soft)
+        variables = {self.u.id: slice(0, nu)}
+        if self.delta is not None:
+            variables[self.delta.id] = slice(nu, n)
+        #: the same problem for the dense path (module docstring), filled at each solve
+        self.dense = DenseQP(H=np.zeros((n, n)), q=np.zeros(n), C=C, lower=np.full(nu + rows, -np.inf),
+                             upper=np.full(nu + rows, np.inf), nb=nu, variables=variables)
 
-    def solve(self, rows: FirstStepRows, solver: QPSolver, u_ref: np.ndarray | None = None,
-              rates: StepRates | None = None) -> tuple[SolveOutcome, np.ndarray | None]:
-        """Solve with the rows, the reference input and the rates of this step.
-
-        Returns:
-            ``(outcome, u)``; u is None when the solve failed.
-        """
-        Gh, hh = rows.unit_hard_rows() if self.unit_rows else (rows.Gh, rows.hh)
+    def _values(self, Gh: np.ndarray, hh: np.ndarray, rows: FirstStepRows, u_ref: np.ndarray | None,
+                rates: StepRates | None) -> list[tuple[cp.Parameter, Any]]:
+        """The CVXPY form's Parameter values at this step."""
         values = [(self.Gh, Gh), (self.hh, hh)]
         if self.delta is not None:
             values += [(self.Gs, rows.Gs), (self.hs, rows.hs)]
@@ -125,15 +142,56 @@ class PointwiseLevel:
         if self.lo is not None and rates is not None:
             lo, hi = rates.first_box_finite()
             values += [(self.lo, lo[self.bounded]), (self.hi, hi[self.bounded])]
+        return values
+
+    def _fill_dense(self, Gh: np.ndarray, hh: np.ndarray, rows: FirstStepRows, u_ref: np.ndarray | None,
+                    rates: StepRates | None) -> None:
+        """The dense form's data at this step (module docstring); the same QP as the CVXPY form's."""
+        d, nu, n_hard = self.dense, self.u.size, Gh.shape[0]
+        s = np.zeros(nu)
+        r = np.zeros(nu)
+        if self.s is not None and rates is not None:
+            s = rates.first_weight()
+            r = s * (0.0 if rates.u_prev is None else rates.u_prev)
+        d.H.fill(0.0)
+        d.H[np.diag_indices(d.q.size)] = 2.0 * np.concatenate([1.0 + s * s, self.slack_weights])
+        d.q.fill(0.0)
+        d.q[:nu] = -2.0 * ((0.0 if self.u_ref is None or u_ref is None else u_ref) + s * r)
+        lo, hi = self.u_min, self.u_max
+        if self.lo is not None and rates is not None:
+            box_lo, box_hi = rates.first_box_finite()
+            lo = np.where(self.bounded, np.maximum(lo, box_lo), lo)
+            hi = np.where(self.bounded, np.minimum(hi, box_hi), hi)
+        d.lower[:nu], d.upper[:nu] = lo, hi
+        d.C[:n_hard, :nu] = Gh
+        d.upper[nu:nu + n_hard] = hh
+        if self.delta is not None:
+            d.C[n_hard:, :nu] = rows.Gs
+            d.upper[nu + n_hard:] = rows.hs
+
+    def solve(self, rows: FirstStepRows, solver: QPSolver, u_ref: np.ndarray | None = None,
+              rates: StepRates | None = None) -> tuple[SolveOutcome, np.ndarray | None]:
+        """Solve with the rows, the reference input and the rates of this step.
+
+        Returns:
+            ``(outcome, u)``; u is None when the solve failed.
+        """
+        Gh, hh = rows.unit_hard_rows() if self.unit_rows else (rows.Gh, rows.hh)
         t0 = time.perf_counter()
         try:
             backend = self._backends.get(solver.key)
-            if backend is None:
-                for param, value in values:          # CVXPY compiles its map from valued Parameters
-                    param.value = value
-                backend = self._backends[solver.key] = solver.make_backend(self.cvxpy_problem, [self.u])
-            for param, value in values:
-                backend.set(param, value)
+            if solver.dense:
+                self._fill_dense(Gh, hh, rows, u_ref, rates)
+                if backend is None:
+                    backend = self._backends[solver.key] = solver.make_backend(self.dense, [self.u])
+            else:
+                values = self._values(Gh, hh, rows, u_ref, rates)
+                if backend is None:
+                    for param, value in values:      # CVXPY compiles its map from valued Parameters
+                        param.value = value
+                    backend = self._backends[solver.key] = solver.make_backend(self.cvxpy_problem, [self.u])
+                for param, value in values:
+                    backend.set(param, value)
         except (KeyboardInterrupt, SystemExit):
             raise
         except Exception as exc:             # rows that cannot be set (not finite, say): a failed solve
@@ -156,8 +214,10 @@ class PointwiseCLFQP(Controller):
     Args:
         system: the model.
         hierarchy: the tasks and their priorities.
-        solver: the QP solver by name.
-        settings: its settings (default: :data:`lexmpc.qp.settings.DEFAULT_SETTINGS`).
+        solver: the QP solver by name: DAQP on the dense path (module docstring), any other through
+            CVXPY.
+        settings: its settings (default: :data:`lexmpc.qp.settings.DENSE_SETTINGS` on the dense path,
+            else :data:`lexmpc.qp.settings.DEFAULT_SETTINGS`).
         barriers: joint limits, hard rows above every task, or None.
         reference: u_ref of the cost |u - u_ref|^2: ``"zero"`` (the paper's (14)-(15)), ``"gravity"``
             (G(q)) or ``"nominal"`` (the nominal law's input).
@@ -167,7 +227,7 @@ class PointwiseCLFQP(Controller):
 
     name = "pointwise"
 
-    def __init__(self, system: System, hierarchy: Hierarchy, solver: str = "OSQP", settings: dict | None = None,
+    def __init__(self, system: System, hierarchy: Hierarchy, solver: str = "DAQP", settings: dict | None = None,
                  barriers: JointLimits | None = None, reference: str = "zero", rate_weight: Any = 0.0,
                  rate_max: Any = None):
         check_binding(system, hierarchy, barriers)
@@ -180,7 +240,8 @@ class PointwiseCLFQP(Controller):
         #: joint limits as barrier rows above every task, or None
         self.barriers = barriers if barriers is not None and barriers.count else None
         n_bar = self.barriers.count if self.barriers is not None else 0
-        self.solver = QPSolver(solver, settings)
+        path = "dense" if check_solver(solver) == "DAQP" else "cvxpy"
+        self.solver = QPSolver(solver, settings, path=path)
         self.nominal = MinNormLaw(system, hierarchy)
         self.u_min, self.u_max = system.input_bounds()
         #: the input rates (cost and bounds), or None
@@ -268,13 +329,15 @@ class PointwiseCLFQP(Controller):
 
     def _relaxed_first_rows(self, rows: FirstStepRows, u_ref: np.ndarray,
                             rates: StepRates) -> FirstStepRows | None:
-        """Level 1's rows relaxed to the least violation within the rate bounds, or None when they
-        need no relaxation (or the projection failed).
+        """Level 1's rows relaxed to the least violation within the rate bounds, or None when the
+        projection failed. Rows that the rate box meets only at a point (the level's QP failed, the
+        projection meets them within MEETS_TOL) are relaxed by that tolerance alone: an exact
+        active-set solver (DAQP) calls such a QP infeasible where OSQP's tolerance accepts it.
         """
         if self.rate_filter is None:
             return None
         u = self.rate_filter.project(rows.Gh, rows.hh, u_ref, box=rates.first_box_finite())
-        if u is None or SafetyFilter.meets(rows.Gh, rows.hh, u, MEETS_TOL):
+        if u is None:
             return None
         hh = np.maximum(rows.hh, rows.Gh @ u) + MEETS_TOL * (1.0 + np.abs(rows.hh))
         return FirstStepRows(rows.Gh, hh, rows.Gs, rows.hs)
