@@ -228,7 +228,7 @@ DEFAULTS = {
 }
 #: input rates of the MPC and the pointwise CLF-QP, the latter's u_ref (docs/mpc.md, section 7): over
 #: 50 s rate_weight = 0.01 cuts the MPC's total variation of u 19x at a J 3% below PD's; u_ref = G(q)
-#: gives the pointwise CLF-QP a J of 1563 where the paper's u_ref = 0 (no rate term) gives 18570
+#: gives the pointwise CLF-QP a J of 1563 where the paper's u_ref = 0 (no rate term) gives 12049
 SMOOTHING, SMOOTHING_DOCS = smoothing_defaults(rate_weight=0.01, pointwise_reference="gravity")
 DEFAULTS.update(SMOOTHING)
 
