@@ -9,15 +9,24 @@ machine evaluates the same functions; the backend returned ("c" or "vm") says wh
 the MPC records it in ``summary.json``. :class:`FastCall` calls a function through preallocated
 buffers (well under a microsecond of overhead against about 20 us for a plain call).
 
+The code is compiled for the machine it runs on (``-O3 -march=native``: on the Panda's horizon the
+RK4 Jacobians take 0.77 and the rollouts 0.65 of their time at ``-O2``, timed alternately in one
+process), so the key also holds the processor's model and instruction-set flags: a cache shared
+between machines builds one library per kind of processor. Where the compiler refuses the native
+flags the portable ``-O2`` build is used.
+
 Environment: ``LEXMPC_CACHE`` moves the cache (default ``~/.cache/lexmpc``); ``LEXMPC_COMPILE=0``
-forces the virtual machine; ``CC`` names the compiler (default ``cc``).
+forces the virtual machine; ``LEXMPC_NATIVE=0`` compiles portable code (``-O2``); ``CC`` names the
+compiler (default ``cc``).
 """
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import logging
 import os
+import platform
 import re
 import shutil
 import subprocess
@@ -31,9 +40,30 @@ from .symbolic import require_casadi
 
 log = logging.getLogger("lexmpc")
 
-#: the compiler's flags: -O2 compiles the case study's functions in about a second (-O3 gains nothing
-#: measurable on them)
+#: the compiler's flags for this machine's processor (module docstring); the Panda's horizon builds in
+#: about 26 s with them against 24 s at -O2, the case study's in about 1.5 s
+NATIVE_CFLAGS = ("-O3", "-march=native", "-fPIC", "-shared")
+#: portable flags: where the native ones are refused or switched off (``LEXMPC_NATIVE=0``)
 CFLAGS = ("-O2", "-fPIC", "-shared")
+
+
+def native() -> bool:
+    """Compile for this machine's processor (unless ``LEXMPC_NATIVE=0``)."""
+    return os.environ.get("LEXMPC_NATIVE", "1").strip() not in ("0", "false", "no")
+
+
+@functools.cache
+def processor() -> str:
+    """The processor's model and instruction-set flags (Linux: /proc/cpuinfo), else what ``platform`` knows."""
+    try:
+        lines = Path("/proc/cpuinfo").read_text().splitlines()
+        keep = {"model name", "flags", "Features", "CPU part"}
+        found = sorted({line.strip() for line in lines if line.split(":")[0].strip() in keep})
+        if found:
+            return "\n".join(found)
+    except OSError:
+        pass
+    return f"{platform.machine()} {platform.processor()}"
 
 
 def cache_dir() -> Path:
@@ -63,8 +93,12 @@ def compile_library(fns: list[Any], name: str, compile_c: bool | None = None) ->
     if cc is None:
         reason = "no C compiler found" if compile_c is not False else "compilation switched off"
         return {f.name(): f for f in fns}, "vm", reason
+    flags = NATIVE_CFLAGS if native() else CFLAGS
     try:
         digest = hashlib.sha256(ca.__version__.encode())
+        digest.update(" ".join(flags).encode())
+        if flags is NATIVE_CFLAGS:
+            digest.update(processor().encode())
         for f in fns:
             s = f.serialize()
             digest.update(s.encode() if isinstance(s, str) else s)
@@ -80,14 +114,27 @@ def compile_library(fns: list[Any], name: str, compile_c: bool | None = None) ->
                     cg.add(f)
                 cg.generate(tmp + os.sep)
                 built = Path(tmp) / lib.name
-                subprocess.run([cc, *CFLAGS, os.path.join(tmp, src), "-o", str(built), "-lm"], check=True,
-                               capture_output=True, timeout=900)
+                _build(cc, flags, os.path.join(tmp, src), built)
                 os.replace(built, lib)
         return {f.name(): ca.external(f.name(), str(lib)) for f in fns}, "c", ""
     except Exception as exc:           # the virtual machine always works
         reason = f"compiling {name} failed ({type(exc).__name__}: {exc})"
         log.warning("%s; using CasADi's virtual machine", reason)
         return {f.name(): f for f in fns}, "vm", reason
+
+
+def _build(cc: str, flags: tuple[str, ...], src: str, out: Path) -> None:
+    """Compile ``src`` into the shared library ``out``; native flags the compiler refuses give way to
+    the portable ones.
+    """
+    try:
+        subprocess.run([cc, *flags, src, "-o", str(out), "-lm"], check=True, capture_output=True, timeout=900)
+    except subprocess.CalledProcessError as exc:
+        if flags == CFLAGS:
+            raise
+        log.info("the compiler refused %s (%s); compiling portable code", " ".join(flags),
+                 exc.stderr.decode(errors="replace").strip()[:200])
+        subprocess.run([cc, *CFLAGS, src, "-o", str(out), "-lm"], check=True, capture_output=True, timeout=900)
 
 
 class FastCall:
