@@ -34,9 +34,11 @@ REFERENCE_SETTINGS: dict[str, dict] = {
     "CLARABEL": {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10},
 }
 #: embedded OSQP (the codegen mode) has no polishing: its tolerance bounds the accuracy of the
-#: first-step rows (measured on the case study: 1e-7 gives rows to about 1e-9; 1e-8 costs 30 % more
-#: iterations)
-CODEGEN_OSQP = {"eps_abs": 1e-7, "eps_rel": 1e-7, "max_iter": 20000}
+#: first-step rows. On the case study's 10 s (lexmpc bench) 1e-7 gave priority rows to 8.5e-10 in one
+#: run and to 4.0e-9 in another whose closed loop differed by rounding (compiled code for another
+#: instruction set), with one level-2 solve wrongly called infeasible; 1e-8 with strict infeasibility
+#: certificates gives 2.3e-10 and none, for about 10 % more time per step
+CODEGEN_OSQP = {"eps_abs": 1e-8, "eps_rel": 1e-8, "max_iter": 20000, "eps_prim_inf": 1e-10, "eps_dual_inf": 1e-10}
 #: the settings of the dense path, whatever the mode (DAQP and PROXQP on the cvxpy path keep their
 #: defaults): DAQP's primal tolerance tight (its default is 1e-6), so every row holds to 1e-10; PROXQP
 #: at 1e-12 (at 1e-10 its inputs differed from DAQP's by 2.6e-7 on the case study with joint limits),
