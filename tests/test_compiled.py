@@ -238,21 +238,21 @@ def test_the_library_is_cached_on_disk(case, tmp_path, monkeypatch):
 
 
 def test_native_and_portable_code_are_cached_apart_and_refused_flags_give_way(case, tmp_path, monkeypatch):
-    """The native build's key holds the processor (another kind of processor builds its own library);
-    LEXMPC_NATIVE=0 builds portable code under another key; native flags the compiler refuses give
-    the portable build, which computes the same numbers."""
+    """LEXMPC_NATIVE=1 builds code for the processor under another key than the portable default,
+    and its key holds the processor (another kind of processor builds its own library); native flags
+    the compiler refuses give the portable build. Both compute the same numbers to rounding."""
     if compiled_module.compiler() is None:
         pytest.skip("no C compiler here")
     monkeypatch.setenv("LEXMPC_CACHE", str(tmp_path))
     libs = tmp_path / "casadi"
     x0 = np.array([0.1, 0.5, 1.0, 0.2, -0.3, 0.4])
     U = np.full((5, 3), 0.3)
-    native = CompiledHorizon(case.system, case.hierarchy, 5, 0.02, 1, nominal=False)
-    monkeypatch.setenv("LEXMPC_NATIVE", "0")
+    monkeypatch.delenv("LEXMPC_NATIVE", raising=False)
     portable = CompiledHorizon(case.system, case.hierarchy, 5, 0.02, 1, nominal=False)
+    monkeypatch.setenv("LEXMPC_NATIVE", "1")
+    native = CompiledHorizon(case.system, case.hierarchy, 5, 0.02, 1, nominal=False)
     assert native.backend == portable.backend == "c" and len(list(libs.glob("*.so"))) == 2
     assert np.abs(native.rollout(x0, U) - portable.rollout(x0, U)).max() < 1e-12
-    monkeypatch.delenv("LEXMPC_NATIVE")
     monkeypatch.setattr(compiled_module, "processor", lambda: "another processor")
     CompiledHorizon(case.system, case.hierarchy, 5, 0.02, 1, nominal=False)
     assert len(list(libs.glob("*.so"))) == 3

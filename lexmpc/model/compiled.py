@@ -9,14 +9,16 @@ machine evaluates the same functions; the backend returned ("c" or "vm") says wh
 the MPC records it in ``summary.json``. :class:`FastCall` calls a function through preallocated
 buffers (well under a microsecond of overhead against about 20 us for a plain call).
 
-The code is compiled for the machine it runs on (``-O3 -march=native``: on the Panda's horizon the
-RK4 Jacobians take 0.77 and the rollouts 0.65 of their time at ``-O2``, timed alternately in one
-process), so the key also holds the processor's model and instruction-set flags: a cache shared
-between machines builds one library per kind of processor. Where the compiler refuses the native
-flags the portable ``-O2`` build is used.
+``LEXMPC_NATIVE=1`` compiles for the processor the code runs on (``-O3 -march=native``; on the
+Panda's horizon the RK4 Jacobians take about 0.8 and the rollouts about 0.65 of their time at ``-O2``,
+``python scripts/native_build_bench.py``). It is not the default: its fused multiply-adds round
+differently, and the chaotic closed loops of the case study amplify that into other figures than the
+documented ones (the paper's claims among them). The key then also holds the processor's model and
+instruction-set flags, so a cache shared between machines builds one library per kind of processor;
+where the compiler refuses the native flags the portable build is used.
 
 Environment: ``LEXMPC_CACHE`` moves the cache (default ``~/.cache/lexmpc``); ``LEXMPC_COMPILE=0``
-forces the virtual machine; ``LEXMPC_NATIVE=0`` compiles portable code (``-O2``); ``CC`` names the
+forces the virtual machine; ``LEXMPC_NATIVE=1`` compiles for this processor; ``CC`` names the
 compiler (default ``cc``).
 """
 
@@ -40,16 +42,16 @@ from .symbolic import require_casadi
 
 log = logging.getLogger("lexmpc")
 
-#: the compiler's flags for this machine's processor (module docstring); the Panda's horizon builds in
-#: about 26 s with them against 24 s at -O2, the case study's in about 1.5 s
-NATIVE_CFLAGS = ("-O3", "-march=native", "-fPIC", "-shared")
-#: portable flags: where the native ones are refused or switched off (``LEXMPC_NATIVE=0``)
+#: the compiler's flags (portable): -O2 compiles the case study's functions in about a second
 CFLAGS = ("-O2", "-fPIC", "-shared")
+#: the flags for this machine's processor, with ``LEXMPC_NATIVE=1`` (module docstring); the Panda's
+#: horizon builds in about 26 s with them against 24 s at -O2
+NATIVE_CFLAGS = ("-O3", "-march=native", "-fPIC", "-shared")
 
 
 def native() -> bool:
-    """Compile for this machine's processor (unless ``LEXMPC_NATIVE=0``)."""
-    return os.environ.get("LEXMPC_NATIVE", "1").strip() not in ("0", "false", "no")
+    """Compile for this machine's processor (``LEXMPC_NATIVE=1``)."""
+    return os.environ.get("LEXMPC_NATIVE", "0").strip() in ("1", "true", "yes")
 
 
 @functools.cache
