@@ -4,7 +4,7 @@ reference along the horizon (MPC)."""
 import numpy as np
 import pytest
 
-from lexmpc import Trajectory, load_problem
+from lexmpc import References, SpecError, Trajectory, load_problem
 from lexmpc.problems.planar_circle import circle
 
 
@@ -66,3 +66,22 @@ def test_a_short_mpc_run_tracks_the_circle_without_fallback():
     log = problem.simulate(problem.controller("mpc", mode="realtime"), progress=False)
     assert log.failures == 0 and log.fallbacks == 0 and not log.diverged
     assert ee_error(log).max() < 0.03
+
+
+def test_references_along_a_grid_are_the_references_at_each_time():
+    """References.along (one search per schedule, as the MPC's horizon grid uses it) gives the same
+    numbers as References.at at every time, bit for bit, for steps, constants and a trajectory; a
+    trajectory that fails names its task."""
+    times = 0.013 + 0.02 * np.arange(300)                 # across the set-point changes
+    for name in ("planar-circle", "cart-arm"):
+        refs = load_problem(name).references()
+        along = refs.along(times)
+        for k, t in enumerate(times):
+            for task, (y, dy, ddy) in refs.at(t).items():
+                assert np.array_equal(along[task][0][k], y) and np.array_equal(along[task][1][k], dy)
+                assert np.array_equal(along[task][2][k], np.ravel(ddy))
+    problem = load_problem("planar-circle")
+    schedules = dict(problem.references().schedules)
+    schedules["ee"] = Trajectory(lambda t: [0.0, 0.0] if t < 1.0 else [0.0], 2)
+    with pytest.raises(SpecError, match="setpoints.ee"):
+        References(problem.hierarchy, schedules).along(times)

@@ -41,6 +41,14 @@ class Schedule:
         """
         raise NotImplementedError
 
+    def along(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(Y, DY, DDY)``, each (len(times), dim): the set-point and its derivatives at every time
+        (a horizon's grid), the same numbers as calling the schedule at each.
+        """
+        at = [self(t) for t in times]
+        return tuple(np.array([np.ravel(a[i]) for a in at]).reshape(len(at), self.dim)  # type: ignore[return-value]
+                     for i in range(3))
+
     def value(self, t: float) -> np.ndarray:
         """The set-point alone.
 
@@ -81,6 +89,11 @@ class Constant(Schedule):
             ``(value, 0, 0)``.
         """
         return self._value, self._zero, self._zero
+
+    def along(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The constant at every time, with zero derivatives (one array each)."""
+        zero = np.zeros((len(times), self.dim))
+        return np.tile(self._value, (len(times), 1)), zero, zero.copy()
 
     @property
     def step_times(self) -> list[float]:
@@ -123,6 +136,12 @@ class Steps(Schedule):
         """
         k = int(np.searchsorted(self.times, t, side="right")) - 1
         return self.values[max(k, 0)], self._zero, self._zero
+
+    def along(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The rows in force at every time (one search for all), with zero derivatives."""
+        k = np.maximum(np.searchsorted(self.times, times, side="right") - 1, 0)
+        zero = np.zeros((len(times), self.dim))
+        return self.values[k], zero, zero.copy()
 
     @property
     def step_times(self) -> list[float]:
@@ -229,6 +248,19 @@ class References:
             return {name: s(t) for name, s in self.schedules.items()}
         except SpecError as exc:
             raise SpecError(f"setpoints.{self._failing(t)}", str(exc).split(": ", 1)[-1]) from None
+
+    def along(self, times: np.ndarray) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """Every task's ``(Y, DY, DDY)`` at every time, each (len(times), dim): :meth:`at` over a grid.
+
+        Raises:
+            SpecError: a schedule fails at one of the times (the error names its task).
+        """
+        try:
+            return {name: s.along(times) for name, s in self.schedules.items()}
+        except SpecError:
+            for t in times:
+                self.at(t)             # the first failing time, with its task's name
+            raise
 
     def _failing(self, t: float) -> str:
         for name, s in self.schedules.items():

@@ -216,20 +216,28 @@ class CompiledHorizon:
         X[1:] = self._call("rollout", x0, U)[0].reshape(-1, x0.size)
         return X
 
-    def nominal(self, x0: np.ndarray, times: np.ndarray, setpoints: list[dict],
+    def nominal(self, x0: np.ndarray, times: np.ndarray, setpoints: list[dict] | None,
                 grid: Grid | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """(X (N+1, nx), U (N, nu)) of the nominal law's closed loop from x0 over the horizon.
+        """(X (N+1, nx), U (N, nu)) of the nominal law's closed loop from x0 over the horizon, the
+        references from ``setpoints`` (one dict per stage) or, when None, from ``grid``.
 
         From the first stage the compiled law flags as near-singular on, the rollout continues with
         the numpy law (the same law, with its exact priority there).
         """
-        R = np.stack([stack_references(self.hierarchy, sp) for sp in setpoints[: self.N]]) \
-            if grid is None else self.references(grid)[2][: self.N]
+        if setpoints is None:
+            if grid is None:
+                raise ValueError("CompiledHorizon.nominal: give the setpoints or the grid")
+            R = self.references(grid)[2][: self.N]
+        else:
+            R = np.stack([stack_references(self.hierarchy, sp) for sp in setpoints[: self.N]])
         Xs, Us, flags = self._call("nominal", x0, R)
         nx, nu = self.system.nx, self.system.nu
         X, U = np.vstack([x0[None, :], Xs.reshape(-1, nx)]), Us.reshape(-1, nu)
         flagged = np.nonzero(flags)[0]
         if flagged.size:
+            if setpoints is None and grid is not None:
+                setpoints = grid.setpoints
+            assert setpoints is not None
             for k in range(int(flagged[0]), self.N):
                 U[k] = self._law.kappa(times[k], X[k], setpoints[k])
                 X[k + 1] = rk4_zoh(self.system, X[k], U[k], self._h, self._substeps)

@@ -29,31 +29,39 @@ Law = Callable[[float, np.ndarray, dict[str, Setpoint]], np.ndarray]
 @dataclass
 class Grid:
     """Times and references of a horizon: ``yd[name]``, ``dyd[name]``, ``ddyd[name]`` have shape
-    (N+1, m); ``setpoints[k]`` is {task: (y_d, dy_d, ddy_d)} at t_k (what the nominal law reads);
-    ``cache`` holds what the compiled numerics stack from them once per horizon.
+    (N+1, m); ``setpoints[k]`` is {task: (y_d, dy_d, ddy_d)} at t_k (what the nominal law reads, made
+    from those arrays when first asked for); ``cache`` holds what the compiled numerics stack from them
+    once per horizon.
     """
 
     t: np.ndarray
     h: float
     yd: dict
     dyd: dict
-    setpoints: list | None = None
     ddyd: dict = field(default_factory=dict)
     cache: dict = field(default_factory=dict)
+    _setpoints: list | None = None
 
     @classmethod
     def build(cls, t0: float, h: float, N: int, refs: References, names: Iterable[str]) -> Grid:
         """The grid t_k = t0 + k h, k = 0..N, with the references of the tasks ``names``."""
         times = t0 + h * np.arange(N + 1)
-        at = [refs.at(tk) for tk in times]
-        yd = {n: np.array([a[n][0] for a in at]) for n in names}
-        dyd = {n: np.array([a[n][1] for a in at]) for n in names}
+        along = refs.along(times)
+        yd = {n: along[n][0] for n in names}
+        dyd = {n: along[n][1] for n in names}
         for n in names:
             if not (np.all(np.isfinite(yd[n])) and np.all(np.isfinite(dyd[n]))):
                 k = int(np.nonzero(~(np.isfinite(yd[n]).all(-1) & np.isfinite(dyd[n]).all(-1)))[0][0])
                 raise SpecError(f"setpoints.{n}", f"is not finite at t = {times[k]:g} s (on the prediction horizon)")
-        ddyd = {n: np.array([np.ravel(a[n][2]) for a in at]) for n in names}
-        return cls(times, h, yd, dyd, at, ddyd)
+        return cls(times, h, yd, dyd, {n: along[n][2] for n in names})
+
+    @property
+    def setpoints(self) -> list[dict[str, Setpoint]]:
+        """{task: (y_d, dy_d, ddy_d)} at each t_k."""
+        if self._setpoints is None:
+            self._setpoints = [{n: (self.yd[n][k], self.dyd[n][k], self.ddyd[n][k]) for n in self.yd}
+                               for k in range(len(self.t))]
+        return self._setpoints
 
     @property
     def N(self) -> int:
@@ -91,9 +99,9 @@ def nominal_rollout(system: System, law: Law, x0: np.ndarray, grid: Grid, refs: 
     """
     N = grid.N
     bounded = rates is not None and rates.rates.has_bounds
-    if compiled is not None and compiled.has_nominal and not bounded and compiled.N == N and grid.setpoints:
+    if compiled is not None and compiled.has_nominal and not bounded and compiled.N == N:
         with np.errstate(over="ignore", invalid="ignore"):
-            return compiled.nominal(x0, grid.t, grid.setpoints, grid)
+            return compiled.nominal(x0, grid.t, None, grid)
     X = np.empty((N + 1, x0.size))
     U = np.empty((N, system.nu))
     X[0] = x0
