@@ -93,6 +93,11 @@ def main() -> None:
     if "parts" in p:
         print()
         print("\n".join(parts_table(p)))
+    if "speed_probe_s" in b:
+        print()
+        probes = ", ".join(f"{k.replace('_', ' ')} {v:.3f} s" for k, v in b["speed_probe_s"].items())
+        print("The machine's speed during the run (`lexmpc.experiments.bench.speed_probe`, a fixed Python loop; "
+              f"lower is faster): {probes}")
 
 
 if __name__ == "__main__":

@@ -19,7 +19,9 @@ What it measures, in one process (timings exclude the first call, which builds a
   parts of its step with compiled and with numpy numerics, the same with the URDF's joint limits as
   barrier rows (what ``lexmpc run panda`` runs), and in the rti mode its feedback latency;
 - in the rti mode (any mode that prepares), the feedback latency (state to input) apart from the
-  whole step, whose rest is the preparation of the next.
+  whole step, whose rest is the preparation of the next;
+- the machine's speed at the start, after the modes and at the end (:func:`speed_probe`: a fixed
+  pure-Python loop), so that runs on a machine whose speed varies can be compared.
 """
 
 from __future__ import annotations
@@ -43,6 +45,18 @@ from ..tasks.kinds import Coordinate
 from ..tasks.references import Constant
 from ..tasks.task import Task
 from ..tasks.taskspace import TaskSpace
+
+
+def speed_probe(repeat: int = 3) -> float:
+    """Seconds for a fixed pure-Python loop of 300 000 multiply-adds, the median of ``repeat``: how fast
+    the machine runs Python at this moment (about 0.015 s on this 2-core machine in a quiet period).
+    """
+    def once() -> float:
+        t0, acc = time.perf_counter(), 0
+        for i in range(300_000):
+            acc += i * i
+        return time.perf_counter() - t0
+    return float(np.median([once() for _ in range(repeat)]))
 
 
 def stats(times: Sequence[float] | np.ndarray) -> dict:
@@ -259,7 +273,8 @@ def run(duration: float = 4.0, modes: Sequence[str] = ("realtime", "converged"),
         with_growth: bool = True, growth_duration: float = 1.0, every: int = 5, out: Path | None = None,
         echo: Callable[[str], None] = print, with_parts: bool = True, panda_duration: float = 5.0) -> dict:
     """The benchmark (module docstring); writes its figures as JSON to ``out`` and returns them."""
-    results: dict[str, Any] = {"problem": "cart-arm", "duration_s": duration, "modes": {}}
+    results: dict[str, Any] = {"problem": "cart-arm", "duration_s": duration, "modes": {},
+                               "speed_probe_s": {"start": speed_probe()}}
     if with_parts:
         results["parts"] = {"compiled": parts(duration), "numpy": parts(duration, compiled=False)}
         for kind, prof in results["parts"].items():
@@ -284,6 +299,7 @@ def run(duration: float = 4.0, modes: Sequence[str] = ("realtime", "converged"),
             echo(f"{'':>10}  feedback latency (state to input; the preparation follows the input): median "
                  f"{lat['median_ms']:7.2f} ms, p95 {lat['p95_ms']:7.2f}, p99 {lat['p99_ms']:7.2f}, max "
                  f"{lat['max_ms']:7.2f}; {res['prepared_levels']} prepared level solves")
+    results["speed_probe_s"]["after_modes"] = speed_probe()
     if "converged" in results["modes"]:
         Jc = results["modes"]["converged"]["J"]
         for res in results["modes"].values():
@@ -326,6 +342,9 @@ def run(duration: float = 4.0, modes: Sequence[str] = ("realtime", "converged"),
             for kind, prof in pr["parts"].items():
                 echo(f"panda, parts of a realtime step ({kind} numerics: {prof['numerics']}), median ms: "
                      + ", ".join(f"{k} {v:.2f}" for k, v in prof["median_ms"].items()))
+    results["speed_probe_s"]["end"] = speed_probe()
+    echo("machine speed (a fixed Python loop, lower is faster): "
+         + ", ".join(f"{k.replace('_', ' ')} {v:.3f} s" for k, v in results["speed_probe_s"].items()))
     if out is not None:
         Path(out).parent.mkdir(parents=True, exist_ok=True)
         Path(out).write_text(json.dumps(results, indent=2) + "\n")
