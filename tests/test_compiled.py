@@ -152,6 +152,10 @@ def test_near_singular_stages_continue_on_numpy(case, horizon):
     X, U = nominal_rollout(s, MinNormLaw(s, H).kappa, x0, grid, refs, 1)
     assert horizon.numpy_law_evaluations > before
     assert np.abs(Uc - U).max() < 1e-9
+    # the MPC's call: the references from the grid, its per-stage set-points made only for the numpy stages
+    fresh = Grid.build(0.0, 0.02, 25, refs, H.names)
+    Xg, Ug = horizon.nominal(x0, fresh.t, None, fresh)
+    assert np.array_equal(Xg, Xc) and np.array_equal(Ug, Uc)
 
 
 @pytest.mark.slow

@@ -46,8 +46,9 @@ class Schedule:
         (a horizon's grid), the same numbers as calling the schedule at each.
         """
         at = [self(t) for t in times]
-        return tuple(np.array([np.ravel(a[i]) for a in at]).reshape(len(at), self.dim)  # type: ignore[return-value]
-                     for i in range(3))
+        y, dy, ddy = (np.array([np.ravel(a[i]) for a in at], dtype=float).reshape(len(at), self.dim)
+                      for i in range(3))
+        return y, dy, ddy
 
     def value(self, t: float) -> np.ndarray:
         """The set-point alone.

@@ -235,9 +235,8 @@ class CompiledHorizon:
         X, U = np.vstack([x0[None, :], Xs.reshape(-1, nx)]), Us.reshape(-1, nu)
         flagged = np.nonzero(flags)[0]
         if flagged.size:
-            if setpoints is None and grid is not None:
-                setpoints = grid.setpoints
-            assert setpoints is not None
+            if setpoints is None:           # the grid is given then (checked above)
+                setpoints = grid.setpoints if grid is not None else []
             for k in range(int(flagged[0]), self.N):
                 U[k] = self._law.kappa(times[k], X[k], setpoints[k])
                 X[k + 1] = rk4_zoh(self.system, X[k], U[k], self._h, self._substeps)
