@@ -20,8 +20,8 @@ dense QP of z = (u, delta),
 
 handed to DAQP directly (lexmpc/qp/dense.py; its active set is exact, so the CLF and priority rows
 hold to round-off); with any other solver as the DPP CVXPY problem with Parameters for its rows,
-through ``problem.solve`` (PROXQP too: at the dense path's 1e-12 it stopped at its iteration limit on
-a third of the case study's rate-bounded QPs).
+through ``problem.solve`` (PROXQP too: at the dense path's 1e-12 it failed at 8 of 10 random
+rate-bounded states of the case study, 6 of them at its iteration limit).
 Fallbacks (documented): a failed level p >= 2 keeps u*_{p-1}; a failed level 1 uses the nominal
 law (clipped to U). Each is logged in the step's status and counted. With joint limits
 (``barriers``, :class:`lexmpc.limits.JointLimits`) their rows come first at every level, above all
