@@ -276,16 +276,8 @@ class PinocchioSystem(System):
         return self.symbolic().xdot(x, u)
 
     def casadi_inverse_dynamics(self, q: Any, dq: Any, ddq: Any) -> Any:
-        """Tau = M(q) ddq + C(q, dq) dq + G(q) on CasADi symbols: the RNEA over the model's data plus
-        the armature's torque (lexmpc/model/pinocchio_symbolic.py).
-
-        Args:
-            q: generalized coordinates, a CasADi symbol of n entries.
-            dq: generalized velocities, a CasADi symbol of n entries.
-            ddq: accelerations, a CasADi symbol of n entries.
-
-        Returns:
-            tau, a CasADi expression of n entries.
+        """:meth:`lexmpc.model.system.System.casadi_inverse_dynamics` as the RNEA over the model's data
+        plus the armature's torque (lexmpc/model/pinocchio_symbolic.py).
         """
         import casadi as ca
         armature = ca.DM(np.asarray(self.model.armature, float))
