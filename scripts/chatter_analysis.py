@@ -158,7 +158,7 @@ def curvature(loop: dict, overrides: list[str], k: int) -> dict:
         solved = level.last_solution
         if solved is None:
             raise RuntimeError(f"level {level.p} did not solve at the analysed state")
-        data = level.build(ts, grid, x, above, refs, rates=rates)
+        data = level.build(ts, grid, x, above, rates=rates)
         U, mu = solved
         X = rollout(system, x, U, mpc.h, mpc.substeps)
         lin = data.nlp.linearize(X, U, np.zeros(len(hier.tasks)) if mu is None else mu)

@@ -328,7 +328,7 @@ class LexMPC(Controller):
             self._next_grid = (t_next, references, grid)
             rates = self.step_rates(t_next)
             for level in self.levels:
-                level.prepare(grid, x_next, references, rates)
+                level.prepare(grid, x_next, rates)
         except (ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
             for level in self.levels:
                 level.forget()
@@ -365,7 +365,7 @@ class LexMPC(Controller):
                 deadline_hit, stopped = True, level.p
                 break
             solve = level.feedback if self.rti else level.run
-            outcome = solve(ts, grid, x, plan, references, self.solver, self.sqp, t, deadline=until, rates=rates)
+            outcome = solve(ts, grid, x, plan, self.solver, self.sqp, t, deadline=until, rates=rates)
             reports.append(outcome.report)
             deadline_hit |= outcome.report.status is Status.DEADLINE
             plan = outcome.plan

@@ -55,12 +55,15 @@ class Grid:
                 raise SpecError(f"setpoints.{n}", f"is not finite at t = {times[k]:g} s (on the prediction horizon)")
         return cls(times, h, yd, dyd, {n: along[n][2] for n in names})
 
+    def setpoint(self, k: int) -> dict[str, Setpoint]:
+        """{task: (y_d, dy_d, ddy_d)} at t_k (k may count from the end)."""
+        return {n: (self.yd[n][k], self.dyd[n][k], self.ddyd[n][k]) for n in self.yd}
+
     @property
     def setpoints(self) -> list[dict[str, Setpoint]]:
-        """{task: (y_d, dy_d, ddy_d)} at each t_k."""
+        """:meth:`setpoint` at each t_k."""
         if self._setpoints is None:
-            self._setpoints = [{n: (self.yd[n][k], self.dyd[n][k], self.ddyd[n][k]) for n in self.yd}
-                               for k in range(len(self.t))]
+            self._setpoints = [self.setpoint(k) for k in range(len(self.t))]
         return self._setpoints
 
     @property

@@ -35,7 +35,6 @@ from ...model.discretization import rk4_zoh
 from ...model.system import System
 from ...qp import QPSolver
 from ...tasks.hierarchy import Hierarchy
-from ...tasks.references import References
 from ...tasks.taskspace import TaskSpace
 from ..base import Fallback, FallbackKind, LevelReport, Status
 from ..rates import InputRates, StepRates
@@ -190,7 +189,7 @@ class MPCLevel:
         return nlp
 
     # ----- one step -----------------------------------------------------------------------------
-    def run(self, ts: TaskSpace, grid: Grid, x0: np.ndarray, above: Plan, references: References,
+    def run(self, ts: TaskSpace, grid: Grid, x0: np.ndarray, above: Plan,
             solver: QPSolver, sqp: SQPSettings, t: float, deadline: float | None = None,
             rates: StepRates | None = None) -> LevelOutcome:
         """The level at this step: rows, warm start, SQP (the arguments of :meth:`build` and :meth:`solve`).
@@ -202,7 +201,7 @@ class MPCLevel:
         if isinstance(first, LevelOutcome):
             return first
         above, rows, relaxed = first
-        data = self.build(ts, grid, x0, above, references, rows, rates)
+        data = self.build(ts, grid, x0, above, rows, rates)
         outcome = self.solve(data, solver, sqp, t, deadline)
         if relaxed:
             outcome.report.rate_conflict = True
@@ -227,7 +226,7 @@ class MPCLevel:
         return projected
 
     # ----- the real-time iteration ----------------------------------------------------------------
-    def prepare(self, grid: Grid, x_pred: np.ndarray, references: References, rates: StepRates | None = None) -> bool:
+    def prepare(self, grid: Grid, x_pred: np.ndarray, rates: StepRates | None = None) -> bool:
         """The preparation phase of the real-time iteration, for the step at ``grid.t[0]``, before its
         state is measured: linearize the level's NLP around its last solution shifted by one interval
         and rolled out from the predicted state ``x_pred``, and condense the QP
@@ -242,7 +241,7 @@ class MPCLevel:
         self._prepared = None
         if not isinstance(self.qp, CondensedLevelQP) or self._memory is None:
             return False
-        plan = self._shifted(x_pred, grid, references, rates)
+        plan = self._shifted(x_pred, grid, rates)
         if plan is None:
             return False
         nlp = LevelNLP(self.system, self.cost_tasks, self.tasks, grid, x_pred, self.phi, self.substeps,
@@ -255,7 +254,7 @@ class MPCLevel:
         self._prepared = _Prepared(float(grid.t[0]), nlp.V_bound, lin.ht, plan.U)
         return True
 
-    def feedback(self, ts: TaskSpace, grid: Grid, x0: np.ndarray, above: Plan, references: References,
+    def feedback(self, ts: TaskSpace, grid: Grid, x0: np.ndarray, above: Plan,
                  solver: QPSolver, sqp: SQPSettings, t: float, deadline: float | None = None,
                  rates: StepRates | None = None) -> LevelOutcome:
         """The feedback phase of the real-time iteration: the measured x(t), this step's first-step rows
@@ -269,7 +268,7 @@ class MPCLevel:
         """
         prep, self._prepared = self._prepared, None
         if prep is None or abs(prep.t - t) > 1e-9 or not isinstance(self.qp, CondensedLevelQP):
-            return self.run(ts, grid, x0, above, references, solver, sqp, t, deadline, rates)
+            return self.run(ts, grid, x0, above, solver, sqp, t, deadline, rates)
         first = self._first_rows(ts, above, rates)
         if isinstance(first, LevelOutcome):
             return first
@@ -277,7 +276,7 @@ class MPCLevel:
         nlp = self.nlp(grid, x0, above, rates)
         out = self.qp.solve_prepared(solver, x0, prep.ht - prep.V_bound + nlp.V_bound, rows, rates)
         if not out.ok:
-            outcome = self.run(ts, grid, x0, above, references, solver, sqp, t, deadline, rates)
+            outcome = self.run(ts, grid, x0, above, solver, sqp, t, deadline, rates)
             outcome.report.qp_failures += 1
             return outcome
         _, U, mu = self.qp.solution()
@@ -289,7 +288,7 @@ class MPCLevel:
         outcome.report.rate_conflict = relaxed
         return outcome
 
-    def build(self, ts: TaskSpace, grid: Grid, x0: np.ndarray, above: Plan, references: References,
+    def build(self, ts: TaskSpace, grid: Grid, x0: np.ndarray, above: Plan,
               rows: FirstStepRows | None = None, rates: StepRates | None = None) -> LevelData:
         """The level's data at this step: rows, NLP and the warm start.
 
@@ -298,7 +297,6 @@ class MPCLevel:
             grid: the horizon.
             x0: x(t).
             above: the plan of the level above (the nominal rollout for level 1), feasible here.
-            references: the set-points (for the shifted warm start's last input).
             rows: the rows, when the caller has them already.
             rates: the step's input rates, or None.
 
@@ -307,7 +305,7 @@ class MPCLevel:
         """
         rows = self.rows(ts, above.U[0]) if rows is None else rows
         nlp = self.nlp(grid, x0, above, rates)
-        warm, shifted = self._pick_warm_start(above, nlp, rows, x0, grid, references)
+        warm, shifted = self._pick_warm_start(above, nlp, rows, x0, grid)
         return LevelData(rows, nlp, above, warm, shifted)
 
     def solve(self, data: LevelData, solver: QPSolver, sqp: SQPSettings, t: float,
@@ -412,7 +410,7 @@ class MPCLevel:
                            step_norms=tuple(sol.step_norms), merits=tuple(sol.merits), restored_alpha=alpha,
                            qp_time=sol.qp_time)
 
-    def _shifted(self, x0: np.ndarray, grid: Grid, references: References,
+    def _shifted(self, x0: np.ndarray, grid: Grid,
                  rates: StepRates | None = None) -> Plan | None:
         """The previous step's U of this level shifted by one interval, the nominal input appended
         (within the rate bounds), and its rollout (when exactly one interval has passed since that step).
@@ -425,18 +423,17 @@ class MPCLevel:
             X = self._rollout(x0, np.vstack([memory.U[1:], memory.U[-1:]]))[:-1]
         else:
             X = rollout(self.system, x0, memory.U[1:], self.h, self.substeps)      # x_0 .. x_{N-1}
-        setpoints = grid.setpoints[-2] if grid.setpoints else references.at(grid.t[-2])
-        tail = self.warm_law(grid.t[-2], X[-1], setpoints)
+        tail = self.warm_law(grid.t[-2], X[-1], grid.setpoint(-2))
         U = np.vstack([memory.U[1:], tail[None, :]])
         if rates is not None and rates.rates.has_bounds:
             U = rates.limit(U, start=U.shape[0] - 1)
         x_N = rk4_zoh(self.system, X[-1], U[-1], self.h, self.substeps)
         return Plan(U, np.vstack([X, x_N[None, :]]))
 
-    def _pick_warm_start(self, feasible: Plan, nlp: LevelNLP, rows: FirstStepRows, x0: np.ndarray, grid: Grid,
-                         references: References) -> tuple[Plan, bool]:
+    def _pick_warm_start(self, feasible: Plan, nlp: LevelNLP, rows: FirstStepRows, x0: np.ndarray,
+                         grid: Grid) -> tuple[Plan, bool]:
         """The feasible plan, or the shifted previous solution if it is feasible and cheaper."""
-        shifted = self._shifted(x0, grid, references, nlp.rates)
+        shifted = self._shifted(x0, grid, nlp.rates)
         if shifted is None:
             return feasible, False
         u0 = shifted.U[0]
