@@ -61,6 +61,21 @@ def parts_table(b: dict) -> list[str]:
     return out
 
 
+def optimality_table(results: list[dict]) -> list[str]:
+    """The realtime mode against converged over scenarios (``b["optimality"]``), one row per formulation."""
+    out = ["| formulation | closed loops | J realtime / converged: mean (std) | range | first second: mean "
+           "| range | level 1 at the same states: total gap, mean (max) | per-step gap, median / largest p95 |",
+           "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for r in results:
+        jr, j1, same = r["J_ratio"], r["J_ratio_1s"], r["same_states"]
+        name = "the paper's (no rate term)" if r["rate_weight"] == 0 else f"rate_weight = {r['rate_weight']:g}"
+        out.append(f"| {name} | {len(r['closed_loops'])} x {r['duration_s']:g} s | {jr['mean']:.3f} ({jr['std']:.3f}) "
+                   f"| {jr['min']:.3f} .. {jr['max']:.3f} | {j1['mean']:.3f} | {j1['min']:.3f} .. {j1['max']:.3f} "
+                   f"| {100 * same['total_gap_mean']:+.2f}% ({100 * same['total_gap_max']:+.2f}%) "
+                   f"| {100 * same['gap_median_of_medians']:+.2f}% / {100 * same['gap_p95_max']:+.1f}% |")
+    return out
+
+
 def main() -> None:
     path = Path(sys.argv[1] if len(sys.argv) > 1 else "docs/bench/bench.json")
     b = json.loads(path.read_text())
@@ -93,6 +108,9 @@ def main() -> None:
     if "parts" in p:
         print()
         print("\n".join(parts_table(p)))
+    if "optimality" in b:
+        print()
+        print("\n".join(optimality_table(b["optimality"])))
     if "speed_probe_s" in b:
         print()
         probes = ", ".join(f"{k.replace('_', ' ')} {v:.3f} s" for k, v in b["speed_probe_s"].items())

@@ -20,6 +20,9 @@ What it measures, in one process (timings exclude the first call, which builds a
   barrier rows (what ``lexmpc run panda`` runs), and in the rti mode its feedback latency;
 - in the rti mode (any mode that prepares), the feedback latency (state to input) apart from the
   whole step, whose rest is the preparation of the next;
+- with ``scenarios``: the realtime mode against converged over that many closed loops from different
+  initial configurations, in the paper's formulation and with the input-rate term, and level 1's
+  cost of both modes at the same states (lexmpc/experiments/optimality.py);
 - the machine's speed at the start, after the modes and at the end (:func:`speed_probe`: a fixed
   pure-Python loop), so that runs on a machine whose speed varies can be compared.
 """
@@ -271,7 +274,8 @@ def panda(duration: float) -> dict:
 
 def run(duration: float = 4.0, modes: Sequence[str] = ("realtime", "converged"), with_reference: bool = True,
         with_growth: bool = True, growth_duration: float = 1.0, every: int = 5, out: Path | None = None,
-        echo: Callable[[str], None] = print, with_parts: bool = True, panda_duration: float = 5.0) -> dict:
+        echo: Callable[[str], None] = print, with_parts: bool = True, panda_duration: float = 5.0,
+        scenarios: int = 0, scenario_duration: float = 10.0) -> dict:
     """The benchmark (module docstring); writes its figures as JSON to ``out`` and returns them."""
     results: dict[str, Any] = {"problem": "cart-arm", "duration_s": duration, "modes": {},
                                "speed_probe_s": {"start": speed_probe()}}
@@ -342,6 +346,13 @@ def run(duration: float = 4.0, modes: Sequence[str] = ("realtime", "converged"),
             for kind, prof in pr["parts"].items():
                 echo(f"panda, parts of a realtime step ({kind} numerics: {prof['numerics']}), median ms: "
                      + ", ".join(f"{k} {v:.2f}" for k, v in prof["median_ms"].items()))
+    if scenarios > 0:
+        from . import optimality
+        results["optimality"] = []
+        for w in optimality.RATE_WEIGHTS:
+            r = optimality.run("realtime", scenarios, scenario_duration, w, echo=lambda _: None)
+            results["optimality"].append(r)
+            echo(optimality.summary_line(r))
     results["speed_probe_s"]["end"] = speed_probe()
     echo("machine speed (a fixed Python loop, lower is faster): "
          + ", ".join(f"{k.replace('_', ' ')} {v:.3f} s" for k, v in results["speed_probe_s"].items()))

@@ -1,0 +1,177 @@
+"""How far a fast MPC mode is from the converged one: over many closed loops, and at the same states.
+
+The closed loops of the case study are chaotic (the SQP's discrete decisions amplify rounding), so
+one closed loop's J says little about a mode: two runs that differ by 1e-13 part ways within seconds.
+This module measures a mode against ``converged`` in two ways that do not rest on one loop:
+
+- **closed loops over scenarios**: J (62) of both modes over ``scenarios`` closed loops, from the
+  default initial state and from initial configurations drawn around it (the set-points are relative
+  to y(x(0)), so each scenario is the same manoeuvre from elsewhere); the ratio J_mode / J_converged of
+  each, its mean, spread and range, and the same over the first second (the set-point transient);
+- **the same states**: the mode stepped on the states of the converged closed loop (each step told
+  the input converged applied before it, for the rate terms), and level 1's cost (17) of both modes'
+  level-1 plans at each state,
+
+      J_1(U) = h sum_k phi |u_k|^2 + h sum_{k>=1} sum_i lambda_i |eta_i(x_k)|^2 (+ rate cost) + slack cost,
+
+  evaluated by one level NLP. Level 1's constraints at a state are the same in every mode (its
+  first-step rows at x(t), its terminal bounds from the nominal rollout), so both plans are feasible
+  points of one problem and the gap J_1(U_mode) / J_1(U_converged) - 1 is the mode's suboptimality
+  there (negative where the mode found a better local optimum). Lower levels' problems depend on the
+  plans above, so they are not compared.
+
+``python scripts/realtime_optimality.py`` runs it and writes the figures (docs/realtime.md).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from ..controllers.mpc.controller import LexMPC
+from ..controllers.mpc.horizon import Grid, nominal_rollout
+from ..controllers.mpc.level import Plan
+from ..problem.discovery import load_problem
+from ..problem.problem import Problem
+from ..simulation import Log
+from ..tasks.taskspace import TaskSpace
+
+#: the input-rate weights compared: the paper's formulation and the case study's recommended one
+RATE_WEIGHTS = (0.0, 0.01)
+#: the spread of the scenarios' initial configurations around the default q0 (cart [m], joints [rad])
+Q0_SPREAD = np.array([0.25, 0.3, 0.3])
+
+
+def scenario_q0(problem_q0: np.ndarray, index: int, seed: int = 0) -> np.ndarray:
+    """The initial configuration of scenario ``index``: the default for 0, else drawn uniformly within
+    +-:data:`Q0_SPREAD` of it (reproducibly from ``seed`` and ``index``).
+    """
+    if index == 0:
+        return np.asarray(problem_q0, float)
+    rng = np.random.default_rng([seed, index])
+    return np.asarray(problem_q0, float) + rng.uniform(-1.0, 1.0, 3) * Q0_SPREAD
+
+
+def _closed_loop(problem: Problem, mode: str, options: dict) -> tuple[Log, list[np.ndarray | None], LexMPC]:
+    """A closed loop of ``mode``, with level 1's plan U after every step (None where level 1 was not solved)."""
+    mpc = LexMPC(problem.system, problem.hierarchy, input_weight=problem.params["phi"], mode=mode, **options)
+    plans: list[np.ndarray | None] = []
+    step = mpc.step
+
+    def recorded(t: float, x: np.ndarray, refs: Any) -> Any:
+        res = step(t, x, refs)
+        last = mpc.levels[0].last_solution
+        plans.append(None if last is None else last[0])
+        return res
+
+    mpc.step = recorded                                   # type: ignore[method-assign,assignment]
+    return problem.simulate(mpc, progress=False), plans, mpc
+
+
+def _J(problem: Problem, log: Log) -> tuple[float, float]:
+    """(J over the run, J over its first second), (62) by the rectangle rule as :meth:`Log.metrics`."""
+    phi = problem.params["phi"]
+    w = {t.name: t.cost_weight for t in problem.hierarchy.tasks}
+    inst = log.dt * (phi * np.sum(log.u**2, axis=1) + sum(w[n] * np.sum(e**2, axis=1) for n, e in log.eta.items()))
+    return float(np.sum(inst)), float(np.sum(inst[:int(round(1.0 / log.dt))]))
+
+
+def level1_cost(mpc: LexMPC, t: float, x: np.ndarray, refs: Any, U: np.ndarray,
+                u_prev: np.ndarray | None) -> float:
+    """J_1(U) (module docstring) of level 1 of ``mpc`` at (t, x), the rate terms from ``u_prev``."""
+    if u_prev is not None and mpc.rates is not None:
+        mpc.set_previous_input(t - mpc.h, u_prev)
+    rates = mpc.step_rates(t)
+    grid = Grid.build(t, mpc.h, mpc.N, refs, mpc.hierarchy.names)
+    X_nom, U_nom = nominal_rollout(mpc.system, mpc.rollout_law, x, grid, refs, mpc.substeps, rates,
+                                   compiled=mpc.compiled)
+    level = mpc.levels[0]
+    ts = TaskSpace(mpc.system, mpc.hierarchy, t, x, refs.at(t))
+    rows = level.rows(ts, U_nom[0])
+    nlp = level.nlp(grid, x, Plan(U_nom, X_nom), rates)
+    return float(nlp.stage_cost(nlp.rollout(U), U)) + level.slack_cost(rows, U[0])
+
+
+def same_states(problem: Problem, log: Log, plans: list[np.ndarray | None], mode: str, options: dict,
+                judge: LexMPC) -> dict:
+    """Level 1's cost gap of ``mode`` against the converged plans ``plans`` on the states of ``log``."""
+    refs = problem.references()
+    mpc = LexMPC(problem.system, problem.hierarchy, input_weight=problem.params["phi"], mode=mode, **options)
+    J_mode, J_conv = [], []
+    for k in range(len(log.t)):
+        if k and mpc.rates is not None:
+            mpc.set_previous_input(log.t[k - 1], log.u[k - 1])
+        mpc.step(log.t[k], log.x[k], refs)
+        last, conv = mpc.levels[0].last_solution, plans[k]
+        if last is None or conv is None:
+            continue
+        u_prev = log.u[k - 1] if k else None
+        J_mode.append(level1_cost(judge, log.t[k], log.x[k], refs, last[0], u_prev))
+        J_conv.append(level1_cost(judge, log.t[k], log.x[k], refs, conv, u_prev))
+    a, b = np.asarray(J_mode), np.asarray(J_conv)
+    # per-step relative gaps where the converged cost is not negligible (near a set-point it tends to 0)
+    keep = b > 1e-3 * np.median(b) if b.size else np.zeros(0, bool)
+    gap = a[keep] / b[keep] - 1.0
+    return {"states": int(a.size), "states_compared": int(gap.size),
+            "total_gap": float(a.sum() / b.sum() - 1.0) if b.size else float("nan"),
+            "gap_median": float(np.median(gap)) if gap.size else float("nan"),
+            "gap_p95": float(np.percentile(gap, 95)) if gap.size else float("nan"),
+            "gap_max": float(np.max(gap)) if gap.size else float("nan"),
+            "gap_min": float(np.min(gap)) if gap.size else float("nan"),
+            "within_1pct": float(np.mean(gap <= 0.01)) if gap.size else float("nan")}
+
+
+def run(mode: str = "realtime", scenarios: int = 8, duration: float = 10.0, rate_weight: float = 0.0,
+        seed: int = 0, problem_name: str = "cart-arm", echo: Callable[[str], None] = print) -> dict:
+    """``mode`` against ``converged`` over ``scenarios`` closed loops of ``duration`` s (module docstring).
+
+    Returns:
+        {"closed_loops": one entry per scenario (q0, J and J at 1 s of both modes, their ratios),
+        "J_ratio": mean, std, min, max over the scenarios (and "J_ratio_1s"), "same_states": the level-1
+        gaps of every scenario and their totals}.
+    """
+    options = {"rate_weight": rate_weight}
+    loops, gaps = [], []
+    for i in range(scenarios):
+        base = load_problem(problem_name, {"duration": duration})
+        q0 = scenario_q0(np.asarray(base.params["q0"], float), i, seed)
+        overrides = {"duration": duration, "q0": q0.tolist()}
+        problem = load_problem(problem_name, overrides)
+        log_c, plans, judge = _closed_loop(problem, "converged", options)
+        log_m, _, _ = _closed_loop(load_problem(problem_name, overrides), mode, options)
+        (Jc, Jc1), (Jm, Jm1) = _J(problem, log_c), _J(problem, log_m)
+        same = same_states(problem, log_c, plans, mode, options, judge)
+        entry = {"scenario": i, "q0": q0.tolist(), "J_converged": Jc, "J_mode": Jm, "J_ratio": Jm / Jc,
+                 "J_1s_converged": Jc1, "J_1s_mode": Jm1, "J_ratio_1s": Jm1 / Jc1,
+                 "diverged": bool(log_c.diverged or log_m.diverged), "same_states": same}
+        loops.append(entry)
+        gaps.append(same)
+        echo(f"scenario {i}: J {mode} / converged = {Jm:.1f} / {Jc:.1f} = {Jm / Jc:.4f} (first second "
+             f"{Jm1 / Jc1:.4f}); level 1 at the same states: total gap {same['total_gap']:+.2%}, median "
+             f"{same['gap_median']:+.2%}, p95 {same['gap_p95']:+.2%}, within 1% at {same['within_1pct']:.0%}")
+
+    def spread(key: str) -> dict:
+        r = np.asarray([e[key] for e in loops])
+        return {"mean": float(r.mean()), "std": float(r.std(ddof=1)) if r.size > 1 else 0.0,
+                "min": float(r.min()), "max": float(r.max())}
+
+    totals = np.asarray([g["total_gap"] for g in gaps])
+    return {"mode": mode, "problem": problem_name, "duration_s": duration, "rate_weight": rate_weight,
+            "seed": seed, "closed_loops": loops, "J_ratio": spread("J_ratio"), "J_ratio_1s": spread("J_ratio_1s"),
+            "same_states": {"total_gap_mean": float(totals.mean()), "total_gap_max": float(totals.max()),
+                            "gap_median_of_medians": float(np.median([g["gap_median"] for g in gaps])),
+                            "gap_p95_max": float(np.max([g["gap_p95"] for g in gaps]))}}
+
+
+def summary_line(r: dict) -> str:
+    """One line of :func:`run`'s figures."""
+    jr, j1, same = r["J_ratio"], r["J_ratio_1s"], r["same_states"]
+    n = len(r["closed_loops"])
+    return (f"{r['mode']} against converged, rate_weight {r['rate_weight']:g}: J ratio over {n} closed loops of "
+            f"{r['duration_s']:g} s mean {jr['mean']:.4f}, std {jr['std']:.4f}, range {jr['min']:.4f} .. "
+            f"{jr['max']:.4f}; first second mean {j1['mean']:.4f}, range {j1['min']:.4f} .. {j1['max']:.4f}; "
+            f"level 1 at the same states: total gap mean {same['total_gap_mean']:+.2%}, max "
+            f"{same['total_gap_max']:+.2%}, per-step median {same['gap_median_of_medians']:+.3%}, largest p95 "
+            f"{same['gap_p95_max']:+.2%}")

@@ -1,0 +1,39 @@
+"""How far the realtime (or rti) mode is from the converged one (docs/realtime.md): J over many closed
+loops of the case study from different initial configurations, and level 1's cost at the same states
+(lexmpc/experiments/optimality.py).
+
+    python scripts/realtime_optimality.py [--mode realtime] [--scenarios 8] [--duration 10]
+        [--rate-weights 0,0.01] [--out docs/bench/optimality.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from lexmpc.experiments.optimality import run, summary_line
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--mode", default="realtime")
+    ap.add_argument("--scenarios", type=int, default=8)
+    ap.add_argument("--duration", type=float, default=10.0)
+    ap.add_argument("--rate-weights", default="0,0.01", help="comma-separated; 0: the paper's formulation")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", type=Path, default=Path("runs/optimality.json"))
+    args = ap.parse_args()
+    results = []
+    for w in (float(s) for s in args.rate_weights.split(",") if s.strip()):
+        print(f"rate_weight {w:g}:")
+        r = run(args.mode, args.scenarios, args.duration, w, args.seed)
+        print(summary_line(r))
+        results.append(r)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(results, indent=1))
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()

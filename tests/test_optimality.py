@@ -1,0 +1,57 @@
+"""The optimality measure of the fast modes (lexmpc/experiments/optimality.py): converged against
+itself on its own states has no gap at all, the scenarios are reproducible, and a fast mode's level-1
+plans are costed on the same problem as converged's."""
+import numpy as np
+
+from lexmpc import LexMPC, load_problem
+from lexmpc.experiments.optimality import Q0_SPREAD, level1_cost, run, scenario_q0
+
+
+def test_converged_against_itself_has_no_gap():
+    """Stepped on its own closed loop's states (told the inputs it applied), the converged mode makes
+    the same plans, so every level-1 gap and the J ratio are exactly 0 and 1: the judge costs both on
+    one problem, with the rate terms of the applied inputs."""
+    r = run("converged", scenarios=1, duration=0.3, rate_weight=0.01, echo=lambda _: None)
+    same = r["closed_loops"][0]["same_states"]
+    assert same["states"] == 15
+    assert same["total_gap"] == 0.0 and same["gap_max"] == 0.0 and same["gap_min"] == 0.0
+    assert r["J_ratio"]["mean"] == 1.0
+
+
+def test_scenarios_are_reproducible_and_within_the_spread():
+    q0 = np.array([0.0, np.pi / 6, np.pi / 3])
+    assert np.array_equal(scenario_q0(q0, 0), q0)
+    a, b = scenario_q0(q0, 3, seed=1), scenario_q0(q0, 3, seed=1)
+    assert np.array_equal(a, b) and not np.array_equal(a, scenario_q0(q0, 4, seed=1))
+    assert np.all(np.abs(a - q0) <= Q0_SPREAD)
+
+
+def test_realtime_plans_are_costed_as_converged_plans():
+    """The realtime mode's gap over a short loop is small and its level-1 costs are those of the
+    judge's NLP (the converged plan's cost is the judge's cost of the converged plan)."""
+    r = run("realtime", scenarios=1, duration=0.5, echo=lambda _: None)
+    same = r["closed_loops"][0]["same_states"]
+    assert same["states"] == 25
+    assert abs(same["total_gap"]) < 0.05
+    problem = load_problem("cart-arm")
+    mpc = LexMPC(problem.system, problem.hierarchy, input_weight=problem.params["phi"], mode="converged")
+    refs = problem.references()
+    res = mpc.step(0.0, problem.x0, refs)
+    assert res.fallback is None
+    U = mpc.levels[0].last_solution[0]
+    worse = U + 0.5
+    assert level1_cost(mpc, 0.0, problem.x0, refs, worse, None) > level1_cost(mpc, 0.0, problem.x0, refs, U, None)
+
+
+def test_the_benchmark_runs_the_scenarios(tmp_path):
+    """``lexmpc bench --scenarios K`` records both formulations; a bad count is refused by name."""
+    import json
+
+    from lexmpc.cli import main
+    out = tmp_path / "bench.json"
+    assert main(["bench", "--modes", "realtime", "--duration", "0.1", "--no-reference", "--no-growth", "--no-parts",
+                 "--panda-duration", "0", "--scenarios", "1", "--scenario-duration", "0.1", "--out", str(out)]) == 0
+    b = json.loads(out.read_text())
+    assert [r["rate_weight"] for r in b["optimality"]] == [0.0, 0.01]
+    assert b["optimality"][0]["closed_loops"][0]["same_states"]["states"] == 5
+    assert main(["bench", "--scenarios", "-2", "--no-reference", "--out", str(out)]) == 2
