@@ -5,6 +5,7 @@ import pytest
 
 from lexmpc import FallbackKind, LexMPC, SpecError, Status, TaskSpace, load_problem
 from lexmpc.controllers.mpc.horizon import Grid, nominal_rollout, terminal_values
+from lexmpc.controllers.mpc.level import Plan
 from lexmpc.controllers.mpc.level_nlp import LevelNLP
 from lexmpc.controllers.mpc.sqp import solve_sqp
 from lexmpc.controllers.rows import first_step_rows
@@ -205,3 +206,30 @@ def test_input_bounds_hold_and_an_infeasible_level_falls_back():
                 and r.levels[0].status is Status.SOLVER_FAILED for r in log.results)
         else:
             assert log.fallbacks == 0
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_the_costs_kept_for_a_trajectory_are_its_costs(problem, states, compiled):
+    """LevelNLP keeps the stage cost and terminal values of the last trajectories it evaluated (the SQP
+    evaluates its accepted trial point again): found again only for the same arrays, equal to a fresh
+    evaluation, and a batch gives each trajectory's value."""
+    pts, refs = states
+    t, x = pts[3]
+    mpc = LexMPC(problem.system, problem.hierarchy, compiled=compiled, **FAST)
+    grid = Grid.build(t, mpc.h, mpc.N, refs, problem.hierarchy.names)
+    X, U = nominal_rollout(problem.system, mpc.nominal.kappa, x, grid, refs, mpc.substeps)
+    level = mpc.levels[0]
+    nlp = level.nlp(grid, x, Plan(U, X))
+    cost, V = nlp.stage_cost(X, U), nlp.terminal_values(X)
+    assert nlp.stage_cost(X, U) == cost and np.array_equal(nlp.terminal_values(X), V)
+    V[:] = -1.0                                          # the caller's copy: what is kept is not touched
+    assert np.all(nlp.terminal_values(X) >= 0.0)
+    U2 = U + 0.1
+    X2 = nlp.rollout(U2)
+    fresh = level.nlp(grid, x, Plan(U, X))
+    assert nlp.stage_cost(X2, U2) == fresh.stage_cost(X2, U2) != cost
+    assert np.array_equal(nlp.terminal_values(X2), fresh.terminal_values(X2))
+    X3, U3 = X2.copy(), U2.copy()                         # equal arrays, other objects: evaluated again
+    assert nlp.stage_cost(X3, U3) == nlp.stage_cost(X2, U2)
+    batch = nlp.stage_cost(np.stack([X, X2]), np.stack([U, U2]))
+    assert np.allclose(batch, [cost, nlp.stage_cost(X2, U2)], rtol=1e-14, atol=0)

@@ -66,6 +66,29 @@ class Linearization:
     bl: np.ndarray | None = None      # joint-limit bounds along the horizon (with limits)
 
 
+class _Recent:
+    """Values of the last few single trajectories evaluated, found again by identity.
+
+    The SQP evaluates an accepted trial point again as the next iterate, the solution again for its
+    report: the same arrays, which nothing modifies once rolled out. Keeping the arrays alongside
+    their values means an id cannot be reused while it is here.
+    """
+
+    def __init__(self, size: int = 4):
+        self._items: list[tuple[tuple[np.ndarray, ...], Any]] = []
+        self._size = size
+
+    def get(self, *arrays: np.ndarray) -> Any:
+        for key, value in self._items:
+            if all(a is b for a, b in zip(key, arrays)):
+                return value
+        return None
+
+    def put(self, value: Any, *arrays: np.ndarray) -> Any:
+        self._items = [(arrays, value), *self._items[: self._size - 1]]
+        return value
+
+
 class LevelNLP:
     """The nonlinear level problem (17)/(18) on one horizon: cost, terminal values, linearization.
 
@@ -96,6 +119,7 @@ class LevelNLP:
         #: the terminal tasks' places among the compiled tasks (the compiled V comes in their order)
         self._order = [] if c is None else [[t.name for t in c.tasks].index(t.name) for t in terminal_tasks]
         self.rates = rates
+        self._costs, self._terminal = _Recent(), _Recent()
         #: (S, b): joint limits S x_k <= b along the horizon (k = 1..N), or None
         self.limits = limits
         self.cost_tasks, self.terminal_tasks = cost_tasks, terminal_tasks
@@ -130,7 +154,8 @@ class LevelNLP:
         if self.compiled is not None:
             for i, Ui in enumerate(U):
                 Xi = self.rollout(Ui)
-                if bool(np.asarray(accept(Xi[None], Ui[None]))[0]):
+                # one trajectory as it is (not a batch of one): its costs are kept for the next iterate
+                if bool(np.asarray(accept(Xi, Ui)).reshape(-1)[0]):
                     return i, Xi
             return -1, None
         X = self.rollout(U)
@@ -143,6 +168,12 @@ class LevelNLP:
 
         X (..., N+1, nx) and U (..., N, nu): one cost per leading index (a float for one trajectory).
         """
+        if X.ndim == 2:
+            known = self._costs.get(X, U)
+            return known if known is not None else self._costs.put(self._stage_cost(X, U), X, U)
+        return self._stage_cost(X, U)
+
+    def _stage_cost(self, X: np.ndarray, U: np.ndarray) -> np.ndarray | float:
         g = self.grid
         c = self.phi_h * np.sum(U**2, axis=(-2, -1))
         if self.rates is not None:
@@ -177,6 +208,14 @@ class LevelNLP:
 
     def terminal_values(self, X: np.ndarray) -> np.ndarray:
         """V_l(x_N) of every task, (..., n_tasks)."""
+        if X.ndim == 2:
+            known = self._terminal.get(X)
+            if known is None:
+                known = self._terminal.put(self._terminal_values(X), X)
+            return known.copy()
+        return self._terminal_values(X)
+
+    def _terminal_values(self, X: np.ndarray) -> np.ndarray:
         if self.compiled is None:
             return terminal_values(self.system, self.terminal_tasks, X[..., -1, :], self.grid)
         xN = X[..., -1, :]
