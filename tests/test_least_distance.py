@@ -80,3 +80,27 @@ def test_row_generation_equals_daqp_on_a_qp_with_many_inactive_rows():
     assert backend.solve().ok and backend.rows_only == 1
     assert backend.solve().ok and backend.rows_only == 2           # the second starts from the active rows
     assert np.abs(backend.z - x).max() < 1e-10 * (1 + np.abs(x).max())
+
+
+@pytest.mark.parametrize("n", [40, max(ROWS_ONLY_FROM, 120)])
+def test_a_prepared_factorization_gives_the_solve_of_the_same_qp(n):
+    """DenseBackend.prepare(H) before the rest of the data (the real-time iteration's preparation):
+    the next solve with that H uses it (DAQP's Model below ROWS_ONLY_FROM variables, the Cholesky
+    factor from there on) and equals the unprepared solve; a solve whose H differs ignores it."""
+    rng = np.random.default_rng(n)
+    H, q, C, lo, up = _qp(rng, n, 6, box=1e3)
+    plain = DenseBackend(DenseQP(H.copy(), q.copy(), C.copy(), lo.copy(), up.copy(), nb=n), "DAQP")
+    assert plain.solve().ok
+    qp = DenseQP(H.copy(), np.zeros(n), np.zeros_like(C), lo.copy(), up.copy(), nb=n)
+    prepared = DenseBackend(qp, "DAQP", {"primal_tol": 1e-10})
+    prepared.prepare(H)                            # the rows and q are not known yet
+    qp.q[:], qp.C[:] = q, C
+    assert prepared.solve().ok and prepared.prepared_solves == 1
+    tol = 0.0 if n >= ROWS_ONLY_FROM else 1e-10    # the same factor and the same calls from 100 on
+    assert np.abs(prepared.z - plain.z).max() <= tol * (1 + np.abs(plain.z).max())
+    assert np.abs(prepared.lam - plain.lam).max() <= 10 * tol * (1 + np.abs(plain.lam).max())
+    prepared.prepare(H)
+    qp.H[:] = H + 0.5 * np.eye(n)                  # another Hessian: the preparation is not used
+    assert prepared.solve().ok and prepared.prepared_solves == 1
+    x, _, flag, _ = daqp.solve(qp.H, q, C, up, lo)
+    assert flag == 1 and np.abs(prepared.z - x).max() < 1e-9 * (1 + np.abs(x).max())

@@ -42,6 +42,15 @@ def test_every_step_after_the_first_is_prepared_and_keeps_the_guarantees(rti):
     assert np.all(log.u >= lo - 1e-9) and np.all(log.u <= hi + 1e-9)
 
 
+def test_the_feedback_solves_on_the_hessian_factorized_in_the_preparation(rti):
+    """The prepared Hessian does not depend on x(t): each level's dense backend factorized it in the
+    preparation, and every prepared feedback solved on that factorization."""
+    _, mpc, log = rti
+    prepared = sum(lv.prepared for r in log.results for lv in r.levels)
+    used = sum(b.prepared_solves for lv in mpc.levels for b in lv.qp._backends.values())
+    assert prepared > 0 and used == prepared
+
+
 def test_its_closed_loop_reaches_the_converged_modes_cost(rti):
     """One QP per level and step, on the shifted linearization, tracks the SQP run to convergence."""
     problem, _, log = rti

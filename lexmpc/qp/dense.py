@@ -11,6 +11,11 @@ multipliers back through the handles of the same problem's CVXPY form: a variabl
 z, a constraint a slice of the rows of C. DAQP (a dual active-set method) solves it exactly on its
 active set; PROXQP (a proximal augmented Lagrangian) to its tolerance. Like every backend it never
 raises on a solver failure.
+
+:meth:`DenseBackend.prepare` factorizes a Hessian before the rest of the data exist (the real-time
+iteration knows H before the state is measured, lexmpc/controllers/mpc/condensed_qp.py): the next
+solve whose H equals it skips the factorization (DAQP's ``Model`` set up on it, or the Cholesky factor
+of the least-distance form), and any other H is solved as usual.
 """
 
 from __future__ import annotations
@@ -103,6 +108,39 @@ class DenseBackend:
         #: the rows active at the last solve (where the next one's working set starts), and their count
         self._active: np.ndarray | None = None
         self._m = 0
+        #: (H, DAQP's model set up on it, or H's Cholesky factor) from :meth:`prepare`, used once
+        self._prepared: tuple[np.ndarray, Any] | None = None
+        #: solves that used a prepared factorization
+        self.prepared_solves = 0
+
+    def prepare(self, H: np.ndarray) -> None:
+        """Factorize ``H`` now, for the next solve if its Hessian equals H then (module docstring).
+
+        DAQP on the whole QP: its ``Model`` set up on H with the problem's present rows and no bounds
+        (the solve's rows and bounds replace them); from :data:`ROWS_ONLY_FROM` variables: H's Cholesky factor. Never
+        raises: a factorization that fails leaves the next solve to factorize as usual.
+        """
+        self._prepared = None
+        if self.solver != "DAQP":
+            return
+        H = np.array(H, float)
+        try:
+            if H.shape[0] >= ROWS_ONLY_FROM:
+                from scipy.linalg import cholesky
+                self._prepared = (H, cholesky(H, lower=True, check_finite=False))
+            else:
+                import daqp
+                p = self.problem
+                model = daqp.Model()              # no bound yet: the solve's rows and bounds replace them
+                free = np.full(p.upper.shape, np.inf)
+                exitflag, _ = model.setup(H, p.q, p.C, free, -free)
+                if exitflag >= 0:
+                    model.settings = {**model.settings, **self.settings}
+                    self._prepared = (H, model)
+        except (KeyboardInterrupt, SystemExit):
+            raise
+        except Exception:
+            self._prepared = None
 
     def set(self, param: Any, value: Any) -> None:
         """Not on the dense path (its data are the DenseQP's arrays)."""
@@ -138,17 +176,28 @@ class DenseBackend:
         import daqp
         p = self.problem
         n, m = p.q.size, p.C.shape[0]
+        prepared, self._prepared = self._prepared, None
+        if prepared is not None and not np.array_equal(prepared[0], p.H):
+            prepared = None
         if n >= ROWS_ONLY_FROM:
             start = self._active if self._active is not None and self._active.size and self._m == m \
                 else np.arange(min(m, START_ROWS))
             status, z, lam = solve_by_row_generation(p.H, p.q, p.C, p.lower[p.nb:], p.upper[p.nb:], start,
-                                                     self.settings, max_rows=n // 4)
+                                                     self.settings, max_rows=n // 4,
+                                                     factor=None if prepared is None else prepared[1])
+            self.prepared_solves += prepared is not None
             if status == "optimal" and z is not None and lam is not None \
                     and within_bounds(z[:p.nb], p.lower[:p.nb], p.upper[:p.nb]):
                 self.iterations, self.rows_only = 0, self.rows_only + 1
                 self._active, self._m = np.nonzero(lam)[0], m
                 return status, z, lam
-        x, _, exitflag, info = daqp.solve(p.H, p.q, p.C, p.upper, p.lower, **self.settings)
+        if prepared is not None and n < ROWS_ONLY_FROM:
+            model = prepared[1]
+            model.update(f=p.q, A=p.C, bupper=p.upper, blower=p.lower)
+            x, _, exitflag, info = model.solve()
+            self.prepared_solves += 1
+        else:
+            x, _, exitflag, info = daqp.solve(p.H, p.q, p.C, p.upper, p.lower, **self.settings)
         self.iterations = int(info.get("iterations", 0))
         status = "optimal" if exitflag == 1 else DAQP_EXITS.get(int(exitflag), f"exitflag_{int(exitflag)}")
         lam = np.asarray(info["lam"], float)[p.nb:]

@@ -83,7 +83,8 @@ def violated_rows(C: np.ndarray, z: np.ndarray, lower: np.ndarray, upper: np.nda
 
 def solve_by_row_generation(H: np.ndarray, q: np.ndarray, C: np.ndarray, lower: np.ndarray, upper: np.ndarray,
                             start: np.ndarray, settings: dict | None = None, max_rows: int | None = None,
-                            rounds: int = 8) -> tuple[str, np.ndarray | None, np.ndarray | None]:
+                            rounds: int = 8,
+                            factor: np.ndarray | None = None) -> tuple[str, np.ndarray | None, np.ndarray | None]:
     """The QP of :func:`solve_rows_only` on a working set of its rows, grown by the rows its optimum
     breaks until it breaks none: then that optimum is the QP's own (a relaxation's optimum that is
     feasible is optimal), with zero multipliers on the rows left out.
@@ -98,14 +99,17 @@ def solve_by_row_generation(H: np.ndarray, q: np.ndarray, C: np.ndarray, lower: 
         settings: DAQP's keyword settings.
         max_rows: give up (status "too_many_rows") when the working set would exceed this.
         rounds: give up (status "rounds") after this many solves.
+        factor: the lower Cholesky factor L of H when the caller has it.
 
     Returns:
         ``(status, z, lam)`` with lam over every row of C; status "optimal" or why not.
     """
-    try:
-        L = cholesky(H, lower=True, check_finite=False)
-    except LinAlgError:
-        return "not_positive_definite", None, None
+    L = factor
+    if L is None:
+        try:
+            L = cholesky(H, lower=True, check_finite=False)
+        except LinAlgError:
+            return "not_positive_definite", None, None
     m = C.shape[0]
     limit = m if max_rows is None else max_rows
     work = np.unique(np.asarray(start, dtype=int))

@@ -51,7 +51,7 @@ import scipy.sparse as sp
 from ...exceptions import MissingExtraError, describe
 from ...qp import QPBackend, QPSolver, SolveOutcome, input_box
 from ...qp.backend import failed
-from ...qp.dense import DenseQP
+from ...qp.dense import DenseBackend, DenseQP
 from ..rates import InputRates, StepRates
 from ..rows import FirstStepRows
 from .level_nlp import Linearization
@@ -343,7 +343,8 @@ class CondensedLevelQP:
             upper[r["limits"]] = limits[1]
 
     # ----- the real-time iteration: condensing prepared before x_0 is measured --------------------
-    def prepare(self, lin: Linearization, x_ref: np.ndarray) -> None:
+    def prepare(self, lin: Linearization, x_ref: np.ndarray, rates: StepRates | None = None,
+                solver: QPSolver | None = None) -> None:
         """Condense the linearization ``lin``, taken around a trajectory starting at the predicted
         state ``x_ref``, keeping its sensitivity to x_0 (:class:`Condensing` with ``initial_state``):
         :meth:`solve_prepared` then embeds the measured x_0 linearly,
@@ -352,7 +353,9 @@ class CondensedLevelQP:
             terminal rows  Gt Gamma_{N-1} u <= h_t - Gt (g_{N-1} + S_{N-1} (x_0 - x_ref))
 
         (the same for the joint limits), which is all the feedback does besides the first-step rows
-        and the solve. Every product of the condensing happens here.
+        and the solve. Every product of the condensing happens here; on the dense path of ``solver``
+        the Hessian, which does not depend on x_0, is factorized here too (with the rate terms of
+        ``rates``, the next step's: :meth:`lexmpc.qp.dense.DenseBackend.prepare`).
         """
         if self._rti is None:
             self._rti = Condensing(self.N, self.nx, self.nu, initial_state=True)
@@ -369,6 +372,14 @@ class CondensedLevelQP:
             x_ref=np.array(x_ref, float), P=P.copy(), H=W + W.T + self._H0[:m, :m], q=2.0 * wW[:, 0],
             q_x=2.0 * wW[:, 1:lead], Ct=GtP[:, lead:].copy(), ct=GtP[:, 0].copy(), ct_x=GtP[:, 1:lead].copy(),
             limits=limits)
+        if solver is not None and solver.path == "dense":
+            backend = self.backend(solver)
+            if isinstance(backend, DenseBackend):
+                H = self._dense.H.copy()                      # the Hessian solve_prepared will form
+                H[:m, :m] = self._prepared.H
+                if rates is not None and self.rates is not None and self.s0 is not None:
+                    H[:self.nu, :self.nu] += np.diag(2.0 * rates.first_weight() ** 2)
+                backend.prepare(H)
 
     @property
     def prepared(self) -> bool:

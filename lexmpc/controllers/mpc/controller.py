@@ -163,6 +163,8 @@ class LexMPC(Controller):
         self._plan: Plan | None = None
         #: (t, references, grid) the preparation built for the next step
         self._next_grid: tuple[float, References, Grid] | None = None
+        #: (t + h, the rates the preparation assumed for that step), in the rti mode
+        self._next_rates: tuple[float, StepRates | None] | None = None
         bounded = self.rates is not None and self.rates.has_bounds
         #: the law rolled out for the warm starts: kappa, through the safety filter with joint limits
         self.warm_law = self.nominal if self.barriers is None else MinNormLaw(system, hierarchy, barriers=self.barriers)
@@ -241,6 +243,7 @@ class LexMPC(Controller):
         for level in self.levels:
             level.forget()
         self._inputs.forget()
+        self._next_rates = None
 
     def set_previous_input(self, t: float, u: np.ndarray) -> None:
         """Tell the MPC the input applied before the next step (the actuators' present command when a
@@ -277,7 +280,7 @@ class LexMPC(Controller):
         t = check_time(t)
         check_references(references)
         check_outputs_once(self.system, self.hierarchy, x)
-        rates = self.step_rates(t)
+        rates = self._prepared_rates(t, self.step_rates(t))
         try:
             result = self._step(start, t, x, references, rates)
         except SpecError:
@@ -327,12 +330,26 @@ class LexMPC(Controller):
             grid = Grid.build(t_next, self.h, self.N, references, self.hierarchy.names)
             self._next_grid = (t_next, references, grid)
             rates = self.step_rates(t_next)
+            self._next_rates = (t_next, rates)
             for level in self.levels:
-                level.prepare(grid, x_next, rates)
+                level.prepare(grid, x_next, rates, self.solver)
         except (ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
             for level in self.levels:
                 level.forget()
             log.debug("lexmpc: the preparation of the step at t = %g failed: %s", t + self.h, describe(exc))
+
+    def _prepared_rates(self, t: float, rates: StepRates | None) -> StepRates | None:
+        """The rates the preparation assumed for the step at t, when they are this step's up to the
+        rounding of the times (t + h against the caller's t): the prepared Hessian, factorized with
+        them, then serves the feedback (lexmpc/qp/dense.py). Otherwise this step's own.
+        """
+        ready, self._next_rates = self._next_rates, None
+        if ready is None or rates is None or ready[1] is None or abs(ready[0] - t) > 1e-9:
+            return rates
+        pre = ready[1]
+        same_input = (pre.u_prev is None and rates.u_prev is None) or (
+            pre.u_prev is not None and rates.u_prev is not None and np.array_equal(pre.u_prev, rates.u_prev))
+        return pre if same_input and abs(pre.dt - rates.dt) <= 1e-9 * self.h else rates
 
     def step_rates(self, t: float) -> StepRates | None:
         """The input rates of a step at t: the options with the previous input.

@@ -226,11 +226,13 @@ class MPCLevel:
         return projected
 
     # ----- the real-time iteration ----------------------------------------------------------------
-    def prepare(self, grid: Grid, x_pred: np.ndarray, rates: StepRates | None = None) -> bool:
+    def prepare(self, grid: Grid, x_pred: np.ndarray, rates: StepRates | None = None,
+                solver: QPSolver | None = None) -> bool:
         """The preparation phase of the real-time iteration, for the step at ``grid.t[0]``, before its
         state is measured: linearize the level's NLP around its last solution shifted by one interval
         and rolled out from the predicted state ``x_pred``, and condense the QP
-        (:meth:`CondensedLevelQP.prepare`). The terminal bounds are not known yet (they come from the
+        (:meth:`CondensedLevelQP.prepare`; on ``solver``'s dense path its Hessian is factorized too,
+        with the step's ``rates``). The terminal bounds are not known yet (they come from the
         plan above at the next step); the linearization's right-hand sides are kept and moved to them
         in :meth:`feedback`.
 
@@ -250,7 +252,7 @@ class MPCLevel:
         lin = nlp.linearize(plan.X, plan.U, np.zeros(len(self.tasks)) if mu is None else mu)
         if not all(np.all(np.isfinite(a)) for a in (lin.A, lin.B, lin.c, lin.E, lin.e, lin.R, lin.Gt, lin.ht)):
             return False
-        self.qp.prepare(lin, x_pred)
+        self.qp.prepare(lin, x_pred, rates, solver)
         self._prepared = _Prepared(float(grid.t[0]), nlp.V_bound, lin.ht, plan.U)
         return True
 
