@@ -40,7 +40,7 @@ def test_realtime_plans_are_costed_as_converged_plans():
     assert res.fallback is None
     U = mpc.levels[0].last_solution[0]
     worse = U + 0.5
-    assert level1_cost(mpc, 0.0, problem.x0, refs, worse, None) > level1_cost(mpc, 0.0, problem.x0, refs, U, None)
+    assert level1_cost(mpc, 0.0, problem.x0, refs, worse) > level1_cost(mpc, 0.0, problem.x0, refs, U)
 
 
 def test_the_benchmark_runs_the_scenarios(tmp_path):

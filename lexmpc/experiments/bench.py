@@ -350,7 +350,9 @@ def run(duration: float = 4.0, modes: Sequence[str] = ("realtime", "converged"),
         from . import optimality
         results["optimality"] = []
         for w in optimality.RATE_WEIGHTS:
-            r = optimality.run("realtime", scenarios, scenario_duration, w, echo=lambda _: None)
+            def progress(line: str, w: float = w) -> None:
+                echo(f"rate_weight {w:g}, {line}")
+            r = optimality.run("realtime", scenarios, scenario_duration, w, echo=progress)
             results["optimality"].append(r)
             echo(optimality.summary_line(r))
     results["speed_probe_s"]["end"] = speed_probe()

@@ -33,6 +33,7 @@ import numpy as np
 from ..controllers.mpc.controller import LexMPC
 from ..controllers.mpc.horizon import Grid, nominal_rollout
 from ..controllers.mpc.level import Plan
+from ..controllers.rates import StepRates
 from ..problem.discovery import load_problem
 from ..problem.problem import Problem
 from ..simulation import Log
@@ -79,11 +80,14 @@ def _J(problem: Problem, log: Log) -> tuple[float, float]:
 
 
 def level1_cost(mpc: LexMPC, t: float, x: np.ndarray, refs: Any, U: np.ndarray,
-                u_prev: np.ndarray | None) -> float:
-    """J_1(U) (module docstring) of level 1 of ``mpc`` at (t, x), the rate terms from ``u_prev``."""
-    if u_prev is not None and mpc.rates is not None:
-        mpc.set_previous_input(t - mpc.h, u_prev)
-    rates = mpc.step_rates(t)
+                u_prev: np.ndarray | None = None, t_prev: float | None = None) -> float:
+    """J_1(U) (module docstring) of level 1 of ``mpc`` at (t, x), the rate terms from the input
+    ``u_prev`` applied from ``t_prev`` (as the MPC's own step at t saw them).
+    """
+    rates = None
+    if mpc.rates is not None:
+        dt = 0.0 if u_prev is None or t_prev is None else t - t_prev
+        rates = StepRates(mpc.rates, None if dt <= 0.0 else u_prev, dt, mpc.h, mpc.u_min, mpc.u_max)
     grid = Grid.build(t, mpc.h, mpc.N, refs, mpc.hierarchy.names)
     X_nom, U_nom = nominal_rollout(mpc.system, mpc.rollout_law, x, grid, refs, mpc.substeps, rates,
                                    compiled=mpc.compiled)
@@ -107,9 +111,9 @@ def same_states(problem: Problem, log: Log, plans: list[np.ndarray | None], mode
         last, conv = mpc.levels[0].last_solution, plans[k]
         if last is None or conv is None:
             continue
-        u_prev = log.u[k - 1] if k else None
-        J_mode.append(level1_cost(judge, log.t[k], log.x[k], refs, last[0], u_prev))
-        J_conv.append(level1_cost(judge, log.t[k], log.x[k], refs, conv, u_prev))
+        u_prev, t_prev = (log.u[k - 1], log.t[k - 1]) if k else (None, None)
+        J_mode.append(level1_cost(judge, log.t[k], log.x[k], refs, last[0], u_prev, t_prev))
+        J_conv.append(level1_cost(judge, log.t[k], log.x[k], refs, conv, u_prev, t_prev))
     a, b = np.asarray(J_mode), np.asarray(J_conv)
     # per-step relative gaps where the converged cost is not negligible (near a set-point it tends to 0)
     keep = b > 1e-3 * np.median(b) if b.size else np.zeros(0, bool)

@@ -117,8 +117,9 @@ class DenseBackend:
         """Factorize ``H`` now, for the next solve if its Hessian equals H then (module docstring).
 
         DAQP on the whole QP: its ``Model`` set up on H with the problem's present rows and no bounds
-        (the solve's rows and bounds replace them); from :data:`ROWS_ONLY_FROM` variables: H's Cholesky factor. Never
-        raises: a factorization that fails leaves the next solve to factorize as usual.
+        (the solve's rows and bounds replace them); from :data:`ROWS_ONLY_FROM` variables: H's Cholesky
+        factor. Never raises: a factorization that fails, or a model that does not take the solve's
+        data, leaves that solve to factorize as usual.
         """
         self._prepared = None
         if self.solver != "DAQP":
@@ -191,9 +192,8 @@ class DenseBackend:
                 self.iterations, self.rows_only = 0, self.rows_only + 1
                 self._active, self._m = np.nonzero(lam)[0], m
                 return status, z, lam
-        if prepared is not None and n < ROWS_ONLY_FROM:
-            model = prepared[1]
-            model.update(f=p.q, A=p.C, bupper=p.upper, blower=p.lower)
+        model = prepared[1] if prepared is not None and n < ROWS_ONLY_FROM else None
+        if model is not None and model.update(f=p.q, A=p.C, bupper=p.upper, blower=p.lower) >= 0:
             x, _, exitflag, info = model.solve()
             self.prepared_solves += 1
         else:
