@@ -16,6 +16,11 @@ def test_converged_against_itself_has_no_gap():
     assert same["states"] == 15
     assert same["total_gap"] == 0.0 and same["gap_max"] == 0.0 and same["gap_min"] == 0.0
     assert r["J_ratio"]["mean"] == 1.0
+    loop = r["closed_loops"][0]
+    parts = loop["parts_converged"]
+    assert parts == loop["parts_mode"] and r["total_variation_ratio"]["mean"] == 1.0
+    assert abs(parts["effort"] + parts["tracking"] - loop["J_converged"]) < 1e-12 * loop["J_converged"]
+    assert parts["effort"] > 0 and parts["tracking"] > 0 and parts["total_variation"] > 0
 
 
 def test_scenarios_are_reproducible_and_within_the_spread():

@@ -79,6 +79,15 @@ def _J(problem: Problem, log: Log) -> tuple[float, float]:
     return float(np.sum(inst)), float(np.sum(inst[:int(round(1.0 / log.dt))]))
 
 
+def _parts(problem: Problem, log: Log) -> dict:
+    """J's input part h phi sum |u|^2, its tracking part (the rest), and the inputs' total variation
+    sum |u_{k+1} - u_k|.
+    """
+    effort = float(problem.params["phi"] * log.dt * np.sum(log.u**2))
+    return {"effort": effort, "tracking": _J(problem, log)[0] - effort,
+            "total_variation": float(np.sum(np.abs(np.diff(log.u, axis=0))))}
+
+
 def level1_cost(mpc: LexMPC, t: float, x: np.ndarray, refs: Any, U: np.ndarray,
                 u_prev: np.ndarray | None = None, t_prev: float | None = None) -> float:
     """J_1(U) (module docstring) of level 1 of ``mpc`` at (t, x), the rate terms from the input
@@ -132,9 +141,10 @@ def run(mode: str = "realtime", scenarios: int = 8, duration: float = 10.0, rate
     """``mode`` against ``converged`` over ``scenarios`` closed loops of ``duration`` s (module docstring).
 
     Returns:
-        {"closed_loops": one entry per scenario (q0, J and J at 1 s of both modes, their ratios),
-        "J_ratio": mean, std, min, max over the scenarios (and "J_ratio_1s"), "same_states": the level-1
-        gaps of every scenario and their totals}.
+        {"closed_loops": one entry per scenario (q0, J and J at 1 s of both modes, their ratios, J's
+        input and tracking parts and the inputs' total variation of each), "J_ratio": mean, std, min,
+        max over the scenarios (and "J_ratio_1s"), "total_variation_ratio": the mode's over converged's,
+        "same_states": the level-1 gaps of every scenario and their totals}.
     """
     options = {"rate_weight": rate_weight}
     loops, gaps = [], []
@@ -149,12 +159,16 @@ def run(mode: str = "realtime", scenarios: int = 8, duration: float = 10.0, rate
         same = same_states(problem, log_c, plans, mode, options, judge)
         entry = {"scenario": i, "q0": q0.tolist(), "J_converged": Jc, "J_mode": Jm, "J_ratio": Jm / Jc,
                  "J_1s_converged": Jc1, "J_1s_mode": Jm1, "J_ratio_1s": Jm1 / Jc1,
+                 "parts_converged": _parts(problem, log_c), "parts_mode": _parts(problem, log_m),
                  "diverged": bool(log_c.diverged or log_m.diverged), "same_states": same}
         loops.append(entry)
         gaps.append(same)
+        pc, pm = entry["parts_converged"], entry["parts_mode"]
         echo(f"scenario {i}: J {mode} / converged = {Jm:.1f} / {Jc:.1f} = {Jm / Jc:.4f} (first second "
-             f"{Jm1 / Jc1:.4f}); level 1 at the same states: total gap {same['total_gap']:+.2%}, median "
-             f"{same['gap_median']:+.2%}, p95 {same['gap_p95']:+.2%}, within 1% at {same['within_1pct']:.0%}")
+             f"{Jm1 / Jc1:.4f}; input part {pm['effort']:.1f} / {pc['effort']:.1f}, tracking part "
+             f"{pm['tracking']:.1f} / {pc['tracking']:.1f}, total variation of u {pm['total_variation']:.0f} / "
+             f"{pc['total_variation']:.0f}); level 1 at the same states: total gap {same['total_gap']:+.2%}, "
+             f"median {same['gap_median']:+.2%}, p95 {same['gap_p95']:+.2%}, within 1% at {same['within_1pct']:.0%}")
 
     def spread(key: str) -> dict:
         r = np.asarray([e[key] for e in loops])
@@ -162,8 +176,10 @@ def run(mode: str = "realtime", scenarios: int = 8, duration: float = 10.0, rate
                 "min": float(r.min()), "max": float(r.max())}
 
     totals = np.asarray([g["total_gap"] for g in gaps])
+    tv = np.asarray([e["parts_mode"]["total_variation"] / e["parts_converged"]["total_variation"] for e in loops])
     return {"mode": mode, "problem": problem_name, "duration_s": duration, "rate_weight": rate_weight,
             "seed": seed, "closed_loops": loops, "J_ratio": spread("J_ratio"), "J_ratio_1s": spread("J_ratio_1s"),
+            "total_variation_ratio": {"mean": float(tv.mean()), "min": float(tv.min()), "max": float(tv.max())},
             "same_states": {"total_gap_mean": float(totals.mean()), "total_gap_max": float(totals.max()),
                             "gap_median_of_medians": float(np.median([g["gap_median"] for g in gaps])),
                             "gap_p95_max": float(np.max([g["gap_p95"] for g in gaps]))}}
@@ -173,9 +189,11 @@ def summary_line(r: dict) -> str:
     """One line of :func:`run`'s figures."""
     jr, j1, same = r["J_ratio"], r["J_ratio_1s"], r["same_states"]
     n = len(r["closed_loops"])
+    tv = r["total_variation_ratio"]
     return (f"{r['mode']} against converged, rate_weight {r['rate_weight']:g}: J ratio over {n} closed loops of "
             f"{r['duration_s']:g} s mean {jr['mean']:.4f}, std {jr['std']:.4f}, range {jr['min']:.4f} .. "
             f"{jr['max']:.4f}; first second mean {j1['mean']:.4f}, range {j1['min']:.4f} .. {j1['max']:.4f}; "
+            f"total variation of u ratio mean {tv['mean']:.3f} ({tv['min']:.3f} .. {tv['max']:.3f}); "
             f"level 1 at the same states: total gap mean {same['total_gap_mean']:+.2%}, max "
             f"{same['total_gap_max']:+.2%}, per-step median {same['gap_median_of_medians']:+.3%}, largest p95 "
             f"{same['gap_p95_max']:+.2%}")
