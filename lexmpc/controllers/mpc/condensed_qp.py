@@ -89,8 +89,6 @@ class Condensing:
         self._Y = np.zeros((2 * N + 1, nx, cols))        # Y[2k] = K_k, Y[2k+1] = Lambda_{k+1}, Y[2N] = Lambda_0
         self._IA = np.zeros((N, nx, 2 * nx))             # [I A_{k+1}^T]
         self._IA[:, :, :nx] = np.eye(nx)
-        self._lam_at = np.r_[2 * N, 1:2 * N - 1:2]       # where Lambda_0 .. Lambda_{N-1} are in Y
-        self._Lam = np.zeros((N, nx, cols))
         self._BL = np.zeros((N, nu, cols))
 
     def prediction(self, A: np.ndarray, B: np.ndarray, c: np.ndarray) -> np.ndarray:
@@ -150,8 +148,9 @@ class Condensing:
         IA[:-1, :, nx:] = np.swapaxes(A[1:], 1, 2)
         for k in range(N - 1, -1, -1):                   # Lambda_k into Y[2k-1] (Lambda_0 into Y[2N])
             np.dot(IA[k], Y[2 * k:2 * k + 2].reshape(2 * nx, cols), out=Y[2 * k - 1 if k else 2 * N])
-        np.take(Y, self._lam_at, axis=0, out=self._Lam)
-        np.matmul(np.swapaxes(B, 1, 2), self._Lam, out=self._BL)
+        Bt = np.swapaxes(B, 1, 2)                        # [w W] block rows B_k^T Lambda_k, read in place:
+        np.matmul(Bt[1:], Y[1:2 * N - 1:2], out=self._BL[1:])   # Lambda_1 .. Lambda_{N-1} in Y[1], Y[3], ..
+        np.matmul(Bt[0], Y[2 * N], out=self._BL[0])             # Lambda_0 in Y[2N]
         return self._BL.reshape(N * nu, cols)
 
 
