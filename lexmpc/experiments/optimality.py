@@ -41,7 +41,8 @@ from ..tasks.taskspace import TaskSpace
 
 #: the input-rate weights compared: the paper's formulation and the case study's recommended one
 RATE_WEIGHTS = (0.0, 0.01)
-#: the spread of the scenarios' initial configurations around the default q0 (cart [m], joints [rad])
+#: the spread of the scenarios' initial configurations around the default q0 (the cart-arm's cart [m]
+#: and joints [rad]; 0.3 for every coordinate of another robot)
 Q0_SPREAD = np.array([0.25, 0.3, 0.3])
 
 
@@ -49,10 +50,12 @@ def scenario_q0(problem_q0: np.ndarray, index: int, seed: int = 0) -> np.ndarray
     """The initial configuration of scenario ``index``: the default for 0, else drawn uniformly within
     +-:data:`Q0_SPREAD` of it (reproducibly from ``seed`` and ``index``).
     """
+    q0 = np.asarray(problem_q0, float)
     if index == 0:
-        return np.asarray(problem_q0, float)
+        return q0
+    spread = Q0_SPREAD if q0.size == Q0_SPREAD.size else np.full(q0.size, 0.3)   # another robot: 0.3 each
     rng = np.random.default_rng([seed, index])
-    return np.asarray(problem_q0, float) + rng.uniform(-1.0, 1.0, 3) * Q0_SPREAD
+    return q0 + rng.uniform(-1.0, 1.0, q0.size) * spread
 
 
 def _closed_loop(problem: Problem, mode: str, options: dict) -> tuple[Log, list[np.ndarray | None], LexMPC]:
@@ -146,6 +149,8 @@ def run(mode: str = "realtime", scenarios: int = 8, duration: float = 10.0, rate
         max over the scenarios (and "J_ratio_1s"), "total_variation_ratio": the mode's over converged's,
         "same_states": the level-1 gaps of every scenario and their totals}.
     """
+    if scenarios < 1:
+        raise ValueError(f"scenarios: give at least one closed loop, not {scenarios}")
     options = {"rate_weight": rate_weight}
     loops, gaps = [], []
     for i in range(scenarios):
