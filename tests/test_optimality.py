@@ -4,7 +4,7 @@ plans are costed on the same problem as converged's."""
 import numpy as np
 
 from lexmpc import LexMPC, load_problem
-from lexmpc.experiments.optimality import Q0_SPREAD, level1_cost, run, scenario_q0
+from lexmpc.experiments.optimality import Q0_SPREAD, level1_costs, run, scenario_q0
 
 
 def test_converged_against_itself_has_no_gap():
@@ -45,7 +45,8 @@ def test_realtime_plans_are_costed_as_converged_plans():
     assert res.fallback is None
     U = mpc.levels[0].last_solution[0]
     worse = U + 0.5
-    assert level1_cost(mpc, 0.0, problem.x0, refs, worse) > level1_cost(mpc, 0.0, problem.x0, refs, U)
+    cost_worse, cost_U = level1_costs(mpc, 0.0, problem.x0, refs, [worse, U])
+    assert cost_worse > cost_U
 
 
 def test_the_benchmark_runs_the_scenarios(tmp_path):

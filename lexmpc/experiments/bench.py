@@ -48,6 +48,8 @@ from ..tasks.kinds import Coordinate
 from ..tasks.references import Constant
 from ..tasks.task import Task
 from ..tasks.taskspace import TaskSpace
+from . import optimality
+from .optimality import cost_per_step
 
 
 def speed_probe(repeat: int = 3) -> float:
@@ -95,8 +97,7 @@ def closed_loop(problem: Problem, mode: str, **options: Any) -> tuple[dict, Log,
     w = {t.name: t.cost_weight for t in problem.hierarchy.tasks}
     m = log.metrics(problem.params["phi"], w)
     lo, hi = problem.system.input_bounds()
-    inst = log.dt * (problem.params["phi"] * np.sum(log.u**2, axis=1)
-                     + sum(w[n] * np.sum(e**2, axis=1) for n, e in log.eta.items()))
+    inst = cost_per_step(problem, log)
     marks = [s for s in (1.0, 2.0, 4.0, 6.0, 8.0, 10.0) if s <= log.t[-1] + log.dt + 1e-9]
     J_at = {f"{s:g}": float(np.sum(inst[:int(round(s / log.dt))])) for s in marks}
     out = {"mode": mode, "timing": stats(log.step_time[1:]), "latency": stats(log.latency[1:]),
@@ -347,7 +348,6 @@ def run(duration: float = 4.0, modes: Sequence[str] = ("realtime", "converged"),
                 echo(f"panda, parts of a realtime step ({kind} numerics: {prof['numerics']}), median ms: "
                      + ", ".join(f"{k} {v:.2f}" for k, v in prof["median_ms"].items()))
     if scenarios > 0:
-        from . import optimality
         results["optimality"] = []
         for w in optimality.RATE_WEIGHTS:
             def progress(line: str, w: float = w) -> None:

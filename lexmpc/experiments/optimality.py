@@ -74,11 +74,16 @@ def _closed_loop(problem: Problem, mode: str, options: dict) -> tuple[Log, list[
     return problem.simulate(mpc, progress=False), plans, mpc
 
 
+def cost_per_step(problem: Problem, log: Log) -> np.ndarray:
+    """J (62) of each control interval of ``log`` (rectangle rule): dt (phi |u|^2 + sum_i lambda_i |eta_i|^2)."""
+    w = {t.name: t.cost_weight for t in problem.hierarchy.tasks}
+    return log.dt * (problem.params["phi"] * np.sum(log.u**2, axis=1)
+                     + sum(w[n] * np.sum(e**2, axis=1) for n, e in log.eta.items()))
+
+
 def _J(problem: Problem, log: Log) -> tuple[float, float]:
     """(J over the run, J over its first second), (62) by the rectangle rule as :meth:`Log.metrics`."""
-    phi = problem.params["phi"]
-    w = {t.name: t.cost_weight for t in problem.hierarchy.tasks}
-    inst = log.dt * (phi * np.sum(log.u**2, axis=1) + sum(w[n] * np.sum(e**2, axis=1) for n, e in log.eta.items()))
+    inst = cost_per_step(problem, log)
     return float(np.sum(inst)), float(np.sum(inst[:int(round(1.0 / log.dt))]))
 
 
@@ -91,10 +96,11 @@ def _parts(problem: Problem, log: Log) -> dict:
             "total_variation": float(np.sum(np.abs(np.diff(log.u, axis=0))))}
 
 
-def level1_cost(mpc: LexMPC, t: float, x: np.ndarray, refs: Any, U: np.ndarray,
-                u_prev: np.ndarray | None = None, t_prev: float | None = None) -> float:
-    """J_1(U) (module docstring) of level 1 of ``mpc`` at (t, x), the rate terms from the input
-    ``u_prev`` applied from ``t_prev`` (as the MPC's own step at t saw them).
+def level1_costs(mpc: LexMPC, t: float, x: np.ndarray, refs: Any, plans: list[np.ndarray],
+                 u_prev: np.ndarray | None = None, t_prev: float | None = None) -> list[float]:
+    """J_1(U) (module docstring) of each input sequence U of ``plans`` on one level-1 NLP of ``mpc``
+    at (t, x), the rate terms from the input ``u_prev`` applied from ``t_prev`` (as the MPC's own step
+    at t saw them).
     """
     rates = None
     if mpc.rates is not None:
@@ -107,7 +113,7 @@ def level1_cost(mpc: LexMPC, t: float, x: np.ndarray, refs: Any, U: np.ndarray,
     ts = TaskSpace(mpc.system, mpc.hierarchy, t, x, refs.at(t))
     rows = level.rows(ts, U_nom[0])
     nlp = level.nlp(grid, x, Plan(U_nom, X_nom), rates)
-    return float(nlp.stage_cost(nlp.rollout(U), U)) + level.slack_cost(rows, U[0])
+    return [float(nlp.stage_cost(nlp.rollout(U), U)) + level.slack_cost(rows, U[0]) for U in plans]
 
 
 def same_states(problem: Problem, log: Log, plans: list[np.ndarray | None], mode: str, options: dict,
@@ -124,8 +130,9 @@ def same_states(problem: Problem, log: Log, plans: list[np.ndarray | None], mode
         if last is None or conv is None:
             continue
         u_prev, t_prev = (log.u[k - 1], log.t[k - 1]) if k else (None, None)
-        J_mode.append(level1_cost(judge, log.t[k], log.x[k], refs, last[0], u_prev, t_prev))
-        J_conv.append(level1_cost(judge, log.t[k], log.x[k], refs, conv, u_prev, t_prev))
+        costs = level1_costs(judge, log.t[k], log.x[k], refs, [last[0], conv], u_prev, t_prev)
+        J_mode.append(costs[0])
+        J_conv.append(costs[1])
     a, b = np.asarray(J_mode), np.asarray(J_conv)
     # per-step relative gaps where the converged cost is not negligible (near a set-point it tends to 0)
     keep = b > 1e-3 * np.median(b) if b.size else np.zeros(0, bool)

@@ -228,6 +228,7 @@ class CompiledHorizon:
             if grid is None:
                 raise ValueError("CompiledHorizon.nominal: give the setpoints or the grid")
             R = self.references(grid)[2][: self.N]
+            stages = grid
         else:
             R = np.stack([stack_references(self.hierarchy, sp) for sp in setpoints[: self.N]])
         Xs, Us, flags = self._call("nominal", x0, R)
@@ -235,8 +236,8 @@ class CompiledHorizon:
         X, U = np.vstack([x0[None, :], Xs.reshape(-1, nx)]), Us.reshape(-1, nu)
         flagged = np.nonzero(flags)[0]
         if flagged.size:
-            if setpoints is None:           # the grid is given then (checked above)
-                setpoints = grid.setpoints if grid is not None else []
+            if setpoints is None:
+                setpoints = stages.setpoints
             for k in range(int(flagged[0]), self.N):
                 U[k] = self._law.kappa(times[k], X[k], setpoints[k])
                 X[k + 1] = rk4_zoh(self.system, X[k], U[k], self._h, self._substeps)

@@ -318,11 +318,9 @@ class CondensedLevelQP:
         d, r = self._dense, self._rows
         d.lower[:m], d.upper[:m] = self._lower0[:m], self._upper0[:m]
         if rates is not None and self.rates is not None:
-            if self.s0 is not None:
-                s2 = rates.first_weight() ** 2
-                d.H[:nu, :nu] += np.diag(2.0 * s2)
-                if rates.u_prev is not None:
-                    d.q[:nu] -= 2.0 * s2 * rates.u_prev
+            s2 = self._add_first_rate_weight(d.H, rates)
+            if s2 is not None and rates.u_prev is not None:
+                d.q[:nu] -= 2.0 * s2 * rates.u_prev
             if self.lo0 is not None and self.hi0 is not None:
                 lo, hi = rates.first_box_finite()
                 mask = self.rates.bounded
@@ -340,6 +338,16 @@ class CondensedLevelQP:
         if limits is not None:
             d.C[r["limits"], :m] = limits[0]
             upper[r["limits"]] = limits[1]
+
+    def _add_first_rate_weight(self, H: np.ndarray, rates: StepRates | None) -> np.ndarray | None:
+        """Add the first-step rate term 2 diag(s^2) to H's u_0 block (s: ``rates.first_weight()``);
+        returns s^2, or None when the level has no such term.
+        """
+        if rates is None or self.rates is None or self.s0 is None:
+            return None
+        s2 = rates.first_weight() ** 2
+        H[:self.nu, :self.nu] += np.diag(2.0 * s2)
+        return s2
 
     # ----- the real-time iteration: condensing prepared before x_0 is measured --------------------
     def prepare(self, lin: Linearization, x_ref: np.ndarray, rates: StepRates | None = None,
@@ -376,8 +384,7 @@ class CondensedLevelQP:
             if isinstance(backend, DenseBackend):
                 H = self._dense.H.copy()                      # the Hessian solve_prepared will form
                 H[:m, :m] = self._prepared.H
-                if rates is not None and self.rates is not None and self.s0 is not None:
-                    H[:self.nu, :self.nu] += np.diag(2.0 * rates.first_weight() ** 2)
+                self._add_first_rate_weight(H, rates)
                 backend.prepare(H)
 
     @property
