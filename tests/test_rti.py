@@ -12,9 +12,11 @@ import pytest
 from lexmpc import load_problem
 from lexmpc.cli import main
 from lexmpc.controllers.mpc.condensed_qp import CondensedLevelQP
+from lexmpc.controllers.mpc.horizon import Grid
 from lexmpc.experiments.bench import row_violations
 from lexmpc.qp.backend import failed
 from lexmpc.simulation import Log
+from lexmpc.tasks.references import References
 
 
 def closed_loop(mode, duration=1.0, **overrides):
@@ -83,6 +85,29 @@ def test_a_step_without_its_preparation_runs_the_regular_sqp():
     assert all(lv._prepared is None for lv in mpc.levels)
     again = mpc.step(0.07, x, refs)
     assert not any(lv.prepared for lv in again.levels) and again.fallback is None
+
+
+def test_a_preparation_is_used_only_on_the_set_points_it_was_taken_with():
+    """The preparation linearized the costs around the references of its time; new set-points at the
+    feedback make it stale, and the step runs the regular SQP (equal set-points from another object
+    do not)."""
+    problem = load_problem("cart-arm", {"duration": 1.0})
+    mpc = problem.controller("mpc", mode="rti")
+    refs = problem.references()
+    x = np.concatenate([problem.scenario.q0, problem.scenario.dq0])
+    mpc.step(0.0, x, refs)
+    same = References(problem.hierarchy, dict(refs.schedules))       # another object, the same values
+    assert all(lv.prepared for lv in mpc.step(0.02, x, same).levels)
+    name, schedule = next(iter(refs.schedules.items()))
+    moved = References(problem.hierarchy, {**refs.schedules, name: schedule(0.0)[0] + 0.1})
+    changed = mpc.step(0.04, x, moved)
+    assert not any(lv.prepared for lv in changed.levels) and changed.fallback is None
+    assert all(lv.status.usable for lv in changed.levels)
+    again = mpc.step(0.06, x, moved)                 # prepared on the new set-points
+    assert all(lv.prepared for lv in again.levels)
+    grid = mpc._grid(0.08, moved)
+    assert grid.same_setpoints(Grid.build(0.08 + 1e-16, grid.h, grid.N, moved, problem.hierarchy.names))
+    assert not grid.same_setpoints(Grid.build(0.08, grid.h, grid.N, refs, problem.hierarchy.names))
 
 
 def test_a_failed_prepared_qp_is_redone_by_the_sqp_and_counted(monkeypatch):

@@ -71,6 +71,17 @@ class Grid:
         """The number of intervals."""
         return len(self.t) - 1
 
+    def same_setpoints(self, other: Grid) -> bool:
+        """Whether ``other`` has the same step and the same set-points, bit for bit, at every t_k (its
+        times may differ by rounding): a linearization taken on one then holds on the other.
+        """
+        if other is self:
+            return True
+        if other.h != self.h or len(other.t) != len(self.t) or other.yd.keys() != self.yd.keys():
+            return False
+        return all(np.array_equal(mine[n], theirs.get(n)) for mine, theirs in
+                   ((self.yd, other.yd), (self.dyd, other.dyd), (self.ddyd, other.ddyd)) for n in mine)
+
 
 def rollout(system: System, x0: np.ndarray, U: np.ndarray, h: float, substeps: int) -> np.ndarray:
     """X (..., N+1, nx) of the model x_{k+1} = Phi(x_k, u_k) under input sequences U (..., N, nu).

@@ -104,12 +104,13 @@ class _Memory:
 
 @dataclass
 class _Prepared:
-    """A preparation of the real-time iteration: for which step, the terminal bounds the linearization
-    was taken with and its right-hand sides (moved to the step's bounds in the feedback), and the
-    inputs it was taken around.
+    """A preparation of the real-time iteration: for which step and on which grid (its set-points), the
+    terminal bounds the linearization was taken with and its right-hand sides (moved to the step's
+    bounds in the feedback), and the inputs it was taken around.
     """
 
     t: float
+    grid: Grid
     V_bound: np.ndarray
     ht: np.ndarray
     U: np.ndarray
@@ -253,7 +254,7 @@ class MPCLevel:
         if not all(np.all(np.isfinite(a)) for a in (lin.A, lin.B, lin.c, lin.E, lin.e, lin.R, lin.Gt, lin.ht)):
             return False
         self.qp.prepare(lin, x_pred, rates, solver)
-        self._prepared = _Prepared(float(grid.t[0]), nlp.V_bound, lin.ht, plan.U)
+        self._prepared = _Prepared(float(grid.t[0]), grid, nlp.V_bound, lin.ht, plan.U)
         return True
 
     def feedback(self, ts: TaskSpace, grid: Grid, x0: np.ndarray, above: Plan,
@@ -262,14 +263,16 @@ class MPCLevel:
         """The feedback phase of the real-time iteration: the measured x(t), this step's first-step rows
         and terminal bounds into the prepared QP, one solve, the rollout of its inputs from x(t); a
         result that breaks a terminal bound goes back towards the plan above (feasible), as in
-        :meth:`solve`. Without a preparation for t, or when the prepared QP fails (counted in the
-        report's ``qp_failures``), the level runs :meth:`run` instead. The arguments are :meth:`run`'s.
+        :meth:`solve`. Without a preparation for t on this step's set-points (the references may have
+        changed since), or when the prepared QP fails (counted in the report's ``qp_failures``), the
+        level runs :meth:`run` instead. The arguments are :meth:`run`'s.
 
         Returns:
             The :class:`LevelOutcome` (``report.prepared`` says which).
         """
         prep, self._prepared = self._prepared, None
-        if prep is None or abs(prep.t - t) > 1e-9 or not isinstance(self.qp, CondensedLevelQP):
+        if (prep is None or abs(prep.t - t) > 1e-9 or not isinstance(self.qp, CondensedLevelQP)
+                or not prep.grid.same_setpoints(grid)):      # other references: the linearization is stale
             return self.run(ts, grid, x0, above, solver, sqp, t, deadline, rates)
         first = self._first_rows(ts, above, rates)
         if isinstance(first, LevelOutcome):
