@@ -79,7 +79,7 @@ class Grid:
             return True
         if other.h != self.h or len(other.t) != len(self.t) or other.yd.keys() != self.yd.keys():
             return False
-        return all(np.array_equal(mine[n], theirs.get(n)) for mine, theirs in
+        return all(n in theirs and np.array_equal(mine[n], theirs[n]) for mine, theirs in
                    ((self.yd, other.yd), (self.dyd, other.dyd), (self.ddyd, other.ddyd)) for n in mine)
 
 
