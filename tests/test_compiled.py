@@ -241,6 +241,37 @@ def test_the_library_is_cached_on_disk(case, tmp_path, monkeypatch):
     assert len(list((tmp_path / "casadi").glob("*.so"))) == 2
 
 
+def test_the_portable_build_uses_avx2_only_where_the_processor_reports_it(monkeypatch):
+    monkeypatch.setattr(compiled_module.platform, "machine", lambda: "x86_64")
+    monkeypatch.setattr(compiled_module, "processor", lambda: "model name : some cpu\nflags : fpu sse2 avx avx2 fma")
+    assert compiled_module.portable_flags() == ("-O2", "-mavx2", "-ffp-contract=off", "-fPIC", "-shared")
+    monkeypatch.setattr(compiled_module, "processor", lambda: "model name : avx2-less\nflags : fpu sse2 avx")
+    assert compiled_module.portable_flags() == compiled_module.CFLAGS
+    monkeypatch.setattr(compiled_module.platform, "machine", lambda: "aarch64")
+    monkeypatch.setattr(compiled_module, "processor", lambda: "Features : fp asimd avx2")
+    assert compiled_module.portable_flags() == compiled_module.CFLAGS
+
+
+def test_the_avx2_build_rounds_as_the_plain_one_bit_for_bit(case, tmp_path, monkeypatch):
+    """No fused multiply-add in the AVX2 build: its rollouts and RK4 Jacobians equal the plain -O2
+    build's exactly, so turning it on moves no closed loop."""
+    if compiled_module.compiler() is None or not compiled_module.has_avx2():
+        pytest.skip("no C compiler or no AVX2 here")
+    monkeypatch.setenv("LEXMPC_CACHE", str(tmp_path))
+    avx2 = CompiledHorizon(case.system, case.hierarchy, 5, 0.02, 1, nominal=False)
+    monkeypatch.setattr(compiled_module, "has_avx2", lambda: False)
+    plain = CompiledHorizon(case.system, case.hierarchy, 5, 0.02, 1, nominal=False)
+    assert avx2.backend == plain.backend == "c" and len(list((tmp_path / "casadi").glob("*.so"))) == 2
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        x0 = rng.uniform(-1.0, 1.0, case.system.nx)
+        U = rng.uniform(-5.0, 5.0, (5, case.system.nu))
+        X = plain.rollout(x0, U)
+        assert np.array_equal(avx2.rollout(x0, U), X)
+        for a, b in zip(avx2.jacobians(X[:-1], U), plain.jacobians(X[:-1], U)):
+            assert np.array_equal(a, b)
+
+
 def test_native_and_portable_code_are_cached_apart_and_refused_flags_give_way(case, tmp_path, monkeypatch):
     """LEXMPC_NATIVE=1 builds code for the processor under another key than the portable default,
     and its key holds the processor (another kind of processor builds its own library); native flags

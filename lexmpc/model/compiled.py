@@ -9,9 +9,15 @@ machine evaluates the same functions; the backend returned ("c" or "vm") says wh
 the MPC records it in ``summary.json``. :class:`FastCall` calls a function through preallocated
 buffers (well under a microsecond of overhead against about 20 us for a plain call).
 
+On an x86-64 processor that reports AVX2 the portable build adds ``-mavx2 -ffp-contract=off``
+(:func:`portable_flags`): the VEX encoding and wider registers, but no fused multiply-add (the FMA
+instructions stay off and contraction is forbidden), so every operation rounds as in the plain ``-O2``
+build and the results are the same bit for bit, at about 0.8 of the time of the Panda's rollouts and
+RK4 Jacobians (``python scripts/native_build_bench.py --against plain``).
+
 ``LEXMPC_NATIVE=1`` compiles for the processor the code runs on (``-O3 -march=native``; on the
-Panda's horizon the RK4 Jacobians take about 0.8 and the rollouts about 0.65 of their time at ``-O2``,
-``python scripts/native_build_bench.py``). It is not the default: its fused multiply-adds round
+Panda's horizon the RK4 Jacobians took about 0.8 and the rollouts about 0.65 of their time at plain
+``-O2``, ``python scripts/native_build_bench.py``). It is not the default: its fused multiply-adds round
 differently, and the chaotic closed loops of the case study amplify that into other figures than the
 documented ones (the paper's claims among them). The key then also holds the processor's model and
 instruction-set flags, so a cache shared between machines builds one library per kind of processor;
@@ -44,6 +50,8 @@ log = logging.getLogger("lexmpc")
 
 #: the compiler's flags (portable): -O2 compiles the case study's functions in about a second
 CFLAGS = ("-O2", "-fPIC", "-shared")
+#: added to CFLAGS where the processor has AVX2 (module docstring): IEEE rounding as in CFLAGS' build
+AVX2_FLAGS = ("-mavx2", "-ffp-contract=off")
 #: the flags for this machine's processor, with ``LEXMPC_NATIVE=1`` (module docstring); the Panda's
 #: horizon builds in about 26 s with them against 24 s at -O2
 NATIVE_CFLAGS = ("-O3", "-march=native", "-fPIC", "-shared")
@@ -66,6 +74,18 @@ def processor() -> str:
     except OSError:
         pass
     return f"{platform.machine()} {platform.processor()}"
+
+
+def has_avx2() -> bool:
+    """Whether the processor is x86-64 and reports AVX2 (Linux's /proc/cpuinfo; elsewhere False)."""
+    if platform.machine().lower() not in ("x86_64", "amd64"):
+        return False
+    return re.search(r"^flags\s*:.*\bavx2\b", processor(), re.MULTILINE) is not None
+
+
+def portable_flags() -> tuple[str, ...]:
+    """The default build's flags: CFLAGS, with AVX2_FLAGS where the processor has AVX2."""
+    return (*CFLAGS[:1], *AVX2_FLAGS, *CFLAGS[1:]) if has_avx2() else CFLAGS
 
 
 def cache_dir() -> Path:
@@ -95,7 +115,7 @@ def compile_library(fns: list[Any], name: str, compile_c: bool | None = None) ->
     if cc is None:
         reason = "no C compiler found" if compile_c is not False else "compilation switched off"
         return {f.name(): f for f in fns}, "vm", reason
-    flags = NATIVE_CFLAGS if native() else CFLAGS
+    flags = NATIVE_CFLAGS if native() else portable_flags()
     try:
         digest = hashlib.sha256(ca.__version__.encode())
         digest.update(" ".join(flags).encode())
@@ -126,16 +146,16 @@ def compile_library(fns: list[Any], name: str, compile_c: bool | None = None) ->
 
 
 def _build(cc: str, flags: tuple[str, ...], src: str, out: Path) -> None:
-    """Compile ``src`` into the shared library ``out``; native flags the compiler refuses give way to
-    the portable ones.
+    """Compile ``src`` into the shared library ``out``; flags the compiler refuses (native, AVX2) give
+    way to the plain CFLAGS.
     """
     try:
         subprocess.run([cc, *flags, src, "-o", str(out), "-lm"], check=True, capture_output=True, timeout=900)
     except subprocess.CalledProcessError as exc:
         if flags == CFLAGS:
             raise
-        log.info("the compiler refused %s (%s); compiling portable code", " ".join(flags),
-                 exc.stderr.decode(errors="replace").strip()[:200])
+        log.info("the compiler refused %s (%s); compiling with %s", " ".join(flags),
+                 exc.stderr.decode(errors="replace").strip()[:200], " ".join(CFLAGS))
         subprocess.run([cc, *CFLAGS, src, "-o", str(out), "-lm"], check=True, capture_output=True, timeout=900)
 
 
