@@ -24,7 +24,8 @@ What it measures, in one process (timings exclude the first call, which builds a
   initial configurations, in the paper's formulation and with the input-rate term, and level 1's
   cost of both modes at the same states (lexmpc/experiments/optimality.py);
 - the machine's speed at the start, after the modes and at the end (:func:`speed_probe`: a fixed
-  pure-Python loop), so that runs on a machine whose speed varies can be compared.
+  pure-Python loop), so that runs on a machine whose speed varies can be compared, and the flags the
+  compiled model numerics are built with (``compile_flags``).
 """
 
 from __future__ import annotations
@@ -40,6 +41,7 @@ import numpy as np
 from ..controllers.mpc.controller import LexMPC
 from ..controllers.rows import first_step_rows
 from ..exceptions import MissingExtraError
+from ..model.compiled import build_flags, compiler
 from ..problem.discovery import load_problem
 from ..problem.problem import Problem
 from ..simulation import Log
@@ -279,7 +281,9 @@ def run(duration: float = 4.0, modes: Sequence[str] = ("realtime", "converged"),
         scenarios: int = 0, scenario_duration: float = 10.0) -> dict:
     """The benchmark (module docstring); writes its figures as JSON to ``out`` and returns them."""
     results: dict[str, Any] = {"problem": "cart-arm", "duration_s": duration, "modes": {},
-                               "speed_probe_s": {"start": speed_probe()}}
+                               "speed_probe_s": {"start": speed_probe()},
+                               "compile_flags": " ".join(build_flags()) if compiler() else "no C compiler"}
+    echo(f"compiled model numerics built with: {results['compile_flags']}")
     if with_parts:
         results["parts"] = {"compiled": parts(duration), "numpy": parts(duration, compiled=False)}
         for kind, prof in results["parts"].items():

@@ -88,6 +88,11 @@ def portable_flags() -> tuple[str, ...]:
     return (*CFLAGS[:1], *AVX2_FLAGS, *CFLAGS[1:]) if has_avx2() else CFLAGS
 
 
+def build_flags() -> tuple[str, ...]:
+    """The flags a library is built with here: NATIVE_CFLAGS with ``LEXMPC_NATIVE=1``, else portable_flags()."""
+    return NATIVE_CFLAGS if native() else portable_flags()
+
+
 def cache_dir() -> Path:
     """Where generated libraries are kept: ``$LEXMPC_CACHE/casadi`` or ``~/.cache/lexmpc/casadi``."""
     root = os.environ.get("LEXMPC_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "lexmpc")
@@ -115,7 +120,7 @@ def compile_library(fns: list[Any], name: str, compile_c: bool | None = None) ->
     if cc is None:
         reason = "no C compiler found" if compile_c is not False else "compilation switched off"
         return {f.name(): f for f in fns}, "vm", reason
-    flags = NATIVE_CFLAGS if native() else portable_flags()
+    flags = build_flags()
     try:
         digest = hashlib.sha256(ca.__version__.encode())
         digest.update(" ".join(flags).encode())
