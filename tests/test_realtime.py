@@ -89,7 +89,7 @@ def test_the_short_benchmark_runs_and_writes_its_figures(tmp_path):
         assert m["timing"]["median_ms"] > 0 and np.isfinite(m["J"]) and m["violations"]["clf_rows"] <= 1e-7
     assert "skipped" in r["reference"] or r["reference"]["max_abs_u_difference_cold"] < 1e-4
     assert list(r["speed_probe_s"]) == ["start", "after_modes", "end"] and min(r["speed_probe_s"].values()) > 0
-    assert r["compile_flags"].startswith("-O") or r["compile_flags"] == "no C compiler"
+    assert r["compile_flags"].startswith("-O") or r["compile_flags"].startswith("none")
 
 
 @pytest.mark.slow

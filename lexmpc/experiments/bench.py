@@ -280,9 +280,9 @@ def run(duration: float = 4.0, modes: Sequence[str] = ("realtime", "converged"),
         echo: Callable[[str], None] = print, with_parts: bool = True, panda_duration: float = 5.0,
         scenarios: int = 0, scenario_duration: float = 10.0) -> dict:
     """The benchmark (module docstring); writes its figures as JSON to ``out`` and returns them."""
+    flags = " ".join(build_flags()) if compiler() else "none (no C compiler, or LEXMPC_COMPILE=0)"
     results: dict[str, Any] = {"problem": "cart-arm", "duration_s": duration, "modes": {},
-                               "speed_probe_s": {"start": speed_probe()},
-                               "compile_flags": " ".join(build_flags()) if compiler() else "no C compiler"}
+                               "speed_probe_s": {"start": speed_probe()}, "compile_flags": flags}
     echo(f"compiled model numerics built with: {results['compile_flags']}")
     if with_parts:
         results["parts"] = {"compiled": parts(duration), "numpy": parts(duration, compiled=False)}
