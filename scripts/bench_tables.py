@@ -101,6 +101,10 @@ def main() -> None:
               f"fallbacks {p['fallbacks']}; rti step {p['rti']['timing']['median_ms']:.1f} ms, feedback latency "
               f"{p['rti']['latency']['median_ms']:.1f} ms median, p99 {p['rti']['latency']['p99_ms']:.1f}, fallbacks "
               f"{p['rti']['fallbacks']}")
+        if "speed_probe_s" in p:            # runs since the probes around the Panda's loop were added
+            sp = p["speed_probe_s"]
+            print(f"(the machine's speed just before the Panda's realtime loop {sp['before']:.3f} s, just after "
+                  f"{sp['after_realtime']:.3f} s)")
     if "joint_limits" in p:
         jl = p["joint_limits"]
         print(f"Panda with the URDF's joint limits (barrier rows): realtime {jl['timing']['median_ms']:.1f} ms median, "

@@ -90,6 +90,8 @@ def test_the_short_benchmark_runs_and_writes_its_figures(tmp_path):
     assert "skipped" in r["reference"] or r["reference"]["max_abs_u_difference_cold"] < 1e-4
     assert list(r["speed_probe_s"]) == ["start", "after_modes", "end"] and min(r["speed_probe_s"].values()) > 0
     assert r["compile_flags"].startswith("-O") or r["compile_flags"].startswith("none")
+    if "timing" in r["panda"]:                    # the machine's speed around the Panda's realtime loop
+        assert set(r["panda"]["speed_probe_s"]) == {"before", "after_realtime"}
 
 
 @pytest.mark.slow

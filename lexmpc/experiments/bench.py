@@ -15,7 +15,8 @@ What it measures, in one process (timings exclude the first call, which builds a
 - parts: where the realtime mode's step goes (nominal rollout, linearization, QP, line search and
   restoration rollouts and merits, the rest), per step, with the compiled and with the numpy model
   numerics in the same run (and their ratio);
-- the Panda (7 DOF) in the realtime mode: per-step timing and fallbacks over a closed loop, the
+- the Panda (7 DOF) in the realtime mode: per-step timing and fallbacks over a closed loop (with
+  the machine's speed just before and after it), the
   parts of its step with compiled and with numpy numerics, the same with the URDF's joint limits as
   barrier rows (what ``lexmpc run panda`` runs), and in the rti mode its feedback latency;
 - in the rti mode (any mode that prepares), the feedback latency (state to input) apart from the
@@ -261,13 +262,15 @@ def panda(duration: float) -> dict:
     except MissingExtraError as exc:
         return {"skipped": str(exc)}
     rate_weight = problem.params.get("rate_weight", 0.0)
+    before = speed_probe()
     res, _, mpc = closed_loop(problem, "realtime", rate_weight=rate_weight)
+    probes = {"before": before, "after_realtime": speed_probe()}     # the machine's speed around that loop
     rti, _, _ = closed_loop(load_problem("panda", {"duration": duration}), "rti", rate_weight=rate_weight)
     limited = load_problem("panda", {"duration": duration})
     lim, _, _ = closed_loop(limited, "realtime", rate_weight=rate_weight, barriers=limited.barriers)
     keys = ("timing", "fallbacks", "failures", "J")
     return {"timing": res["timing"], "fallbacks": res["fallbacks"], "failures": res["failures"], "J": res["J"],
-            "numerics": mpc.numerics, "numerics_reason": mpc.numerics_reason,
+            "speed_probe_s": probes, "numerics": mpc.numerics, "numerics_reason": mpc.numerics_reason,
             "qp": f"{mpc.solver.name} ({mpc.solver.path})",
             "rti": {k: rti[k] for k in ("timing", "latency", "prepared_levels", "fallbacks", "failures", "J")},
             "joint_limits": {k: lim[k] for k in keys},
@@ -340,8 +343,10 @@ def run(duration: float = 4.0, modes: Sequence[str] = ("realtime", "converged"),
             echo(f"panda: skipped: {pr['skipped']}")
         else:
             t = pr["timing"]
+            sp = pr["speed_probe_s"]
             echo(f"panda (realtime, {pr['numerics']} numerics, QP {pr['qp']}): median {t['median_ms']:.2f} ms, p99 "
-                 f"{t['p99_ms']:.2f}, max {t['max_ms']:.2f}; fallbacks {pr['fallbacks']}")
+                 f"{t['p99_ms']:.2f}, max {t['max_ms']:.2f}; fallbacks {pr['fallbacks']} (machine speed before "
+                 f"{sp['before']:.3f} s, after {sp['after_realtime']:.3f} s)")
             r, lat = pr["rti"], pr["rti"]["latency"]
             echo(f"panda (rti): step median {r['timing']['median_ms']:.2f} ms; feedback latency median "
                  f"{lat['median_ms']:.2f} ms, p99 {lat['p99_ms']:.2f}; fallbacks {r['fallbacks']}")
