@@ -104,7 +104,9 @@ def test_a_missing_extra_is_refused_before_anything_runs(monkeypatch, capsys, tm
 
     monkeypatch.setattr(problem_module, "simulate", no_run)
     monkeypatch.setitem(sys.modules, "cvxpygen", None)
-    code = main(["run", "cart-arm", "--controller", "mpc", "--mode", "codegen", "--out", str(tmp_path / "r")])
+    # the codegen mode's CVXPYgen solvers (OSQP named; its compiled SQP needs no CVXPYgen)
+    code = main(["run", "cart-arm", "--controller", "mpc", "--mode", "codegen", "--solver", "OSQP",
+                 "--out", str(tmp_path / "r")])
     assert code == 2 and "pip install 'lexmpc[codegen]'" in capsys.readouterr().err
     monkeypatch.setitem(sys.modules, "casadi", None)
     import lexmpc.experiments.bench as bench

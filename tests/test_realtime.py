@@ -103,12 +103,14 @@ def test_codegen_mode_matches_the_direct_path_and_reuses_its_cache(tmp_path, mon
     problem = load_problem("cart-arm", {"duration": 0.1})
     small = dict(horizon=0.1, intervals=5)
     logs = {}
-    for mode in ("codegen", "realtime"):
-        logs[mode] = problem.simulate(LexMPC(problem.system, problem.hierarchy, mode=mode, **small), progress=False)
+    for mode in ("codegen", "realtime"):      # OSQP named: the CVXPYgen solvers, not the compiled SQP
+        solver = {"solver": "OSQP"} if mode == "codegen" else {}
+        logs[mode] = problem.simulate(LexMPC(problem.system, problem.hierarchy, mode=mode, **small, **solver),
+                                      progress=False)
     assert logs["codegen"].failures == 0
     assert np.max(np.abs(logs["codegen"].u - logs["realtime"].u)) < 1e-4
     assert row_violations(problem, logs["codegen"])["clf_rows"] <= 1e-7
-    again = LexMPC(problem.system, problem.hierarchy, mode="codegen", **small)
+    again = LexMPC(problem.system, problem.hierarchy, mode="codegen", solver="OSQP", **small)
     problem.simulate(again, progress=False)
     fast = [level.qp.backend(again.solver) for level in again.levels]
     assert not any(f.generated for f in fast) and max(f.setup_time for f in fast) < 2.0

@@ -150,18 +150,70 @@ def compile_library(fns: list[Any], name: str, compile_c: bool | None = None) ->
         return {f.name(): f for f in fns}, "vm", reason
 
 
-def _build(cc: str, flags: tuple[str, ...], src: str, out: Path) -> None:
+def compile_with_source(fns: list[Any], name: str, source: Path, include_dirs: tuple[Path, ...] = (),
+                        link: tuple[str, ...] = ()) -> Path:
+    """CasADi functions generated into C and compiled into one shared library with a C file of ours
+    that calls them by name (``source``), linked with ``link`` (``-L``/``-l``/rpath arguments); cached
+    like :func:`compile_library`, the key holding the source's text and the link arguments too. The
+    library is linked with ``-Bsymbolic``, so its calls to the generated functions stay inside it
+    whatever else the process has loaded.
+
+    Returns:
+        The library's path (load it with ``ctypes.CDLL``).
+
+    Raises:
+        RuntimeError: without a C compiler; ``subprocess.CalledProcessError`` when compiling fails.
+    """
+    ca = require_casadi()
+    cc = compiler()
+    if cc is None:
+        raise RuntimeError("no C compiler (or LEXMPC_COMPILE=0)")
+    name = re.sub(r"\W", "_", name)
+    flags = build_flags()
+    text = source.read_text()
+    digest = hashlib.sha256(ca.__version__.encode())
+    digest.update(" ".join((*flags, *link, *map(str, include_dirs))).encode())
+    digest.update(text.encode())
+    if flags is NATIVE_CFLAGS:
+        digest.update(processor().encode())
+    for f in fns:
+        s = f.serialize()
+        digest.update(s.encode() if isinstance(s, str) else s)
+    folder = cache_dir()
+    lib = folder / f"{name}_{digest.hexdigest()[:24]}.so"
+    if lib.exists():
+        return lib
+    folder.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=folder) as tmp:
+        generated = f"{lib.stem}_model.c"
+        cg = ca.CodeGenerator(generated, {"with_header": False})
+        for f in fns:
+            cg.add(f)
+        cg.generate(tmp + os.sep)
+        ours = Path(tmp) / source.name
+        ours.write_text(text)
+        built = Path(tmp) / lib.name
+        extra = (*(f"-I{d}" for d in include_dirs), "-Wl,-Bsymbolic")
+        _build(cc, flags, [os.path.join(tmp, generated), str(ours)], built, (*extra, *link))
+        os.replace(built, lib)
+    return lib
+
+
+def _build(cc: str, flags: tuple[str, ...], src: str | list[str], out: Path, extra: tuple[str, ...] = ()) -> None:
     """Compile ``src`` into the shared library ``out``; flags the compiler refuses (native, AVX2) give
     way to the plain CFLAGS.
     """
+    sources = [src] if isinstance(src, str) else list(src)
     try:
-        subprocess.run([cc, *flags, src, "-o", str(out), "-lm"], check=True, capture_output=True, timeout=900)
+        subprocess.run([cc, *flags, *sources, "-o", str(out), *extra, "-lm"], check=True, capture_output=True,
+                       timeout=900)
     except subprocess.CalledProcessError as exc:
         if flags == CFLAGS:
             raise
         log.info("the compiler refused %s (%s); compiling with %s", " ".join(flags),
                  exc.stderr.decode(errors="replace").strip()[:200], " ".join(CFLAGS))
-        subprocess.run([cc, *CFLAGS, src, "-o", str(out), "-lm"], check=True, capture_output=True, timeout=900)
+        subprocess.run([cc, *CFLAGS, *sources, "-o", str(out), *extra, "-lm"], check=True, capture_output=True,
+                       timeout=900)
 
 
 class FastCall:

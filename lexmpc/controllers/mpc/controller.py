@@ -76,6 +76,7 @@ from .compiled_horizon import build_compiled_horizon
 from .horizon import Grid, Law, nominal_rollout
 from .level import MPCLevel, Plan
 from .modes import MODES, SQPSettings
+from .native_sqp import NativeLevelSQP, native_reason
 
 log = logging.getLogger("lexmpc")
 
@@ -145,9 +146,6 @@ class LexMPC(Controller):
         self.solver = resolve(mode, solver, settings, direct, condensed, inputs)
         #: the levels solve the condensed QP (else the sparse one)
         self.condensed = uses_condensed(mode, solver, direct, condensed, inputs)
-        if self.solver.codegen:
-            from ...qp.codegen import require_cvxpygen
-            require_cvxpygen()               # refused here, not at the first step
         base = MODES[mode]
         max_iter = base.max_iter if sqp_iterations is None else whole_number("sqp_iterations", sqp_iterations)
         self.sqp = SQPSettings(max_iter=max_iter, tol=base.tol if sqp_tol is None else positive("sqp_tol", sqp_tol),
@@ -209,6 +207,33 @@ class LexMPC(Controller):
                                 self.barriers, shift_warm_start, warm_filter=first_filter if p == 1 else None,
                                 rates=self.rates, compiled=self.compiled, condensed=self.condensed)
                        for p in range(1, hierarchy.solved_levels + 1)]
+        #: where each level's SQP loop runs: "c" (compiled whole with the model numerics and DAQP: the
+        #: codegen mode, lexmpc/controllers/mpc/native_sqp.py) or "python"; and why not "c" in the
+        #: codegen mode ("" otherwise)
+        self.level_sqp, self.level_sqp_reason = "python", ""
+        if mode == "codegen" and solver is None and settings is None:
+            self.level_sqp_reason = self._compile_levels(inputs)
+            if self.level_sqp_reason:
+                log.warning("lexmpc: the codegen mode's compiled SQP is unavailable (%s); its levels run the "
+                            "SQP in Python on CVXPYgen-generated OSQP solvers", self.level_sqp_reason)
+        if self.solver.codegen and self.level_sqp != "c":
+            from ...qp.codegen import require_cvxpygen
+            require_cvxpygen()               # refused here, not at the first step
+
+    def _compile_levels(self, inputs: int) -> str:
+        """Give every level its SQP compiled whole (:class:`NativeLevelSQP`); why not ("" when done)."""
+        why = native_reason(self.compiled, inputs, self.rates, self.barriers)
+        if why or self.compiled is None:
+            return why
+        try:
+            natives = [NativeLevelSQP(self.compiled, self.sqp, level.cost_tasks, level.tasks, level.n_hard_rows,
+                                      level.slack_weights, self.phi, self.h, self.rates) for level in self.levels]
+        except Exception as exc:             # a compiler or linker that fails: the Python SQP stays
+            return f"building it failed ({type(exc).__name__}: {str(exc)[:200]})"
+        for level, native in zip(self.levels, natives):
+            level.native = native
+        self.level_sqp = "c"
+        return ""
 
     def _filtered_kappa(self, t: float, x: np.ndarray, setpoints: dict) -> np.ndarray:
         """:meth:`MinNormLaw.kappa` with joint limits from the compiled law and model terms: kappa(x),
@@ -231,11 +256,15 @@ class LexMPC(Controller):
             The model numerics ("c", "vm" or "numpy", and why not C), the nominal-law evaluations left
             to numpy at near-singular states, the QP solver and path, and the SQP settings the mode gave.
         """
+        native = self.level_sqp == "c"
         return {"numerics": self.numerics, "numerics_reason": self.numerics_reason,
                 "numpy_law_evaluations": 0 if self.compiled is None else self.compiled.numpy_law_evaluations,
                 "nominal_numerics": self.nominal_numerics, "nominal_reason": self.nominal_reason,
-                "qp_solver": self.solver.name, "qp_path": self.solver.path,
-                "qp_fallbacks": list(self.solver.fallbacks), "condensed": bool(self.condensed),
+                "qp_solver": "DAQP" if native else self.solver.name,
+                "qp_path": "compiled" if native else self.solver.path,
+                "qp_fallbacks": [] if native else list(self.solver.fallbacks),
+                "condensed": native or bool(self.condensed),
+                "level_sqp": self.level_sqp, "level_sqp_reason": self.level_sqp_reason,
                 "sqp_iterations": int(self.sqp.max_iter), "sqp_tol": float(self.sqp.tol)}
 
     def reset(self) -> None:

@@ -48,6 +48,7 @@ from .sqp import LevelSolution, solve_sqp
 
 if TYPE_CHECKING:
     from .compiled_horizon import CompiledHorizon
+    from .native_sqp import NativeLevelSQP
 
 
 @dataclass
@@ -160,6 +161,8 @@ class MPCLevel:
         #: (S, b) of the joint limits along the horizon, or None
         self.limits = barriers.state_rows(system.nx) if barriers is not None else None
         self._n_hard = n_bar + len(hierarchy.hard_tasks(p))
+        #: the level's SQP compiled whole (the codegen mode, lexmpc/controllers/mpc/native_sqp.py), or None
+        self.native: NativeLevelSQP | None = None
         self.condensed = condensed
         self.qp = self.make_qp(condensed)
         self._memory: _Memory | None = None
@@ -172,6 +175,11 @@ class MPCLevel:
                    len(self.tasks), sum(2 * t.dim for t in self.tasks), self._n_hard, self.slack_weights,
                    self.phi * self.h, self.u_min, self.u_max,
                    limits=None if self.limits is None else self.limits[0], rates=self.rates, h=self.h)
+
+    @property
+    def n_hard_rows(self) -> int:
+        """The number of hard first-step rows (barrier rows, then the tasks I_p)."""
+        return self._n_hard
 
     # ----- the pieces --------------------------------------------------------------------------
     def rows(self, ts: TaskSpace, u_above: np.ndarray) -> FirstStepRows:
@@ -328,9 +336,13 @@ class MPCLevel:
             The :class:`LevelOutcome`.
         """
         rows, nlp, warm = data.rows, data.nlp, data.warm
-        sol = solve_sqp(self.qp, solver, nlp, rows, warm.U, lambda u0: self.slack_cost(rows, u0), sqp.max_iter,
-                        sqp.tol, X0=warm.X, multipliers0=None if self._memory is None else self._memory.multipliers,
-                        max_backtracks=sqp.max_backtracks, deadline=deadline)
+        mu0 = None if self._memory is None else self._memory.multipliers
+        if self.native is not None and nlp.compiled is self.native.compiled:
+            sol = self.native.solve(nlp, rows, warm.U, warm.X, mu0, deadline)
+        else:
+            sol = solve_sqp(self.qp, solver, nlp, rows, warm.U, lambda u0: self.slack_cost(rows, u0), sqp.max_iter,
+                            sqp.tol, X0=warm.X, multipliers0=mu0, max_backtracks=sqp.max_backtracks,
+                            deadline=deadline)
         return self._conclude(sol, data, t)
 
     def _conclude(self, sol: LevelSolution, data: LevelData, t: float) -> LevelOutcome:

@@ -1,0 +1,236 @@
+"""The codegen mode's level SQP compiled whole: level_sqp.c, the model numerics and DAQP in one library.
+
+The other modes run the SQP loop of :func:`lexmpc.controllers.mpc.sqp.solve_sqp` in Python around
+compiled model functions and a QP solver: a few dozen calls per iteration. Here the loop itself is C
+(``level_sqp.c``): the linearization, the condensing, the dense QP with DAQP's C library, the merit
+and the backtracking line search, compiled into one shared library with the horizon's generated
+model functions (:class:`lexmpc.controllers.mpc.compiled_horizon.CompiledHorizon`). One call solves
+a level's SQP; the rows at x(t), the warm start, the restoration towards it and the levels in turn
+stay in Python (lexmpc/controllers/mpc/level.py), as in every mode.
+
+It is the same maths as the realtime mode's condensed SQP (condensed_qp.py, sqp.py, level_nlp.py),
+summed in another order, so the two agree to rounding at a step (tests/test_native_sqp.py), not bit
+for bit over a closed loop.
+
+What it takes: the compiled numerics in generated C, CasADi's DAQP (the casadi wheel ships the
+library and its headers), the condensed QP's size (N nu <= CONDENSED_MAX_INPUTS), no input rates and
+no joint limits. :func:`native_reason` says why not, and the codegen mode then runs its
+CVXPYgen-generated OSQP instead (lexmpc/qp/codegen.py).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import time
+import weakref
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from ...model.compiled import compile_with_source, compiler
+from ...qp.dense import DAQP_EXITS
+from ...qp.settings import DENSE_SETTINGS
+from ...qp.solver import CONDENSED_MAX_INPUTS
+from ..base import Status
+from ..rows import FirstStepRows
+from .modes import SQPSettings
+from .sqp import LevelSolution
+
+if TYPE_CHECKING:
+    from ...tasks.task import Task
+    from ..rates import InputRates
+    from .compiled_horizon import CompiledHorizon
+    from .level_nlp import LevelNLP
+
+#: the C source of the loop, next to this file
+SOURCE = Path(__file__).with_name("level_sqp.c")
+#: the generated model functions level_sqp.c calls by name
+MODEL_FUNCTIONS = ("rollout", "jacobians", "etas", "etas_N", "eta_values_N", "terminal")
+#: level_sqp.c's status codes
+_STATUS = {0: Status.CONVERGED, 1: Status.MAX_ITER, 2: Status.STALLED, 3: Status.PARTIAL, 4: Status.DEADLINE,
+           5: Status.SOLVER_FAILED}
+#: level_sqp.c's reasons for a failed QP (besides DAQP's exit flag)
+_WHY = {2: ("bad_data", "the dense QP's data are not finite"),
+        3: ("non_finite", "DAQP returned a non-finite solution"),
+        4: ("model_error", "a compiled model function failed")}
+
+_double = ctypes.POINTER(ctypes.c_double)
+_int = ctypes.POINTER(ctypes.c_int)
+
+
+def daqp_location() -> tuple[Path, Path] | None:
+    """(the folder of DAQP's headers, the folder of libdaqp) in the casadi wheel, or None."""
+    try:
+        import casadi
+    except ImportError:
+        return None
+    root = Path(casadi.__file__).parent
+    include, lib = root / "include" / "daqp", root / "libdaqp.so"
+    return (include, root) if (include / "api.h").is_file() and lib.is_file() else None
+
+
+def native_reason(compiled: CompiledHorizon | None, inputs: int, rates: Any, barriers: Any) -> str:
+    """Why the level SQP cannot be compiled whole for this configuration ("" when it can)."""
+    if compiled is None:
+        return "the model numerics are not compiled"
+    if compiled.backend != "c":
+        return f"the model numerics run in CasADi's virtual machine ({compiled.reason})"
+    if rates is not None and rates.has_bounds:
+        return "rate bounds are not in the compiled SQP (its rate cost is)"
+    if barriers is not None:
+        return "joint limits are not in the compiled SQP"
+    if inputs > CONDENSED_MAX_INPUTS:
+        return f"N nu = {inputs} inputs is above the condensed QP's {CONDENSED_MAX_INPUTS}"
+    if compiler() is None:
+        return "no C compiler (or LEXMPC_COMPILE=0)"
+    if daqp_location() is None:
+        return "the casadi wheel has no DAQP library"
+    missing = [f for f in MODEL_FUNCTIONS if f not in compiled.functions]
+    if missing:
+        return f"the compiled horizon lacks {', '.join(missing)}"
+    return ""
+
+
+_LIBRARIES: dict[int, ctypes.CDLL] = {}
+
+
+def _library(compiled: CompiledHorizon) -> ctypes.CDLL:
+    """The compiled SQP with this horizon's model functions (built once, cached on disk)."""
+    key = id(compiled)
+    if key not in _LIBRARIES:
+        where = daqp_location()
+        if where is None:
+            raise RuntimeError("the casadi wheel has no DAQP library")
+        include, libdir = where
+        fns = [compiled.functions[name] for name in MODEL_FUNCTIONS]
+        path = compile_with_source(fns, f"level_sqp_{compiled.system.name}_{compiled.N}", SOURCE, (include,),
+                                   (f"-L{libdir}", "-ldaqp", f"-Wl,-rpath,{libdir}"))
+        lib = ctypes.CDLL(str(path))
+        lib.lexmpc_sqp_new.restype = ctypes.c_void_p
+        lib.lexmpc_sqp_new.argtypes = [_int, _double, _int, _double, _double, _int, _int, _int, _double, _double,
+                                       _double, _double, _double, _double]
+        lib.lexmpc_sqp_free.argtypes = [ctypes.c_void_p]
+        lib.lexmpc_sqp_solve.restype = ctypes.c_int
+        lib.lexmpc_sqp_solve.argtypes = [ctypes.c_void_p, *([_double] * 9), ctypes.c_double, *([_double] * 6),
+                                         _int, _double]
+        _LIBRARIES[key] = lib
+    return _LIBRARIES[key]
+
+
+def _ptr(a: np.ndarray) -> Any:
+    return a.ctypes.data_as(_double)
+
+
+def _iptr(a: np.ndarray) -> Any:
+    return a.ctypes.data_as(_int)
+
+
+class NativeLevelSQP:
+    """One level's SQP as one call into level_sqp.c (module docstring).
+
+    Args:
+        compiled: the compiled horizon whose model functions the library calls (its N, h and system).
+        sqp: the mode's SQP settings (iterations, tolerance, backtracking steps).
+        cost_tasks: the level's cost tasks I_p u J_p.
+        tasks: the tasks with terminal bounds (every task).
+        n_hard: the number of hard first-step rows.
+        slack_weights: nu_j of the soft rows.
+        phi: the input weight phi of (62).
+        h: the interval [s].
+        rates: the input rates (their cost; not their bounds), or None.
+    """
+
+    def __init__(self, compiled: CompiledHorizon, sqp: SQPSettings, cost_tasks: list[Task], tasks: list[Task],
+                 n_hard: int, slack_weights: np.ndarray, phi: float, h: float, rates: InputRates | None = None):
+        if rates is not None and rates.has_bounds:
+            raise ValueError("NativeLevelSQP: rate bounds are not in the compiled SQP")
+        self._lib = _library(compiled)
+        system = compiled.system
+        self.compiled, self.nx, self.nu, self.N = compiled, system.nx, system.nu, compiled.N
+        rows = compiled.rows
+        cost_rows = np.concatenate([np.arange(rows[t.name].start, rows[t.name].stop) for t in cost_tasks]
+                                   ).astype(np.intc) if cost_tasks else np.zeros(0, np.intc)
+        weights = np.concatenate([np.full(2 * t.dim, t.cost_weight * h) for t in cost_tasks]) \
+            if cost_tasks else np.zeros(0)
+        names = [t.name for t in compiled.tasks]
+        self.nt = len(tasks)
+        self.n_hard, self.n_soft = n_hard, np.size(slack_weights)
+        sizes = np.array([self.N, self.nx, self.nu, sum(2 * t.dim for t in compiled.tasks),
+                          sum(t.dim for t in compiled.tasks), cost_rows.size, self.nt, self.n_hard, self.n_soft,
+                          sqp.max_iter, sqp.max_backtracks, rates is not None], np.intc)
+        scalars = np.array([phi * h, sqp.tol, DENSE_SETTINGS["DAQP"]["primal_tol"], h])
+        t_start = np.array([rows[t.name].start for t in tasks], np.intc)
+        t_dim = np.array([2 * t.dim for t in tasks], np.intc)
+        t_order = np.array([names.index(t.name) for t in tasks], np.intc)
+        t_P = np.concatenate([np.ravel(t.clf.P_eps) for t in tasks]).astype(float)
+        t_L = np.concatenate([np.ravel(t.clf.L_eps) for t in tasks]).astype(float)
+        u_min, u_max = (np.ascontiguousarray(b, float) for b in system.input_bounds())
+        slack = np.ascontiguousarray(slack_weights, float)
+        rate_w = np.zeros(self.nu) if rates is None else np.ascontiguousarray(rates.weight, float)
+        handle = self._lib.lexmpc_sqp_new(_iptr(sizes), _ptr(scalars), _iptr(cost_rows), _ptr(np.sqrt(weights)),
+                                          _ptr(weights), _iptr(t_start), _iptr(t_dim), _iptr(t_order), _ptr(t_P),
+                                          _ptr(t_L), _ptr(u_min), _ptr(u_max), _ptr(slack), _ptr(rate_w))
+        if not handle:
+            raise MemoryError("level_sqp.c could not allocate its work arrays")
+        self._handle = handle
+        self._finalizer = weakref.finalize(self, self._lib.lexmpc_sqp_free, ctypes.c_void_p(handle))
+        self.max_iter = sqp.max_iter
+        self._steps, self._merits = np.zeros(sqp.max_iter), np.zeros(sqp.max_iter)
+        self._info, self._times = np.zeros(4, np.intc), np.zeros(1)
+
+    def solve(self, nlp: LevelNLP, rows: FirstStepRows, U0: np.ndarray, X0: np.ndarray,
+              multipliers0: np.ndarray | None = None, deadline: float | None = None) -> LevelSolution:
+        """The level's SQP from the feasible warm start (U0, X0): :func:`lexmpc.controllers.mpc.sqp.solve_sqp`'s
+        loop and result, on the compiled numerics. Never raises on a failed QP (its status says so).
+
+        Args:
+            nlp: the level's problem on this step's horizon (its references, x(t) and terminal bounds).
+            rows: the level's first-step rows at x(t).
+            U0: the warm start (N, nu), feasible for every constraint.
+            X0: its rollout (N+1, nx).
+            multipliers0: the terminal multipliers the curvature starts from (the previous step's).
+            deadline: a ``time.perf_counter()`` instant after which no new iteration starts.
+        """
+        if nlp.compiled is not self.compiled:
+            raise ValueError("NativeLevelSQP.solve: the level's problem is not on this compiled horizon")
+        YD, DYD, _ = self.compiled.references(nlp.grid)
+        YD, DYD = np.ascontiguousarray(YD, float), np.ascontiguousarray(DYD, float)
+        U = np.array(U0, float, order="C")
+        X = np.array(X0, float, order="C")
+        mu = np.zeros(self.nt) if multipliers0 is None else np.array(multipliers0, float)
+        V = np.zeros(self.nt)
+        # with input rates the hard rows go in scaled to unit normals, as in the condensed QP
+        Gh, hh = (rows.Gh, rows.hh) if nlp.rates is None else rows.unit_hard_rows()
+        Gh, hh = np.ascontiguousarray(Gh, float), np.ascontiguousarray(hh, float)
+        Gs, hs = np.ascontiguousarray(rows.Gs, float), np.ascontiguousarray(rows.hs, float)
+        if Gh.shape != (self.n_hard, self.nu) or Gs.shape != (self.n_soft, self.nu):
+            raise ValueError(f"NativeLevelSQP.solve: rows of shapes {Gh.shape} and {Gs.shape}, expected "
+                             f"{(self.n_hard, self.nu)} and {(self.n_soft, self.nu)}")
+        x0 = np.ascontiguousarray(nlp.x0, float)
+        Vbar = np.ascontiguousarray(nlp.V_bound, float)
+        rates = nlp.rates
+        first = rates is not None and rates.u_prev is not None
+        rate_step = np.zeros(2 + self.nu)
+        if first and rates is not None and rates.u_prev is not None:
+            rate_step[0], rate_step[1], rate_step[2:] = 1.0, rates.dt, rates.u_prev
+        budget = -1.0 if deadline is None else max(deadline - time.perf_counter(), 0.0)
+        self._lib.lexmpc_sqp_solve(self._handle, _ptr(x0), _ptr(YD), _ptr(DYD), _ptr(Gh), _ptr(hh), _ptr(Gs),
+                                   _ptr(hs), _ptr(Vbar), _ptr(rate_step), budget, _ptr(U), _ptr(X), _ptr(mu), _ptr(V),
+                                   _ptr(self._steps), _ptr(self._merits), _iptr(self._info), _ptr(self._times))
+        code, it, exitflag, why = (int(v) for v in self._info)
+        status = _STATUS[code]
+        solver_status = reason = ""
+        failures = 0
+        if status in (Status.SOLVER_FAILED, Status.PARTIAL):
+            failures = 1
+            if why == 1:
+                solver_status = DAQP_EXITS.get(exitflag, f"exitflag_{exitflag}")
+                reason = f"DAQP: {solver_status}"
+            else:
+                solver_status, reason = _WHY.get(why, ("solver_error", "the compiled SQP failed"))
+        n_rec = min(it, self.max_iter)          # the iterations whose QP was solved
+        return LevelSolution(U=U, X=X, V_terminal=V, status=status, iterations=it, qp_time=float(self._times[0]),
+                             step_norms=[float(v) for v in self._steps[:n_rec]],
+                             merits=[float(v) for v in self._merits[:n_rec]], multipliers=mu,
+                             solver_status=solver_status, solver_reason=reason, qp_failures=failures)

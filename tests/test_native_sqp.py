@@ -1,0 +1,138 @@
+"""The codegen mode's level SQP compiled whole (lexmpc/controllers/mpc/native_sqp.py, level_sqp.c): the same
+maths as the realtime mode's Python SQP on the condensed QP, so the two agree to rounding at a step and
+over a short closed loop; the first-step rows stay exact; a failed QP, bad data or a spent time budget end
+a level cleanly; a configuration it does not take runs the Python SQP and says why."""
+
+import numpy as np
+import pytest
+
+from lexmpc import load_problem
+from lexmpc.controllers.base import Status
+from lexmpc.controllers.mpc.controller import LexMPC
+from lexmpc.controllers.rows import FirstStepRows
+from lexmpc.experiments.bench import row_violations
+
+pytest.importorskip("casadi", reason="the compiled SQP needs the optional extra lexmpc[fast]")
+
+
+def controllers(problem, **kw):
+    made = {mode: LexMPC(problem.system, problem.hierarchy, input_weight=problem.params["phi"], mode=mode, **kw)
+            for mode in ("codegen", "realtime")}
+    if made["codegen"].level_sqp != "c":
+        pytest.skip(f"the compiled SQP is unavailable here: {made['codegen'].level_sqp_reason}")
+    return made["codegen"], made["realtime"]
+
+
+@pytest.fixture(scope="module")
+def cart_arm():
+    return load_problem("cart-arm", {"duration": 1.0})
+
+
+def test_the_codegen_mode_compiles_each_level_sqp_and_says_so(cart_arm):
+    native, _ = controllers(cart_arm)
+    info = native.info()
+    assert info["level_sqp"] == "c" and info["level_sqp_reason"] == ""
+    assert info["qp_solver"] == "DAQP" and info["qp_path"] == "compiled" and info["condensed"]
+    assert all(level.native is not None for level in native.levels)
+
+
+@pytest.mark.parametrize("rate_weight", [0.0, 0.01])
+def test_a_step_equals_the_python_sqps_to_rounding(cart_arm, rate_weight):
+    """From the same state and no memory both run the same iterations on the same QPs."""
+    native, python = controllers(cart_arm, rate_weight=rate_weight)
+    x0, refs = cart_arm.x0, cart_arm.references()
+    for t in (0.0, 0.02):
+        a, b = native.step(t, x0, refs), python.step(t, x0, refs)
+        assert np.max(np.abs(a.u - b.u)) <= 1e-9 * (1.0 + np.max(np.abs(b.u)))
+        for la, lb in zip(a.levels, b.levels):
+            assert la.status == lb.status and la.iterations == lb.iterations
+            np.testing.assert_allclose(la.step_norms, lb.step_norms, rtol=1e-7, atol=1e-10)
+            np.testing.assert_allclose(la.merits, lb.merits, rtol=1e-9)
+
+
+def test_stepped_on_the_python_sqps_closed_loop_it_gives_its_inputs(cart_arm):
+    """On every state of the realtime mode's 1 s closed loop (each controller with its own memory)."""
+    native, python = controllers(cart_arm, rate_weight=0.01)
+    log = cart_arm.simulate(python, progress=False)
+    worst = 0.0
+    for t, x, u in zip(log.t, log.x, log.u):
+        worst = max(worst, float(np.max(np.abs(native.step(float(t), x, cart_arm.references()).u - u))))
+    assert worst <= 1e-7
+
+
+def test_its_closed_loop_keeps_the_rows_exact_and_matches_the_python_sqps(cart_arm):
+    native, python = controllers(cart_arm)
+    a, b = cart_arm.simulate(native, progress=False), cart_arm.simulate(python, progress=False)
+    assert a.fallbacks == 0 and a.failures == 0
+    rows = row_violations(cart_arm, a)
+    assert rows["clf_rows"] <= 1e-9 and rows["priority_rows"] <= 1e-9
+    assert np.max(np.abs(np.asarray(a.u) - np.asarray(b.u))) <= 1e-6
+
+
+def _patched_rows(monkeypatch, level, make):
+    real = level.rows
+    monkeypatch.setattr(level, "rows", lambda ts, u_above: make(real(ts, u_above)))
+
+
+def test_an_infeasible_level_qp_falls_back_and_names_daqps_status(cart_arm, monkeypatch):
+    native, _ = controllers(cart_arm)
+    p, level = next((i, lv) for i, lv in enumerate(native.levels) if lv.n_hard_rows >= 2)
+
+    def impossible(r):                    # u_0[0] <= -1 and u_0[0] >= 1
+        Gh = np.zeros_like(r.Gh)
+        Gh[0, 0], Gh[1, 0] = 1.0, -1.0
+        return FirstStepRows(Gh, np.full_like(r.hh, -1.0), r.Gs, r.hs)
+
+    _patched_rows(monkeypatch, level, impossible)
+    result = native.step(0.0, cart_arm.x0, cart_arm.references())
+    report = result.levels[p]
+    assert report.status == Status.SOLVER_FAILED and report.solver_status == "infeasible"
+    assert report.qp_failures == 1 and result.fallback is not None and np.all(np.isfinite(result.u))
+
+
+def test_non_finite_rows_are_refused_as_bad_data_without_a_crash(cart_arm, monkeypatch):
+    native, _ = controllers(cart_arm)
+    _patched_rows(monkeypatch, native.levels[0], lambda r: FirstStepRows(r.Gh, np.full_like(r.hh, np.nan), r.Gs, r.hs))
+    result = native.step(0.0, cart_arm.x0, cart_arm.references())
+    first = result.levels[0]
+    assert first.status == Status.SOLVER_FAILED and first.solver_status == "bad_data"
+    assert result.fallback is not None and np.all(np.isfinite(result.u))
+
+
+def test_a_spent_budget_stops_after_the_first_iteration(cart_arm):
+    """No iteration after a level's first starts once the budget is spent; the iterate is used."""
+    native = LexMPC(cart_arm.system, cart_arm.hierarchy, input_weight=cart_arm.params["phi"], mode="codegen",
+                    deadline=1e-9)
+    if native.level_sqp != "c":
+        pytest.skip(native.level_sqp_reason)
+    log = cart_arm.simulate(native, progress=False)
+    statuses = {lv.status for r in log.results for lv in r.levels}
+    assert statuses <= {Status.DEADLINE, Status.SKIPPED, Status.CONVERGED, Status.WARM_START}
+    assert Status.DEADLINE in statuses or Status.SKIPPED in statuses
+    assert all(lv.iterations <= 1 for r in log.results for lv in r.levels)
+    assert log.failures == 0 and row_violations(cart_arm, log)["clf_rows"] <= 1e-9
+
+
+@pytest.mark.parametrize(("kw", "why"), [
+    ({"rate_max": 5.0}, "rate bounds are not in the compiled SQP"),
+    ({"compiled": False}, "the model numerics are not compiled"),
+])
+def test_what_it_does_not_take_runs_the_python_sqp_and_says_why(cart_arm, kw, why):
+    pytest.importorskip("cvxpygen", reason="the codegen mode's other path needs lexmpc[codegen]")
+    mpc = LexMPC(cart_arm.system, cart_arm.hierarchy, mode="codegen", **kw)
+    assert mpc.level_sqp == "python" and why in mpc.level_sqp_reason
+    assert mpc.info()["qp_path"] == "codegen" and all(level.native is None for level in mpc.levels)
+
+
+def test_naming_osqp_keeps_the_cvxpygen_solvers(cart_arm):
+    pytest.importorskip("cvxpygen", reason="the codegen mode's other path needs lexmpc[codegen]")
+    mpc = LexMPC(cart_arm.system, cart_arm.hierarchy, mode="codegen", solver="OSQP")
+    assert mpc.level_sqp == "python" and mpc.level_sqp_reason == "" and mpc.info()["qp_path"] == "codegen"
+
+
+def test_the_teaching_planar_arm_agrees_too():
+    problem = load_problem("planar-arm", {"duration": 0.5})
+    native, python = controllers(problem)
+    a, b = problem.simulate(native, progress=False), problem.simulate(python, progress=False)
+    assert a.fallbacks == 0
+    assert np.max(np.abs(np.asarray(a.u) - np.asarray(b.u))) <= 1e-6
