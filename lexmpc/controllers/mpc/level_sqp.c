@@ -26,6 +26,12 @@
 
 #include "api.h"
 
+/* the loops below are element-wise updates (no reductions reordered): vectorizing them at -O3 keeps
+   IEEE rounding, and -ffp-contract=off (compiled.py) keeps multiply and add apart */
+#if defined(__GNUC__) && !defined(__clang__)
+#pragma GCC optimize("O3")
+#endif
+
 typedef long long int cint;     /* casadi_int of the generated code */
 
 #define DECLARE(f)                                                                        \
@@ -179,7 +185,7 @@ void* lexmpc_sqp_new(const int* sizes, const double* scalars, const int* cost_ro
     L->e = dalloc(Nn * d->n_eta); L->etaN = dalloc((size_t)ne); L->EN = dalloc((size_t)ne * nx);
     L->R = dalloc((size_t)ne * nx); L->r = dalloc((size_t)ne); L->Gt = dalloc((size_t)nt * nx);
     L->ht = dalloc((size_t)nt); L->P = dalloc(Nn * nx * cols); L->Lam = dalloc((size_t)nx * cols);
-    L->Lam2 = dalloc((size_t)nx * cols); L->K = dalloc((size_t)nx * cols); L->EP = dalloc((size_t)(d->n_eta > ne ? d->n_eta : ne) * cols);
+    L->Lam2 = dalloc((size_t)nx * cols); L->K = dalloc((size_t)nx * cols); L->EP = dalloc((size_t)nx * (nx + 1));
     L->wW = dalloc((size_t)m * cols); L->H = dalloc(n * n); L->q = dalloc(n); L->C = dalloc(nr * n);
     L->bu = dalloc(m + nr); L->bl = dalloc(m + nr); L->z = dalloc(n); L->lam = dalloc(m + nr + n);
     L->dU = dalloc((size_t)m); L->Ut = dalloc((size_t)m); L->Xt = dalloc((Nn + 1) * nx);
@@ -365,71 +371,80 @@ static int build_qp(Level* L, const Step* s, const double* X, const double* U, c
         }
     }
     /* the quadratic, backwards (Condensing.quadratic): Lambda_k = K_k + A_{k+1}^T Lambda_{k+1} with
-       K_k = E_k^T (E_k P_k - e_k e_0^T) (+ R^T (R P_{N-1} - r e_0^T) at k = N-1) */
+       K_k = E_k^T (E_k P_k - e_k e_0^T) (+ R^T (R P_{N-1} - r e_0^T) at k = N-1). P_k is zero right of
+       column w_k = 1 + (k+1) nu, so at stage k only the columns left of w_k are formed: those of
+       Lambda_k that block row k of [w W] = B_k^T Lambda_k needs for the blocks j <= k (W is symmetric,
+       its upper blocks are the lower ones mirrored) */
     double *Lam = L->Lam, *Lnew = L->Lam2;
-    memset(Lam, 0, sizeof(double) * (size_t)nx * cols);
+    double* Q = L->EP;                                /* Q_k = E_k^T E_k (+ R^T R at k = N-1), nx x nx */
+    double* Ee = L->EP + (size_t)nx * nx;             /* E_k^T e_k (+ R^T r), nx */
     for (int k = N - 1; k >= 0; k--) {
+        const int wk = 1 + (k + 1) * nu;
         const double* Ek = L->Ec + (size_t)k * ne_c * nx;
-        int rows = ne_c;
+        memset(Q, 0, sizeof(double) * (size_t)(nx * nx + nx));
         for (int pass = 0; pass < 2; pass++) {
             const double* M = pass == 0 ? Ek : L->R;
             const double* mv = pass == 0 ? L->e + k * ne_c : L->r;
-            if (pass == 1) {
-                if (k != N - 1) break;
-                rows = n_curv;
-            }
-            for (int a = 0; a < rows; a++) {         /* EP row a = M_a P_k - mv_a e_0^T */
-                double* ep = L->EP + (size_t)a * cols;
-                memset(ep, 0, sizeof(double) * (size_t)cols);
-                for (int j = 0; j < nx; j++) {
-                    double mj = M[a * nx + j];
-                    if (mj == 0.0) continue;
-                    const double* pr = &P_(k, j, 0);
-                    for (int col = 0; col < cols; col++) ep[col] += mj * pr[col];
-                }
-                ep[0] -= mv[a];
-            }
-            double* Kk = L->K;
-            if (pass == 0) memset(Kk, 0, sizeof(double) * (size_t)nx * cols);
-            for (int i = 0; i < nx; i++) {            /* K += M^T EP */
-                double* kr = Kk + (size_t)i * cols;
-                for (int a = 0; a < rows; a++) {
-                    double mi = M[a * nx + i];
+            int rows = pass == 0 ? ne_c : n_curv;
+            if (pass == 1 && k != N - 1) break;
+            for (int a = 0; a < rows; a++) {
+                const double* ma = M + (size_t)a * nx;
+                for (int i = 0; i < nx; i++) {
+                    double mi = ma[i];
                     if (mi == 0.0) continue;
-                    const double* ep = L->EP + (size_t)a * cols;
-                    for (int col = 0; col < cols; col++) kr[col] += mi * ep[col];
+                    for (int j = 0; j < nx; j++) Q[i * nx + j] += mi * ma[j];
+                    Ee[i] += mi * mv[a];
                 }
             }
         }
+        double* Kk = L->K;                            /* K_k = Q_k P_k - (E_k^T e_k) e_0^T */
+        for (int i = 0; i < nx; i++) {
+            double* kr = Kk + (size_t)i * cols;
+            memset(kr, 0, sizeof(double) * (size_t)wk);
+            for (int j = 0; j < nx; j++) {
+                double qij = Q[i * nx + j];
+                if (qij == 0.0) continue;
+                const double* pr = &P_(k, j, 0);
+                for (int col = 0; col < wk; col++) kr[col] += qij * pr[col];
+            }
+            kr[0] -= Ee[i];
+        }
         for (int i = 0; i < nx; i++) {                /* Lnew = K + A_{k+1}^T Lam */
             double* out = Lnew + (size_t)i * cols;
-            memcpy(out, L->K + (size_t)i * cols, sizeof(double) * (size_t)cols);
+            memcpy(out, Kk + (size_t)i * cols, sizeof(double) * (size_t)wk);
             if (k < N - 1)
                 for (int j = 0; j < nx; j++) {
                     double a = A_(k + 1, j, i);
                     if (a == 0.0) continue;
                     const double* in = Lam + (size_t)j * cols;
-                    for (int col = 0; col < cols; col++) out[col] += a * in[col];
+                    for (int col = 0; col < wk; col++) out[col] += a * in[col];
                 }
         }
         double* t = Lam; Lam = Lnew; Lnew = t;
-        for (int j = 0; j < nu; j++) {                /* [w W] block row k = B_k^T Lambda_k */
+        for (int j = 0; j < nu; j++) {                /* [w W] block row k = B_k^T Lambda_k, columns < w_k */
             double* out = L->wW + (size_t)(k * nu + j) * cols;
-            memset(out, 0, sizeof(double) * (size_t)cols);
+            memset(out, 0, sizeof(double) * (size_t)wk);
             for (int i = 0; i < nx; i++) {
                 double b = B_(k, i, j);
                 if (b == 0.0) continue;
                 const double* in = Lam + (size_t)i * cols;
-                for (int col = 0; col < cols; col++) out[col] += b * in[col];
+                for (int col = 0; col < wk; col++) out[col] += b * in[col];
             }
         }
     }
-    /* H, q (condensed_qp.py, _fill_dense): H = W + W^T + 2 phi h I, slacks 2 diag(nu) */
+    /* H, q (condensed_qp.py, _fill_dense): H = W + W^T + 2 phi h I, slacks 2 diag(nu); block row k of W
+       is formed for the blocks j <= k, the diagonal blocks symmetrized as W + W^T, the others mirrored */
     memset(L->H, 0, sizeof(double) * (size_t)n * n);
     memset(L->q, 0, sizeof(double) * (size_t)n);
     for (int a = 0; a < m; a++) {
-        for (int b = 0; b < m; b++)
-            L->H[(size_t)a * n + b] = L->wW[(size_t)a * cols + 1 + b] + L->wW[(size_t)b * cols + 1 + a];
+        int block = a / nu, diag0 = block * nu;
+        const double* wa = L->wW + (size_t)a * cols + 1;
+        for (int b = 0; b < diag0; b++) {
+            double v = 2.0 * wa[b];
+            L->H[(size_t)a * n + b] = v;
+            L->H[(size_t)b * n + a] = v;
+        }
+        for (int b = diag0; b < diag0 + nu; b++) L->H[(size_t)a * n + b] = wa[b] + L->wW[(size_t)b * cols + 1 + a];
         L->H[(size_t)a * n + a] += 2.0 * d->phi_h;
         L->q[a] = 2.0 * L->wW[(size_t)a * cols];
     }
@@ -501,7 +516,8 @@ static int finite_data(const Level* L) {
  * no iteration after the first starts when the last one would not fit), mu (nt: the curvature's start).
  * In and out: U (N, nu), X (N+1, nx). Out: mu (the last QP's terminal multipliers), V (nt) at x_N,
  * steps and merits (max_iter each), info = [status, iterations, DAQP exit flag, why a QP failed],
- * times = [QP time (condensing and DAQP) [s]]. Returns 0 (the outcome is in info). */
+ * times = [QP time, of which the linearization and condensing, of which DAQP; the line search] [s].
+ * Returns 0 (the outcome is in info). */
 int lexmpc_sqp_solve(void* handle, const double* x0, const double* YD, const double* DYD, const double* Gh,
                      const double* hh, const double* Gs, const double* hs, const double* Vbar,
                      const double* rate_step, double budget,
@@ -512,7 +528,7 @@ int lexmpc_sqp_solve(void* handle, const double* x0, const double* YD, const dou
     int N = d->N, nx = d->nx, nu = d->nu, m = N * nu, nt = d->nt, n = L->n;
     /* rate_step = [has_prev, dt, u_prev (nu)] */
     Step s = {x0, YD, DYD, Gh, hh, Gs, hs, Vbar, rate_step + 2, rate_step[1], rate_step[0] != 0.0};
-    double start = now(), qp_time = 0.0, last = 0.0;
+    double start = now(), qp_time = 0.0, last = 0.0, t_build = 0.0, t_daqp = 0.0, t_search = 0.0;
     int status = ST_MAX_ITER, it = 0, exitflag = 0, why = WHY_NONE;
     double cost, viol;
     int have = !merit_parts(L, &s, X, U, &cost, &viol);
@@ -527,6 +543,8 @@ int lexmpc_sqp_solve(void* handle, const double* x0, const double* YD, const dou
         int fail = !have || build_qp(L, &s, X, U, mu);
         if (fail) why = WHY_MODEL;
         else if (!finite_data(L)) { fail = 1; why = WHY_BAD_DATA; }
+        double t_solve = now();
+        t_build += t_solve - t_qp;
         if (!fail) {
             DAQPProblem qp = {n, m + L->nr, m, L->H, L->q, L->C, L->bu, L->bl, L->sense};
             DAQPSettings settings;
@@ -545,7 +563,9 @@ int lexmpc_sqp_solve(void* handle, const double* x0, const double* YD, const dou
                 if (fail) why = WHY_NON_FINITE;
             }
         }
-        qp_time += now() - t_qp;
+        double t_done = now();
+        t_daqp += t_done - t_solve;
+        qp_time += t_done - t_qp;
         if (fail) {
             status = it == 1 ? ST_FAILED : ST_PARTIAL;
             it -= 1;
@@ -572,6 +592,7 @@ int lexmpc_sqp_solve(void* handle, const double* x0, const double* YD, const dou
             memcpy(mu, mu_qp, sizeof(double) * (size_t)nt);
             break;
         }
+        double t_ls = now();
         int accepted = 0;
         double c_try = 0.0, v_try = 0.0;
         for (int b = 0; b < (d->max_backtracks > 1 ? d->max_backtracks : 1) && !accepted; b++) {
@@ -581,6 +602,7 @@ int lexmpc_sqp_solve(void* handle, const double* x0, const double* YD, const dou
             double mt = c_try + rho * v_try;
             accepted = mt < m0;                           /* NaN never lowers the merit */
         }
+        t_search += now() - t_ls;
         if (accepted) {
             memcpy(U, L->Ut, sizeof(double) * (size_t)m);
             memcpy(X, L->Xt, sizeof(double) * (size_t)(N + 1) * nx);
@@ -602,5 +624,8 @@ int lexmpc_sqp_solve(void* handle, const double* x0, const double* YD, const dou
     info[2] = exitflag;
     info[3] = why;
     times[0] = qp_time;
+    times[1] = t_build;
+    times[2] = t_daqp;
+    times[3] = t_search;
     return 0;
 }

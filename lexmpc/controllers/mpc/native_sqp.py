@@ -112,8 +112,9 @@ def _library(compiled: CompiledHorizon) -> ctypes.CDLL:
                                        _double, _double, _double, _double]
         lib.lexmpc_sqp_free.argtypes = [ctypes.c_void_p]
         lib.lexmpc_sqp_solve.restype = ctypes.c_int
-        lib.lexmpc_sqp_solve.argtypes = [ctypes.c_void_p, *([_double] * 9), ctypes.c_double, *([_double] * 6),
-                                         _int, _double]
+        # the solve's arrays by address (its buffers are kept, their addresses computed once)
+        lib.lexmpc_sqp_solve.argtypes = [ctypes.c_void_p, *([ctypes.c_void_p] * 9), ctypes.c_double,
+                                         *([ctypes.c_void_p] * 8)]
         _LIBRARIES[key] = lib
     return _LIBRARIES[key]
 
@@ -176,8 +177,18 @@ class NativeLevelSQP:
         self._handle = handle
         self._finalizer = weakref.finalize(self, self._lib.lexmpc_sqp_free, ctypes.c_void_p(handle))
         self.max_iter = sqp.max_iter
-        self._steps, self._merits = np.zeros(sqp.max_iter), np.zeros(sqp.max_iter)
-        self._info, self._times = np.zeros(4, np.intc), np.zeros(1)
+        N, nx, nu, m_all = self.N, self.nx, self.nu, int(sizes[4])
+        #: the solve's buffers, in lexmpc_sqp_solve's order (x0 .. rate_step, then U .. times)
+        self._in = {"x0": np.zeros(nx), "YD": np.zeros((N + 1, m_all)), "DYD": np.zeros((N + 1, m_all)),
+                    "Gh": np.zeros((self.n_hard, nu)), "hh": np.zeros(self.n_hard),
+                    "Gs": np.zeros((self.n_soft, nu)), "hs": np.zeros(self.n_soft), "Vbar": np.zeros(self.nt),
+                    "rate_step": np.zeros(2 + nu)}
+        self._out = {"U": np.zeros((N, nu)), "X": np.zeros((N + 1, nx)), "mu": np.zeros(self.nt),
+                     "V": np.zeros(self.nt), "steps": np.zeros(sqp.max_iter), "merits": np.zeros(sqp.max_iter),
+                     "info": np.zeros(4, np.intc), "times": np.zeros(4)}
+        self._addresses = ([a.ctypes.data for a in self._in.values()], [a.ctypes.data for a in self._out.values()])
+        #: the last solve's times [s]: linearization and condensing, DAQP, line search
+        self.parts = (0.0, 0.0, 0.0)
 
     def solve(self, nlp: LevelNLP, rows: FirstStepRows, U0: np.ndarray, X0: np.ndarray,
               multipliers0: np.ndarray | None = None, deadline: float | None = None) -> LevelSolution:
@@ -195,30 +206,28 @@ class NativeLevelSQP:
         if nlp.compiled is not self.compiled:
             raise ValueError("NativeLevelSQP.solve: the level's problem is not on this compiled horizon")
         YD, DYD, _ = self.compiled.references(nlp.grid)
-        YD, DYD = np.ascontiguousarray(YD, float), np.ascontiguousarray(DYD, float)
-        U = np.array(U0, float, order="C")
-        X = np.array(X0, float, order="C")
-        mu = np.zeros(self.nt) if multipliers0 is None else np.array(multipliers0, float)
-        V = np.zeros(self.nt)
+        b, o = self._in, self._out
         # with input rates the hard rows go in scaled to unit normals, as in the condensed QP
         Gh, hh = (rows.Gh, rows.hh) if nlp.rates is None else rows.unit_hard_rows()
-        Gh, hh = np.ascontiguousarray(Gh, float), np.ascontiguousarray(hh, float)
-        Gs, hs = np.ascontiguousarray(rows.Gs, float), np.ascontiguousarray(rows.hs, float)
-        if Gh.shape != (self.n_hard, self.nu) or Gs.shape != (self.n_soft, self.nu):
-            raise ValueError(f"NativeLevelSQP.solve: rows of shapes {Gh.shape} and {Gs.shape}, expected "
-                             f"{(self.n_hard, self.nu)} and {(self.n_soft, self.nu)}")
-        x0 = np.ascontiguousarray(nlp.x0, float)
-        Vbar = np.ascontiguousarray(nlp.V_bound, float)
+        if np.shape(Gh) != b["Gh"].shape or np.shape(rows.Gs) != b["Gs"].shape:
+            raise ValueError(f"NativeLevelSQP.solve: rows of shapes {np.shape(Gh)} and {np.shape(rows.Gs)}, "
+                             f"expected {b['Gh'].shape} and {b['Gs'].shape}")
+        b["x0"][:], b["YD"][:], b["DYD"][:] = nlp.x0, YD, DYD
+        b["Gh"][:], b["hh"][:], b["Gs"][:], b["hs"][:] = Gh, hh, rows.Gs, rows.hs
+        b["Vbar"][:] = nlp.V_bound
         rates = nlp.rates
-        first = rates is not None and rates.u_prev is not None
-        rate_step = np.zeros(2 + self.nu)
-        if first and rates is not None and rates.u_prev is not None:
-            rate_step[0], rate_step[1], rate_step[2:] = 1.0, rates.dt, rates.u_prev
+        if rates is not None and rates.u_prev is not None:      # the first-step rate term
+            b["rate_step"][0], b["rate_step"][1], b["rate_step"][2:] = 1.0, rates.dt, rates.u_prev
+        else:
+            b["rate_step"][0] = 0.0
+        o["U"][:], o["X"][:] = U0, X0
+        o["mu"][:] = 0.0 if multipliers0 is None else multipliers0
         budget = -1.0 if deadline is None else max(deadline - time.perf_counter(), 0.0)
-        self._lib.lexmpc_sqp_solve(self._handle, _ptr(x0), _ptr(YD), _ptr(DYD), _ptr(Gh), _ptr(hh), _ptr(Gs),
-                                   _ptr(hs), _ptr(Vbar), _ptr(rate_step), budget, _ptr(U), _ptr(X), _ptr(mu), _ptr(V),
-                                   _ptr(self._steps), _ptr(self._merits), _iptr(self._info), _ptr(self._times))
-        code, it, exitflag, why = (int(v) for v in self._info)
+        ins, outs = self._addresses
+        self._lib.lexmpc_sqp_solve(self._handle, *ins, budget, *outs)
+        code, it, exitflag, why = (int(v) for v in o["info"])
+        times = o["times"]
+        self.parts = (float(times[1]), float(times[2]), float(times[3]))
         status = _STATUS[code]
         solver_status = reason = ""
         failures = 0
@@ -230,7 +239,7 @@ class NativeLevelSQP:
             else:
                 solver_status, reason = _WHY.get(why, ("solver_error", "the compiled SQP failed"))
         n_rec = min(it, self.max_iter)          # the iterations whose QP was solved
-        return LevelSolution(U=U, X=X, V_terminal=V, status=status, iterations=it, qp_time=float(self._times[0]),
-                             step_norms=[float(v) for v in self._steps[:n_rec]],
-                             merits=[float(v) for v in self._merits[:n_rec]], multipliers=mu,
+        return LevelSolution(U=o["U"].copy(), X=o["X"].copy(), V_terminal=o["V"].copy(), status=status,
+                             iterations=it, qp_time=float(times[0]), step_norms=[float(v) for v in o["steps"][:n_rec]],
+                             merits=[float(v) for v in o["merits"][:n_rec]], multipliers=o["mu"].copy(),
                              solver_status=solver_status, solver_reason=reason, qp_failures=failures)
