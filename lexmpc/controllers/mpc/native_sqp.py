@@ -179,11 +179,12 @@ class NativeLevelSQP:
         self.max_iter = sqp.max_iter
         N, nx, nu, m_all = self.N, self.nx, self.nu, int(sizes[4])
         #: the solve's buffers, in lexmpc_sqp_solve's order (x0 .. rate_step, then U .. times)
-        self._in = {"x0": np.zeros(nx), "YD": np.zeros((N + 1, m_all)), "DYD": np.zeros((N + 1, m_all)),
+        self._in: dict[str, np.ndarray] = {
+                    "x0": np.zeros(nx), "YD": np.zeros((N + 1, m_all)), "DYD": np.zeros((N + 1, m_all)),
                     "Gh": np.zeros((self.n_hard, nu)), "hh": np.zeros(self.n_hard),
                     "Gs": np.zeros((self.n_soft, nu)), "hs": np.zeros(self.n_soft), "Vbar": np.zeros(self.nt),
                     "rate_step": np.zeros(2 + nu)}
-        self._out = {"U": np.zeros((N, nu)), "X": np.zeros((N + 1, nx)), "mu": np.zeros(self.nt),
+        self._out: dict[str, np.ndarray] = {"U": np.zeros((N, nu)), "X": np.zeros((N + 1, nx)), "mu": np.zeros(self.nt),
                      "V": np.zeros(self.nt), "steps": np.zeros(sqp.max_iter), "merits": np.zeros(sqp.max_iter),
                      "info": np.zeros(4, np.intc), "times": np.zeros(4)}
         self._addresses = ([a.ctypes.data for a in self._in.values()], [a.ctypes.data for a in self._out.values()])
