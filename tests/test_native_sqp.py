@@ -46,6 +46,7 @@ def test_a_step_equals_the_python_sqps_to_rounding(cart_arm, rate_weight):
         assert np.max(np.abs(a.u - b.u)) <= 1e-9 * (1.0 + np.max(np.abs(b.u)))
         for la, lb in zip(a.levels, b.levels):
             assert la.status == lb.status and la.iterations == lb.iterations
+            assert la.restored_alpha == lb.restored_alpha
             np.testing.assert_allclose(la.step_norms, lb.step_norms, rtol=1e-7, atol=1e-10)
             np.testing.assert_allclose(la.merits, lb.merits, rtol=1e-9)
 

@@ -359,8 +359,10 @@ class MPCLevel:
                                  qp_time=sol.qp_time)
             filtered = self.p == 1 and self.barriers is not None      # the nominal input is the filtered one
             return LevelOutcome(report, data.above, Fallback(kind, self.p, cause, filtered))
-        alpha = None
-        if not nlp.acceptable(sol.X):
+        alpha = sol.restored_alpha                       # the compiled SQP restores in C
+        if alpha == 0.0:
+            sol.status = Status.WARM_START
+        elif alpha is None and not nlp.acceptable(sol.X):
             # back along the segment to the feasible warm start until the terminal bounds hold
             sol.U, sol.X, alpha = restore_feasibility(nlp, warm.U, sol.U, X0=warm.X)
             if alpha == 0.0:
@@ -444,6 +446,8 @@ class MPCLevel:
         U = np.vstack([memory.U[1:], tail[None, :]])
         if rates is not None and rates.rates.has_bounds:
             U = rates.limit(U, start=U.shape[0] - 1)
+        if self.native is not None:          # the compiled SQP's levels: the last interval compiled too
+            return Plan(U, self._rollout(x0, U))
         x_N = rk4_zoh(self.system, X[-1], U[-1], self.h, self.substeps)
         return Plan(U, np.vstack([X, x_N[None, :]]))
 

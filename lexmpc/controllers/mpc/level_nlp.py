@@ -278,8 +278,12 @@ class LevelNLP:
                              bl=None if self.limits is None else self.limit_bounds(X))
 
 
+#: the step lengths restore_feasibility tries, largest first
+RESTORE_ALPHAS = (0.9, 0.75, 0.5, 0.25, 0.1, 0.03)
+
+
 def restore_feasibility(problem: LevelNLP, U0: np.ndarray, U: np.ndarray,
-                        alphas: tuple[float, ...] = (0.9, 0.75, 0.5, 0.25, 0.1, 0.03),
+                        alphas: tuple[float, ...] = RESTORE_ALPHAS,
                         X0: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, float]:
     """The point U0 + alpha (U - U0) with the largest listed alpha that meets the terminal bounds.
 

@@ -83,6 +83,7 @@ typedef struct {
     /* work */
     double *Phi, *A, *B, *c, *eta, *E, *Ec, *e, *etaN, *EN, *R, *r, *Gt, *ht;
     double *P, *Lam, *Lam2, *K, *EP, *wW, *H, *q, *C, *bu, *bl, *z, *lam, *dU, *Ut, *Xt, *vals, *V, *muq;
+    double *U0, *X0;                 /* the warm start, kept for the restoration */
     int *sense;
 } Level;
 
@@ -189,11 +190,12 @@ void* lexmpc_sqp_new(const int* sizes, const double* scalars, const int* cost_ro
     L->wW = dalloc((size_t)m * cols); L->H = dalloc(n * n); L->q = dalloc(n); L->C = dalloc(nr * n);
     L->bu = dalloc(m + nr); L->bl = dalloc(m + nr); L->z = dalloc(n); L->lam = dalloc(m + nr + n);
     L->dU = dalloc((size_t)m); L->Ut = dalloc((size_t)m); L->Xt = dalloc((Nn + 1) * nx);
-    L->vals = dalloc(Nn * ne); L->V = dalloc((size_t)nt); L->muq = dalloc((size_t)nt); L->sense = ialloc(m + nr);
+    L->vals = dalloc(Nn * ne); L->V = dalloc((size_t)nt); L->muq = dalloc((size_t)nt);
+    L->U0 = dalloc((size_t)m); L->X0 = dalloc((Nn + 1) * nx); L->sense = ialloc(m + nr);
     if (bad || !(L->Phi && L->A && L->B && L->c && L->eta && L->E && L->Ec && L->e && L->etaN && L->EN && L->R
                  && L->r && L->Gt && L->ht && L->P && L->Lam && L->Lam2 && L->K && L->EP && L->wW && L->H
                  && L->q && L->C && L->bu && L->bl && L->z && L->lam && L->dU && L->Ut && L->Xt && L->vals
-                 && L->V && L->muq && L->sense)) {
+                 && L->V && L->muq && L->U0 && L->X0 && L->sense)) {
         lexmpc_sqp_free(L);
         return NULL;
     }
@@ -209,7 +211,7 @@ void lexmpc_sqp_free(void* handle) {
                       L->u_min, L->u_max, L->slack_w, L->rate_w, L->Phi, L->A, L->B, L->c, L->eta, L->E, L->Ec, L->e,
                       L->etaN, L->EN, L->R, L->r, L->Gt, L->ht, L->P, L->Lam, L->Lam2, L->K, L->EP, L->wW,
                       L->H, L->q, L->C, L->bu, L->bl, L->z, L->lam, L->dU, L->Ut, L->Xt, L->vals, L->V,
-                      L->muq, L->sense};
+                      L->muq, L->U0, L->X0, L->sense};
     for (size_t i = 0; i < sizeof(arrays) / sizeof(arrays[0]); i++) free(arrays[i]);
     free(L);
 }
@@ -500,6 +502,38 @@ static int build_qp(Level* L, const Step* s, const double* X, const double* U, c
     return 0;
 }
 
+/* the terminal bounds hold within their relaxation at X: max(0, V_l - Vbar_l) <= tol_l (LevelNLP.acceptable) */
+static int acceptable(Level* L, const Step* s, const double* X, const double* tol) {
+    if (terminal_values(L, s, X)) return 0;
+    for (int l = 0; l < L->d.nt; l++) {
+        double over = L->V[l] - s->Vbar[l];
+        if (!(over <= tol[l]) && !(over <= 0.0)) return 0;      /* NaN is not acceptable */
+    }
+    return 1;
+}
+
+/* A result (U, X) that breaks a terminal bound moved back along the segment to the feasible warm start:
+ * the largest of the n_alpha listed alphas whose U0 + alpha (U - U0) meets them (level_nlp.py,
+ * restore_feasibility), or the warm start (alpha 0). Returns alpha, or -1 when (U, X) is acceptable. */
+static double restore(Level* L, const Step* s, double* U, double* X, const double* tol, const double* alphas,
+                      int n_alpha) {
+    int m = L->d.N * L->d.nu;
+    size_t nX = (size_t)(L->d.N + 1) * L->d.nx;
+    if (acceptable(L, s, X, tol)) return -1.0;
+    for (int a = 0; a < n_alpha; a++) {
+        for (int i = 0; i < m; i++) L->Ut[i] = L->U0[i] + alphas[a] * (U[i] - L->U0[i]);
+        if (roll(L, s, L->Ut, L->Xt)) continue;
+        if (acceptable(L, s, L->Xt, tol)) {
+            memcpy(U, L->Ut, sizeof(double) * (size_t)m);
+            memcpy(X, L->Xt, sizeof(double) * nX);
+            return alphas[a];
+        }
+    }
+    memcpy(U, L->U0, sizeof(double) * (size_t)m);
+    memcpy(X, L->X0, sizeof(double) * nX);
+    return 0.0;
+}
+
 static int finite_data(const Level* L) {
     size_t n = (size_t)L->n, nb = (size_t)L->d.N * L->d.nu + L->nr;
     for (size_t i = 0; i < n * n; i++) if (!isfinite(L->H[i])) return 0;
@@ -516,11 +550,13 @@ static int finite_data(const Level* L) {
  * no iteration after the first starts when the last one would not fit), mu (nt: the curvature's start).
  * In and out: U (N, nu), X (N+1, nx). Out: mu (the last QP's terminal multipliers), V (nt) at x_N,
  * steps and merits (max_iter each), info = [status, iterations, DAQP exit flag, why a QP failed],
- * times = [QP time, of which the linearization and condensing, of which DAQP; the line search] [s].
- * Returns 0 (the outcome is in info). */
+ * times = [QP time, of which the linearization and condensing, of which DAQP; the line search [s]; the
+ * restoration's alpha (-1: none needed)]. tol (nt): the terminal bounds' relaxation; alphas: [count,
+ * alpha_1 > alpha_2 > ...] of the restoration. A usable result that breaks a terminal bound is moved
+ * back towards the warm start (restore). Returns 0 (the outcome is in info). */
 int lexmpc_sqp_solve(void* handle, const double* x0, const double* YD, const double* DYD, const double* Gh,
                      const double* hh, const double* Gs, const double* hs, const double* Vbar,
-                     const double* rate_step, double budget,
+                     const double* rate_step, const double* tol, const double* alphas, double budget,
                      double* U, double* X, double* mu, double* V, double* steps, double* merits, int* info,
                      double* times) {
     Level* L = handle;
@@ -531,6 +567,8 @@ int lexmpc_sqp_solve(void* handle, const double* x0, const double* YD, const dou
     double start = now(), qp_time = 0.0, last = 0.0, t_build = 0.0, t_daqp = 0.0, t_search = 0.0;
     int status = ST_MAX_ITER, it = 0, exitflag = 0, why = WHY_NONE;
     double cost, viol;
+    memcpy(L->U0, U, sizeof(double) * (size_t)m);
+    memcpy(L->X0, X, sizeof(double) * (size_t)(N + 1) * nx);
     int have = !merit_parts(L, &s, X, U, &cost, &viol);
     for (it = 1; it <= d->max_iter; it++) {
         double t_it = now();
@@ -617,6 +655,8 @@ int lexmpc_sqp_solve(void* handle, const double* x0, const double* YD, const dou
         }
     }
     if (it > d->max_iter) it = d->max_iter;
+    double alpha = -1.0;
+    if (status != ST_FAILED) alpha = restore(L, &s, U, X, tol, alphas + 1, (int)alphas[0]);
     if (terminal_values(L, &s, X)) for (int l = 0; l < nt; l++) L->V[l] = NAN;
     memcpy(V, L->V, sizeof(double) * (size_t)nt);
     info[0] = status;
@@ -627,5 +667,6 @@ int lexmpc_sqp_solve(void* handle, const double* x0, const double* YD, const dou
     times[1] = t_build;
     times[2] = t_daqp;
     times[3] = t_search;
+    times[4] = alpha;
     return 0;
 }

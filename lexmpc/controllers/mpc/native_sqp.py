@@ -5,17 +5,18 @@ compiled model functions and a QP solver: a few dozen calls per iteration. Here 
 (``level_sqp.c``): the linearization, the condensing, the dense QP with DAQP's C library, the merit
 and the backtracking line search, compiled into one shared library with the horizon's generated
 model functions (:class:`lexmpc.controllers.mpc.compiled_horizon.CompiledHorizon`). One call solves
-a level's SQP; the rows at x(t), the warm start, the restoration towards it and the levels in turn
-stay in Python (lexmpc/controllers/mpc/level.py), as in every mode.
+a level's SQP and, when its result breaks a terminal bound, moves it back towards the warm start
+(as level_nlp.restore_feasibility). The rows at x(t), the choice of the warm start and the levels in
+turn stay in Python (lexmpc/controllers/mpc/level.py), as in every mode.
 
 It is the same maths as the realtime mode's condensed SQP (condensed_qp.py, sqp.py, level_nlp.py),
 summed in another order, so the two agree to rounding at a step (tests/test_native_sqp.py), not bit
 for bit over a closed loop.
 
 What it takes: the compiled numerics in generated C, CasADi's DAQP (the casadi wheel ships the
-library and its headers), the condensed QP's size (N nu <= CONDENSED_MAX_INPUTS), no input rates and
-no joint limits. :func:`native_reason` says why not, and the codegen mode then runs its
-CVXPYgen-generated OSQP instead (lexmpc/qp/codegen.py).
+library and its headers), the condensed QP's size (N nu <= CONDENSED_MAX_INPUTS), no rate bounds
+(the rate cost is in) and no joint limits. :func:`native_reason` says why not, and the codegen mode
+then runs its CVXPYgen-generated OSQP instead (lexmpc/qp/codegen.py).
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ from ...qp.settings import DENSE_SETTINGS
 from ...qp.solver import CONDENSED_MAX_INPUTS
 from ..base import Status
 from ..rows import FirstStepRows
+from .level_nlp import RESTORE_ALPHAS
 from .modes import SQPSettings
 from .sqp import LevelSolution
 
@@ -113,7 +115,7 @@ def _library(compiled: CompiledHorizon) -> ctypes.CDLL:
         lib.lexmpc_sqp_free.argtypes = [ctypes.c_void_p]
         lib.lexmpc_sqp_solve.restype = ctypes.c_int
         # the solve's arrays by address (its buffers are kept, their addresses computed once)
-        lib.lexmpc_sqp_solve.argtypes = [ctypes.c_void_p, *([ctypes.c_void_p] * 9), ctypes.c_double,
+        lib.lexmpc_sqp_solve.argtypes = [ctypes.c_void_p, *([ctypes.c_void_p] * 11), ctypes.c_double,
                                          *([ctypes.c_void_p] * 8)]
         _LIBRARIES[key] = lib
     return _LIBRARIES[key]
@@ -183,10 +185,11 @@ class NativeLevelSQP:
                     "x0": np.zeros(nx), "YD": np.zeros((N + 1, m_all)), "DYD": np.zeros((N + 1, m_all)),
                     "Gh": np.zeros((self.n_hard, nu)), "hh": np.zeros(self.n_hard),
                     "Gs": np.zeros((self.n_soft, nu)), "hs": np.zeros(self.n_soft), "Vbar": np.zeros(self.nt),
-                    "rate_step": np.zeros(2 + nu)}
+                    "rate_step": np.zeros(2 + nu), "tol": np.zeros(self.nt),
+                    "alphas": np.array([len(RESTORE_ALPHAS), *RESTORE_ALPHAS], float)}
         self._out: dict[str, np.ndarray] = {"U": np.zeros((N, nu)), "X": np.zeros((N + 1, nx)), "mu": np.zeros(self.nt),
                      "V": np.zeros(self.nt), "steps": np.zeros(sqp.max_iter), "merits": np.zeros(sqp.max_iter),
-                     "info": np.zeros(4, np.intc), "times": np.zeros(4)}
+                     "info": np.zeros(4, np.intc), "times": np.zeros(5)}
         self._addresses = ([a.ctypes.data for a in self._in.values()], [a.ctypes.data for a in self._out.values()])
         #: the last solve's times [s]: linearization and condensing, DAQP, line search
         self.parts = (0.0, 0.0, 0.0)
@@ -215,7 +218,7 @@ class NativeLevelSQP:
                              f"expected {b['Gh'].shape} and {b['Gs'].shape}")
         b["x0"][:], b["YD"][:], b["DYD"][:] = nlp.x0, YD, DYD
         b["Gh"][:], b["hh"][:], b["Gs"][:], b["hs"][:] = Gh, hh, rows.Gs, rows.hs
-        b["Vbar"][:] = nlp.V_bound
+        b["Vbar"][:], b["tol"][:] = nlp.V_bound, nlp.tol
         rates = nlp.rates
         if rates is not None and rates.u_prev is not None:      # the first-step rate term
             b["rate_step"][0], b["rate_step"][1], b["rate_step"][2:] = 1.0, rates.dt, rates.u_prev
@@ -240,7 +243,9 @@ class NativeLevelSQP:
             else:
                 solver_status, reason = _WHY.get(why, ("solver_error", "the compiled SQP failed"))
         n_rec = min(it, self.max_iter)          # the iterations whose QP was solved
+        alpha = float(times[4])
         return LevelSolution(U=o["U"].copy(), X=o["X"].copy(), V_terminal=o["V"].copy(), status=status,
                              iterations=it, qp_time=float(times[0]), step_norms=[float(v) for v in o["steps"][:n_rec]],
                              merits=[float(v) for v in o["merits"][:n_rec]], multipliers=o["mu"].copy(),
-                             solver_status=solver_status, solver_reason=reason, qp_failures=failures)
+                             solver_status=solver_status, solver_reason=reason, qp_failures=failures,
+                             restored_alpha=None if alpha < 0.0 or not status.usable else alpha)

@@ -55,6 +55,8 @@ class LevelSolution:
         solver_status: the QP solver's own status when a QP failed, else "".
         solver_reason: what the failed QP said (an exception's type and message), else "".
         qp_failures: failed QP solves (the SQP stops at the first: 0 or 1).
+        restored_alpha: the alpha of a restoration towards the warm start done already (the compiled
+            SQP's, lexmpc/controllers/mpc/native_sqp.py; 0: the warm start), else None.
     """
 
     U: np.ndarray
@@ -70,6 +72,7 @@ class LevelSolution:
     solver_status: str = ""
     solver_reason: str = ""
     qp_failures: int = 0
+    restored_alpha: float | None = None
 
 
 def lower_merit(merit: Callable[[np.ndarray, np.ndarray, float], np.ndarray], rho: float, m0: Any,
