@@ -106,20 +106,22 @@ def compiler() -> str | None:
     return shutil.which(os.environ.get("CC", "cc")) or shutil.which("gcc")
 
 
-def compile_library(fns: list[Any], name: str, compile_c: bool | None = None) -> tuple[dict[str, Any], str, str]:
-    """Several CasADi functions generated into one C library (one compiler call), cached like
-    :class:`CompiledFunction`.
+def compile_library(fns: list[Any], name: str,
+                    compile_c: bool | None = None) -> tuple[dict[str, Any], str, str, Path | None]:
+    """Several CasADi functions generated into one C library (one compiler call), cached on disk.
 
     Returns:
-        ``({function name: callable}, backend, reason)`` with backend "c" or "vm" and the reason for
-        the virtual machine ("" when compiled).
+        ``({function name: callable}, backend, reason, library)`` with backend "c" or "vm", the reason
+        for the virtual machine ("" when compiled) and the library's path (None on the virtual machine;
+        its functions keep their names, with the entry points ``f_work``, ``f_checkout``, ... of
+        CasADi's generated code).
     """
     ca = require_casadi()
     name = re.sub(r"\W", "_", name)
     cc = compiler() if compile_c is not False else None
     if cc is None:
         reason = "no C compiler found" if compile_c is not False else "compilation switched off"
-        return {f.name(): f for f in fns}, "vm", reason
+        return {f.name(): f for f in fns}, "vm", reason, None
     flags = build_flags()
     try:
         digest = hashlib.sha256(ca.__version__.encode())
@@ -143,20 +145,17 @@ def compile_library(fns: list[Any], name: str, compile_c: bool | None = None) ->
                 built = Path(tmp) / lib.name
                 _build(cc, flags, os.path.join(tmp, src), built)
                 os.replace(built, lib)
-        return {f.name(): ca.external(f.name(), str(lib)) for f in fns}, "c", ""
+        return {f.name(): ca.external(f.name(), str(lib)) for f in fns}, "c", "", lib
     except Exception as exc:           # the virtual machine always works
         reason = f"compiling {name} failed ({type(exc).__name__}: {exc})"
         log.warning("%s; using CasADi's virtual machine", reason)
-        return {f.name(): f for f in fns}, "vm", reason
+        return {f.name(): f for f in fns}, "vm", reason, None
 
 
-def compile_with_source(fns: list[Any], name: str, source: Path, include_dirs: tuple[Path, ...] = (),
-                        link: tuple[str, ...] = ()) -> Path:
-    """CasADi functions generated into C and compiled into one shared library with a C file of ours
-    that calls them by name (``source``), linked with ``link`` (``-L``/``-l``/rpath arguments); cached
-    like :func:`compile_library`, the key holding the source's text and the link arguments too. The
-    library is linked with ``-Bsymbolic``, so its calls to the generated functions stay inside it
-    whatever else the process has loaded.
+def compile_source(source: Path, name: str, include_dirs: tuple[Path, ...] = (), link: tuple[str, ...] = ()) -> Path:
+    """A C file of ours compiled into a shared library, linked with ``link`` (``-L``/``-l``/rpath
+    arguments), cached like :func:`compile_library` under a key of the source's text, the flags and the
+    link arguments.
 
     Returns:
         The library's path (load it with ``ctypes.CDLL``).
@@ -164,37 +163,26 @@ def compile_with_source(fns: list[Any], name: str, source: Path, include_dirs: t
     Raises:
         RuntimeError: without a C compiler; ``subprocess.CalledProcessError`` when compiling fails.
     """
-    ca = require_casadi()
     cc = compiler()
     if cc is None:
         raise RuntimeError("no C compiler (or LEXMPC_COMPILE=0)")
     name = re.sub(r"\W", "_", name)
     flags = build_flags()
     text = source.read_text()
-    digest = hashlib.sha256(ca.__version__.encode())
-    digest.update(" ".join((*flags, *link, *map(str, include_dirs))).encode())
+    digest = hashlib.sha256(" ".join((*flags, *link, *map(str, include_dirs))).encode())
     digest.update(text.encode())
     if flags is NATIVE_CFLAGS:
         digest.update(processor().encode())
-    for f in fns:
-        s = f.serialize()
-        digest.update(s.encode() if isinstance(s, str) else s)
     folder = cache_dir()
     lib = folder / f"{name}_{digest.hexdigest()[:24]}.so"
     if lib.exists():
         return lib
     folder.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=folder) as tmp:
-        generated = f"{lib.stem}_model.c"
-        cg = ca.CodeGenerator(generated, {"with_header": False})
-        for f in fns:
-            cg.add(f)
-        cg.generate(tmp + os.sep)
         ours = Path(tmp) / source.name
         ours.write_text(text)
         built = Path(tmp) / lib.name
-        extra = (*(f"-I{d}" for d in include_dirs), "-Wl,-Bsymbolic")
-        _build(cc, flags, [os.path.join(tmp, generated), str(ours)], built, (*extra, *link))
+        _build(cc, flags, str(ours), built, (*(f"-I{d}" for d in include_dirs), *link))
         os.replace(built, lib)
     return lib
 

@@ -198,9 +198,11 @@ class CompiledHorizon:
             limit = MAX_BLOCK_INSTRUCTIONS if self.blocks else MAX_INSTRUCTIONS
             raise TooLarge(f"the symbolic model is too large to compile usefully ({self.instructions} "
                            f"instructions, more than {limit}); numpy is faster")
-        #: the CasADi functions by name (lexmpc/controllers/mpc/native_sqp.py generates them again with its C)
-        self.functions = {f.name(): f for f in fns}
-        functions, self.backend, self.reason = compile_library(fns, f"horizon_{system.name}_{N}", compile_c)
+        #: the names of the compiled functions
+        self.function_names = tuple(f.name() for f in fns)
+        functions, self.backend, self.reason, library = compile_library(fns, f"horizon_{system.name}_{N}", compile_c)
+        #: the generated library (None on the virtual machine): the compiled SQP calls its functions from C
+        self.library = library
         self._f = {name: FastCall(f) for name, f in functions.items()}
         self._task_ids = {t.name: id(t) for t in self.tasks}
 

@@ -1,8 +1,9 @@
 /* The SQP of one MPC level in C: the codegen mode's compiled level solve (native_sqp.py).
  *
- * Compiled into one library with the horizon's CasADi-generated model functions (rollout, jacobians,
- * etas, etas_N, eta_values_N, terminal: compiled_horizon.py) and linked to DAQP, it runs the loop of
- * sqp.py's solve_sqp on the condensed level QP of condensed_qp.py, with no Python between iterations:
+ * Linked to DAQP, it calls the horizon's CasADi-generated model functions (rollout, jacobians, etas,
+ * etas_N, eta_values_N, terminal: compiled_horizon.py) through the pointers it is given from their
+ * library, and runs the loop of sqp.py's solve_sqp on the condensed level QP of condensed_qp.py, with no
+ * Python between iterations:
  *
  *   linearize   A_k, B_k, c_k = Phi_k - A_k xbar_k - B_k ubar_k (c_0 += A_0 x_0); E_k, e_k of the cost
  *               tasks weighted by sqrt(lambda_i h); the terminal rows grad V_l x_N <= Vbar_l - V_l +
@@ -33,18 +34,6 @@
 #endif
 
 typedef long long int cint;     /* casadi_int of the generated code */
-
-#define DECLARE(f)                                                                        \
-    int f(const double** arg, double** res, cint* iw, double* w, int mem);               \
-    int f##_work(cint* sz_arg, cint* sz_res, cint* sz_iw, cint* sz_w);                   \
-    int f##_checkout(void);                                                               \
-    void f##_release(int mem);
-DECLARE(rollout)
-DECLARE(jacobians)
-DECLARE(etas)
-DECLARE(etas_N)
-DECLARE(eta_values_N)
-DECLARE(terminal)
 
 typedef int (*casadi_fn)(const double**, double**, cint*, double*, int);
 typedef int (*casadi_work)(cint*, cint*, cint*, cint*);
@@ -98,8 +87,14 @@ static double now(void) {
     return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
 }
 
-static int make_call(Call* c, casadi_fn eval, casadi_work work, casadi_checkout checkout, casadi_release release) {
+/* a generated function from its four entry points: f, f_work, f_checkout, f_release */
+static int make_call(Call* c, void* const* entry) {
+    casadi_fn eval = (casadi_fn)entry[0];
+    casadi_work work = (casadi_work)entry[1];
+    casadi_checkout checkout = (casadi_checkout)entry[2];
+    casadi_release release = (casadi_release)entry[3];
     cint n_arg, n_res, n_iw, n_w;
+    if (!(eval && work && checkout && release)) return 1;
     if (work(&n_arg, &n_res, &n_iw, &n_w)) return 1;
     c->eval = eval;
     c->release = release;
@@ -134,12 +129,14 @@ void lexmpc_sqp_free(void* handle);
 /* A level: its sizes (ints: N nx nu ne m_all n_eta nt nh ns max_iter max_backtracks has_rates; doubles:
  * phi_h tol primal_tol h), the cost rows among the stacked etas with sqrt(lambda h) and lambda h, the
  * terminal tasks' rows (start, dim, place among the compiled V), P_eps and L_eps (row-major,
- * concatenated), the input bounds (nu each), the slack weights (ns) and the rate weights W (nu; read
- * with has_rates). NULL when memory runs out. */
+ * concatenated), the input bounds (nu each), the slack weights (ns), the rate weights W (nu; read
+ * with has_rates), and the entry points of the model functions (f, f_work, f_checkout, f_release for
+ * rollout, jacobians, etas, etas_N, eta_values_N, terminal in turn). NULL when memory runs out or an
+ * entry point is missing. */
 void* lexmpc_sqp_new(const int* sizes, const double* scalars, const int* cost_rows, const double* sqrt_w,
                      const double* cw, const int* t_start, const int* t_dim, const int* t_order,
                      const double* t_P, const double* t_L, const double* u_min, const double* u_max,
-                     const double* slack_w, const double* rate_w) {
+                     const double* slack_w, const double* rate_w, void* const* model) {
     Level* L = calloc(1, sizeof(Level));
     if (!L) return NULL;
     Dims* d = &L->d;
@@ -174,12 +171,12 @@ void* lexmpc_sqp_new(const int* sizes, const double* scalars, const int* cost_ro
     memcpy(L->u_min, u_min, sizeof(double) * (size_t)nu);
     memcpy(L->u_max, u_max, sizeof(double) * (size_t)nu);
     memcpy(L->slack_w, slack_w, sizeof(double) * (size_t)d->ns);
-    int bad = make_call(&L->f_rollout, rollout, rollout_work, rollout_checkout, rollout_release);
-    bad |= make_call(&L->f_jac, jacobians, jacobians_work, jacobians_checkout, jacobians_release);
-    bad |= make_call(&L->f_etas, etas, etas_work, etas_checkout, etas_release);
-    bad |= make_call(&L->f_etas_N, etas_N, etas_N_work, etas_N_checkout, etas_N_release);
-    bad |= make_call(&L->f_values, eta_values_N, eta_values_N_work, eta_values_N_checkout, eta_values_N_release);
-    bad |= make_call(&L->f_terminal, terminal, terminal_work, terminal_checkout, terminal_release);
+    int bad = make_call(&L->f_rollout, model);
+    bad |= make_call(&L->f_jac, model + 4);
+    bad |= make_call(&L->f_etas, model + 8);
+    bad |= make_call(&L->f_etas_N, model + 12);
+    bad |= make_call(&L->f_values, model + 16);
+    bad |= make_call(&L->f_terminal, model + 20);
     size_t Nn = (size_t)N, n = (size_t)L->n, cols = (size_t)L->cols, nr = (size_t)L->nr;
     L->Phi = dalloc(Nn * nx); L->A = dalloc(Nn * nx * nx); L->B = dalloc(Nn * nx * nu); L->c = dalloc(Nn * nx);
     L->eta = dalloc(Nn * ne); L->E = dalloc(Nn * ne * nx); L->Ec = dalloc(Nn * d->n_eta * nx);

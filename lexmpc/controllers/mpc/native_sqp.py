@@ -2,9 +2,10 @@
 
 The other modes run the SQP loop of :func:`lexmpc.controllers.mpc.sqp.solve_sqp` in Python around
 compiled model functions and a QP solver: a few dozen calls per iteration. Here the loop itself is C
-(``level_sqp.c``): the linearization, the condensing, the dense QP with DAQP's C library, the merit
-and the backtracking line search, compiled into one shared library with the horizon's generated
-model functions (:class:`lexmpc.controllers.mpc.compiled_horizon.CompiledHorizon`). One call solves
+(``level_sqp.c``, compiled once per machine and linked to DAQP's C library): the linearization, the
+condensing, the dense QP, the merit and the backtracking line search, calling the horizon's generated
+model functions (:class:`lexmpc.controllers.mpc.compiled_horizon.CompiledHorizon`) from C through
+their entry points in the horizon's library. One call solves
 a level's SQP and, when its result breaks a terminal bound, moves it back towards the warm start
 (as level_nlp.restore_feasibility). The rows at x(t), the choice of the warm start and the levels in
 turn stay in Python (lexmpc/controllers/mpc/level.py), as in every mode.
@@ -29,7 +30,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ...model.compiled import compile_with_source, compiler
+from ...model.compiled import compile_source, compiler
 from ...qp.dense import DAQP_EXITS
 from ...qp.settings import DENSE_SETTINGS
 from ...qp.solver import CONDENSED_MAX_INPUTS
@@ -88,37 +89,50 @@ def native_reason(compiled: CompiledHorizon | None, inputs: int, rates: Any, bar
         return "no C compiler (or LEXMPC_COMPILE=0)"
     if daqp_location() is None:
         return "the casadi wheel has no DAQP library"
-    missing = [f for f in MODEL_FUNCTIONS if f not in compiled.functions]
+    if compiled.library is None:
+        return "the compiled horizon has no library"
+    missing = [f for f in MODEL_FUNCTIONS if f not in compiled.function_names]
     if missing:
         return f"the compiled horizon lacks {', '.join(missing)}"
     return ""
 
 
-_LIBRARIES: dict[int, ctypes.CDLL] = {}
+_SQP: list[ctypes.CDLL] = []
+_MODELS: dict[str, tuple[ctypes.CDLL, np.ndarray]] = {}
 
 
-def _library(compiled: CompiledHorizon) -> ctypes.CDLL:
-    """The compiled SQP with this horizon's model functions (built once, cached on disk)."""
-    key = id(compiled)
-    if key not in _LIBRARIES:
+def _library() -> ctypes.CDLL:
+    """The compiled SQP (level_sqp.c linked to DAQP; built once per machine, cached on disk)."""
+    if not _SQP:
         where = daqp_location()
         if where is None:
             raise RuntimeError("the casadi wheel has no DAQP library")
         include, libdir = where
-        fns = [compiled.functions[name] for name in MODEL_FUNCTIONS]
-        path = compile_with_source(fns, f"level_sqp_{compiled.system.name}_{compiled.N}", SOURCE, (include,),
-                                   (f"-L{libdir}", "-ldaqp", f"-Wl,-rpath,{libdir}"))
+        path = compile_source(SOURCE, "level_sqp", (include,), (f"-L{libdir}", "-ldaqp", f"-Wl,-rpath,{libdir}"))
         lib = ctypes.CDLL(str(path))
         lib.lexmpc_sqp_new.restype = ctypes.c_void_p
         lib.lexmpc_sqp_new.argtypes = [_int, _double, _int, _double, _double, _int, _int, _int, _double, _double,
-                                       _double, _double, _double, _double]
+                                       _double, _double, _double, _double, ctypes.c_void_p]
         lib.lexmpc_sqp_free.argtypes = [ctypes.c_void_p]
         lib.lexmpc_sqp_solve.restype = ctypes.c_int
         # the solve's arrays by address (its buffers are kept, their addresses computed once)
         lib.lexmpc_sqp_solve.argtypes = [ctypes.c_void_p, *([ctypes.c_void_p] * 11), ctypes.c_double,
                                          *([ctypes.c_void_p] * 8)]
-        _LIBRARIES[key] = lib
-    return _LIBRARIES[key]
+        _SQP.append(lib)
+    return _SQP[0]
+
+
+def _entry_points(library: Path) -> np.ndarray:
+    """The addresses of f, f_work, f_checkout and f_release of each of MODEL_FUNCTIONS in a horizon's
+    library (level_sqp.c calls them), kept with the loaded library.
+    """
+    key = str(library)
+    if key not in _MODELS:
+        lib = ctypes.CDLL(key)
+        addresses = [ctypes.cast(getattr(lib, name + suffix), ctypes.c_void_p).value or 0
+                     for name in MODEL_FUNCTIONS for suffix in ("", "_work", "_checkout", "_release")]
+        _MODELS[key] = (lib, np.array(addresses, np.uintp))
+    return _MODELS[key][1]
 
 
 def _ptr(a: np.ndarray) -> Any:
@@ -148,7 +162,10 @@ class NativeLevelSQP:
                  n_hard: int, slack_weights: np.ndarray, phi: float, h: float, rates: InputRates | None = None):
         if rates is not None and rates.has_bounds:
             raise ValueError("NativeLevelSQP: rate bounds are not in the compiled SQP")
-        self._lib = _library(compiled)
+        self._lib = _library()
+        if compiled.library is None:
+            raise ValueError("NativeLevelSQP: the compiled horizon has no library (CasADi's virtual machine)")
+        self._model = _entry_points(compiled.library)
         system = compiled.system
         self.compiled, self.nx, self.nu, self.N = compiled, system.nx, system.nu, compiled.N
         rows = compiled.rows
@@ -173,7 +190,8 @@ class NativeLevelSQP:
         rate_w = np.zeros(self.nu) if rates is None else np.ascontiguousarray(rates.weight, float)
         handle = self._lib.lexmpc_sqp_new(_iptr(sizes), _ptr(scalars), _iptr(cost_rows), _ptr(np.sqrt(weights)),
                                           _ptr(weights), _iptr(t_start), _iptr(t_dim), _iptr(t_order), _ptr(t_P),
-                                          _ptr(t_L), _ptr(u_min), _ptr(u_max), _ptr(slack), _ptr(rate_w))
+                                          _ptr(t_L), _ptr(u_min), _ptr(u_max), _ptr(slack), _ptr(rate_w),
+                                          self._model.ctypes.data)
         if not handle:
             raise MemoryError("level_sqp.c could not allocate its work arrays")
         self._handle = handle
