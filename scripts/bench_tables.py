@@ -35,6 +35,18 @@ def modes_table(b: dict) -> list[str]:
     return out
 
 
+def compiled_sqp_lines(b: dict) -> list[str]:
+    """Where each mode's SQP loop ran, and the compiled SQP's parts (runs since the codegen mode compiles it)."""
+    out = []
+    for mode, r in b["modes"].items():
+        if "level_sqp" in r:
+            out.append(f"- {mode}: QP {r['qp']}, SQP loop in {'C' if r['level_sqp'] == 'c' else 'Python'}")
+        parts = r.get("compiled_sqp_ms_per_step")
+        if parts:
+            out.append("  - the compiled SQP, mean ms per step: " + ", ".join(f"{k} {v:.2f}" for k, v in parts.items()))
+    return out
+
+
 def growth_table(b: dict) -> list[str]:
     g = b["growth"]
     out = ["| N | condensed QP [ms] | sparse QP [ms] | the mode's default [ms] |", "| --- | --- | --- | --- |"]
@@ -81,6 +93,9 @@ def main() -> None:
     b = json.loads(path.read_text())
     print("\n".join(modes_table(b)))
     print()
+    if any("level_sqp" in r for r in b["modes"].values()):
+        print("\n".join(compiled_sqp_lines(b)))
+        print()
     ref = b.get("reference", {})
     if "ipopt" in ref:
         print(f"IPOPT {ref['ipopt']['median_ms']:.1f} ms median over {ref['states']} states; converged cold "
@@ -109,6 +124,11 @@ def main() -> None:
         jl = p["joint_limits"]
         print(f"Panda with the URDF's joint limits (barrier rows): realtime {jl['timing']['median_ms']:.1f} ms median, "
               f"p99 {jl['timing']['p99_ms']:.1f}, fallbacks {jl['fallbacks']}")
+    if "codegen" in p:
+        cg = p["codegen"]
+        print(f"Panda in the codegen mode (SQP loop in {'C' if cg['level_sqp'] == 'c' else 'Python'}, QP {cg['qp']}): "
+              f"{cg['timing']['median_ms']:.1f} ms median, p99 {cg['timing']['p99_ms']:.1f}, "
+              f"fallbacks {cg['fallbacks']}")
     if "parts" in p:
         print()
         print("\n".join(parts_table(p)))

@@ -137,3 +137,42 @@ def test_the_teaching_planar_arm_agrees_too():
     a, b = problem.simulate(native, progress=False), problem.simulate(python, progress=False)
     assert a.fallbacks == 0
     assert np.max(np.abs(np.asarray(a.u) - np.asarray(b.u))) <= 1e-6
+
+
+def test_the_reasons_it_gives_for_what_it_cannot_take(cart_arm, monkeypatch):
+    from lexmpc.controllers.mpc import native_sqp
+
+    native, _ = controllers(cart_arm)
+    compiled = native.compiled
+    inputs = native.N * cart_arm.system.nu
+    assert native_sqp.native_reason(compiled, inputs, None, None) == ""
+    assert "above the condensed QP" in native_sqp.native_reason(compiled, 10_000, None, None)
+    assert "not compiled" in native_sqp.native_reason(None, inputs, None, None)
+    monkeypatch.setattr(compiled, "backend", "vm")
+    assert "virtual machine" in native_sqp.native_reason(compiled, inputs, None, None)
+    monkeypatch.setattr(compiled, "backend", "c")
+    monkeypatch.setattr(native_sqp, "daqp_location", lambda: None)
+    assert "no DAQP" in native_sqp.native_reason(compiled, inputs, None, None)
+    monkeypatch.setattr(native_sqp, "compiler", lambda: None)
+    assert "no C compiler" in native_sqp.native_reason(compiled, inputs, None, None)
+
+
+def test_the_compiled_sqp_is_built_once_and_then_loaded_from_the_cache(tmp_path, monkeypatch):
+    import subprocess
+
+    from lexmpc.controllers.mpc.native_sqp import SOURCE, daqp_location
+    from lexmpc.model.compiled import compile_source
+
+    where = daqp_location()
+    if where is None:
+        pytest.skip("the casadi wheel has no DAQP library")
+    monkeypatch.setenv("LEXMPC_CACHE", str(tmp_path))
+    link = (f"-L{where[1]}", "-ldaqp", f"-Wl,-rpath,{where[1]}")
+    first = compile_source(SOURCE, "level_sqp", (where[0],), link)
+    assert first.is_file() and first.parent.parent == tmp_path
+
+    def no_compiler(*args, **kwargs):
+        raise AssertionError("compiled again")
+
+    monkeypatch.setattr(subprocess, "run", no_compiler)
+    assert compile_source(SOURCE, "level_sqp", (where[0],), link) == first

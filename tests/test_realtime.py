@@ -92,6 +92,21 @@ def test_the_short_benchmark_runs_and_writes_its_figures(tmp_path):
     assert r["compile_flags"].startswith("-O") or r["compile_flags"].startswith("none")
     if "timing" in r["panda"]:                    # the machine's speed around the Panda's realtime loop
         assert set(r["panda"]["speed_probe_s"]) == {"before", "after_realtime"}
+        assert r["panda"]["codegen"]["fallbacks"] == 0 and r["panda"]["codegen"]["timing"]["median_ms"] > 0
+    assert all(m["level_sqp"] == "python" for m in r["modes"].values())
+
+
+def test_the_benchmark_times_the_compiled_sqps_parts(tmp_path):
+    """With the codegen mode's compiled SQP: its calls and their parts, and what is outside them."""
+    out = tmp_path / "bench.json"
+    assert main(["bench", "--short", "--no-growth", "--no-reference", "--no-parts", "--panda-duration", "0",
+                 "--modes", "codegen", "--out", str(out)]) == 0
+    m = json.loads(out.read_text())["modes"]["codegen"]
+    if m["level_sqp"] != "c":
+        pytest.skip("the compiled SQP is unavailable here")
+    parts = m["compiled_sqp_ms_per_step"]
+    assert parts["compiled SQP (whole call)"] >= parts["linearization and condensing"] + parts["DAQP"] > 0
+    assert parts["outside the compiled SQP"] > 0 and m["qp"] == "DAQP (compiled)"
 
 
 @pytest.mark.slow

@@ -4,7 +4,8 @@ What it measures, in one process (timings exclude the first call, which builds a
 - for each mode (default: realtime, converged): a closed loop of the cart-arm case study; per-step
   median, p95, p99 and max; J and IAE per task; the largest violation of the first-step CLF rows (level
   1) and of the priority rows (16) (level 2) recomputed from the log; the largest input-bound
-  violation; fallbacks and deadline hits;
+  violation; fallbacks and deadline hits; the QP solver and where the SQP loop runs (Python, or C:
+  the codegen mode's compiled SQP, with the mean time per step of its parts and of what is outside it);
 - the reference: CasADi + IPOPT solving the same Algorithm 1 level problems (lexmpc/ipopt_reference.py,
   optional extra ``bench``) on states of the converged mode's closed loop, against the converged mode
   on the same states, each step cold (no shifted warm start, like IPOPT) and in the closed loop; the
@@ -18,7 +19,8 @@ What it measures, in one process (timings exclude the first call, which builds a
 - the Panda (7 DOF) in the realtime mode: per-step timing and fallbacks over a closed loop (with
   the machine's speed just before and after it), the
   parts of its step with compiled and with numpy numerics, the same with the URDF's joint limits as
-  barrier rows (what ``lexmpc run panda`` runs), and in the rti mode its feedback latency;
+  barrier rows (what ``lexmpc run panda`` runs), in the rti mode its feedback latency, and in the
+  codegen mode (the compiled SQP) its per-step timing;
 - in the rti mode (any mode that prepares), the feedback latency (state to input) apart from the
   whole step, whose rest is the preparation of the next;
 - with ``scenarios``: the realtime mode against converged over that many closed loops from different
@@ -96,6 +98,7 @@ def row_violations(problem: Problem, log: Log) -> dict:
 def closed_loop(problem: Problem, mode: str, **options: Any) -> tuple[dict, Log, LexMPC]:
     """A closed loop of the MPC in ``mode`` on ``problem``, and its figures."""
     mpc = LexMPC(problem.system, problem.hierarchy, input_weight=problem.params["phi"], mode=mode, **options)
+    compiled_parts = _time_compiled_sqp(mpc)
     log = problem.simulate(mpc, progress=False)
     w = {t.name: t.cost_weight for t in problem.hierarchy.tasks}
     m = log.metrics(problem.params["phi"], w)
@@ -110,8 +113,38 @@ def closed_loop(problem: Problem, mode: str, **options: Any) -> tuple[dict, Log,
            "fallbacks": int(log.fallbacks), "failures": int(log.failures),
            "deadline_hits": int(log.deadline_hits),
            "sqp_iterations_median": [float(np.median([it[p] for it in log.iterations if len(it) > p]))
-                                     for p in range(len(mpc.levels))]}
+                                     for p in range(len(mpc.levels))],
+           "level_sqp": mpc.level_sqp, "qp": f"{mpc.info()['qp_solver']} ({mpc.info()['qp_path']})"}
+    if compiled_parts:
+        steps = max(len(log.t), 1)
+        out["compiled_sqp_ms_per_step"] = {k: 1e3 * v / steps for k, v in compiled_parts.items()}
+        out["compiled_sqp_ms_per_step"]["outside the compiled SQP"] = \
+            1e3 * float(np.sum(log.step_time)) / steps - out["compiled_sqp_ms_per_step"]["compiled SQP (whole call)"]
     return out, log, mpc
+
+
+def _time_compiled_sqp(mpc: LexMPC) -> dict[str, float]:
+    """With the compiled SQP (the codegen mode), a dict that fills with the time [s] of its calls and of
+    their parts as the closed loop runs (level_sqp.c times them); empty otherwise.
+    """
+    totals: dict[str, float] = {}
+    for level in mpc.levels:
+        native = level.native
+        if native is None:
+            continue
+        solve = native.solve
+
+        def timed(*args: Any, _solve: Callable = solve, _native: Any = native, **kwargs: Any) -> Any:
+            t0 = time.perf_counter()
+            result = _solve(*args, **kwargs)
+            totals["compiled SQP (whole call)"] = totals.get("compiled SQP (whole call)", 0.0) + \
+                time.perf_counter() - t0
+            for name, v in zip(("linearization and condensing", "DAQP", "line search"), _native.parts):
+                totals[name] = totals.get(name, 0.0) + v
+            return result
+
+        native.solve = timed                 # type: ignore[method-assign]
+    return totals
 
 
 def reference(problem: Problem, log: Log, every: int) -> dict:
@@ -268,12 +301,14 @@ def panda(duration: float) -> dict:
     rti, _, _ = closed_loop(load_problem("panda", {"duration": duration}), "rti", rate_weight=rate_weight)
     limited = load_problem("panda", {"duration": duration})
     lim, _, _ = closed_loop(limited, "realtime", rate_weight=rate_weight, barriers=limited.barriers)
+    cg, _, _ = closed_loop(load_problem("panda", {"duration": duration}), "codegen", rate_weight=rate_weight)
     keys = ("timing", "fallbacks", "failures", "J")
     return {"timing": res["timing"], "fallbacks": res["fallbacks"], "failures": res["failures"], "J": res["J"],
             "speed_probe_s": probes, "numerics": mpc.numerics, "numerics_reason": mpc.numerics_reason,
             "qp": f"{mpc.solver.name} ({mpc.solver.path})",
             "rti": {k: rti[k] for k in ("timing", "latency", "prepared_levels", "fallbacks", "failures", "J")},
             "joint_limits": {k: lim[k] for k in keys},
+            "codegen": {k: cg[k] for k in (*keys, "level_sqp", "qp", "compiled_sqp_ms_per_step") if k in cg},
             "parts": {"compiled": parts(duration, "panda", rate_weight=rate_weight),
                       "numpy": parts(duration, "panda", rate_weight=rate_weight, compiled=False)}}
 
@@ -305,7 +340,10 @@ def run(duration: float = 4.0, modes: Sequence[str] = ("realtime", "converged"),
         echo(f"{mode:>10}: median {t['median_ms']:7.2f} ms, p95 {t['p95_ms']:7.2f}, p99 {t['p99_ms']:7.2f}, "
              f"max {t['max_ms']:7.2f}; J {res['J']:.3f}; rows {res['violations']['clf_rows']:.1e}/"
              f"{res['violations']['priority_rows']:.1e}; fallbacks {res['fallbacks']}, deadline hits "
-             f"{res['deadline_hits']}")
+             f"{res['deadline_hits']}; QP {res['qp']}, SQP loop in {res['level_sqp']}")
+        if "compiled_sqp_ms_per_step" in res:
+            echo(f"{'':>10}  the compiled SQP, mean ms per step: "
+                 + ", ".join(f"{k} {v:.3f}" for k, v in res["compiled_sqp_ms_per_step"].items()))
         if res["prepared_levels"]:
             lat = res["latency"]
             echo(f"{'':>10}  feedback latency (state to input; the preparation follows the input): median "
@@ -353,6 +391,9 @@ def run(duration: float = 4.0, modes: Sequence[str] = ("realtime", "converged"),
             jl = pr["joint_limits"]
             echo(f"panda (realtime, the URDF's joint limits as barrier rows): median {jl['timing']['median_ms']:.2f} "
                  f"ms, p99 {jl['timing']['p99_ms']:.2f}; fallbacks {jl['fallbacks']}")
+            cg = pr["codegen"]
+            echo(f"panda (codegen, SQP loop in {cg['level_sqp']}, QP {cg['qp']}): median "
+                 f"{cg['timing']['median_ms']:.2f} ms, p99 {cg['timing']['p99_ms']:.2f}; fallbacks {cg['fallbacks']}")
             for kind, prof in pr["parts"].items():
                 echo(f"panda, parts of a realtime step ({kind} numerics: {prof['numerics']}), median ms: "
                      + ", ".join(f"{k} {v:.2f}" for k, v in prof["median_ms"].items()))
