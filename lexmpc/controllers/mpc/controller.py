@@ -95,7 +95,10 @@ class LexMPC(Controller):
         sqp_tol: the SQP's step tolerance (default: the mode's).
         model_substeps: RK4 steps per interval of the model and of the nominal rollout.
         mode: ``"default"``, ``"realtime"``, ``"converged"``, ``"reference"``, ``"codegen"`` or
-            ``"rti"`` (the real-time iteration: preparation and feedback; docs/realtime.md).
+            ``"rti"`` (the real-time iteration: preparation and feedback; docs/realtime.md). The codegen
+            mode runs each level's SQP compiled whole (lexmpc/controllers/mpc/native_sqp.py) where it
+            can (:attr:`level_sqp`), and CVXPYgen-generated OSQP solvers on the sparse QP otherwise or
+            with ``solver="OSQP"``.
         settings: the QP solver's settings, overriding the mode's.
         shift_warm_start: also try the previous step's solution shifted by one interval.
         direct: force the direct OSQP path on or off (default: the mode's).
@@ -103,7 +106,7 @@ class LexMPC(Controller):
             (lexmpc/controllers/mpc/condensed_qp.py: inputs and slacks only) instead of the sparse QP
             over states and inputs; None: the mode's default (the realtime mode's: condensed, DAQP on
             the dense path, unless the direct path or a solver without a dense path is asked for).
-            The direct and codegen paths take the sparse QP only (refused with ``condensed=True``).
+            The direct and CVXPYgen paths take the sparse QP only (refused with ``condensed=True``).
         deadline: a per-step time budget [s]; when it runs out the best feasible input so far is used.
         barriers: joint limits, hard at the first step of every level and along the horizon (not in
             the ``codegen`` mode).

@@ -35,6 +35,6 @@ SUMMARIES = {
     "realtime": "2 SQP iterations per level on condensed QPs solved by DAQP",
     "converged": "SQP to 1e-6 (at most 100 iterations per level)",
     "reference": "SQP to 1e-9: the converged answer the other modes are measured against",
-    "codegen": "the realtime SQP on generated C QP solvers (cvxpygen)",
+    "codegen": "the realtime SQP compiled whole: each level's loop in C with DAQP (CVXPYgen's OSQP with --solver OSQP)",
     "rti": "real-time iteration: each level prepared before the state arrives, one QP at feedback",
 }
