@@ -129,6 +129,9 @@ def main() -> None:
         print(f"Panda in the codegen mode (SQP loop in {'C' if cg['level_sqp'] == 'c' else 'Python'}, QP {cg['qp']}): "
               f"{cg['timing']['median_ms']:.1f} ms median, p99 {cg['timing']['p99_ms']:.1f}, "
               f"fallbacks {cg['fallbacks']}")
+        if cg.get("compiled_sqp_ms_per_step"):
+            print("  the compiled SQP, mean ms per step: "
+                  + ", ".join(f"{k} {v:.2f}" for k, v in cg["compiled_sqp_ms_per_step"].items()))
     if "parts" in p:
         print()
         print("\n".join(parts_table(p)))

@@ -34,8 +34,8 @@ def test_the_benchmark_tables_are_the_benchmarks():
     docs/realtime.md, are what scripts/bench_tables.py prints from docs/bench/bench.json."""
     out = subprocess.run([sys.executable, "scripts/bench_tables.py", "docs/bench/bench.json"], capture_output=True,
                          text=True, cwd=ROOT, check=True).stdout
-    modes, _, growth, _, parts, panda, panda_parts, *rest = out.split("\n\n")
+    modes, sqp_loops, _, growth, _, parts, panda, panda_parts, *rest = out.split("\n\n")
     realtime = (ROOT / "docs" / "realtime.md").read_text()
     assert modes in (ROOT / "README.md").read_text()
-    for table in (modes, growth, parts, panda.strip(), panda_parts.strip(), *(r.strip() for r in rest)):
+    for table in (modes, sqp_loops, growth, parts, panda.strip(), panda_parts.strip(), *(r.strip() for r in rest)):
         assert table in realtime

@@ -98,12 +98,13 @@ static int make_call(Call* c, void* const* entry) {
     if (work(&n_arg, &n_res, &n_iw, &n_w)) return 1;
     c->eval = eval;
     c->release = release;
-    c->arg = calloc((size_t)n_arg + 1, sizeof(double*));
-    c->res = calloc((size_t)n_res + 1, sizeof(double*));
+    /* call3 sets three arguments and three results whatever the function takes */
+    c->arg = calloc((size_t)(n_arg > 3 ? n_arg : 3) + 1, sizeof(double*));
+    c->res = calloc((size_t)(n_res > 3 ? n_res : 3) + 1, sizeof(double*));
     c->iw = calloc((size_t)n_iw + 1, sizeof(cint));
     c->w = calloc((size_t)n_w + 1, sizeof(double));
     c->mem = checkout();
-    return !(c->arg && c->res && c->iw && c->w);
+    return !(c->arg && c->res && c->iw && c->w) || c->mem < 0;
 }
 
 static void free_call(Call* c) {
