@@ -148,6 +148,10 @@ def test_the_reasons_it_gives_for_what_it_cannot_take(cart_arm, monkeypatch):
     assert native_sqp.native_reason(compiled, inputs, None, None) == ""
     assert "above the condensed QP" in native_sqp.native_reason(compiled, 10_000, None, None)
     assert "not compiled" in native_sqp.native_reason(None, inputs, None, None)
+    sizes = dict(compiled.function_sizes)
+    monkeypatch.setitem(compiled.function_sizes, "rollout", ((1,), (1,)))
+    assert "other sizes" in native_sqp.native_reason(compiled, inputs, None, None)
+    monkeypatch.setattr(compiled, "function_sizes", sizes)
     monkeypatch.setattr(compiled, "backend", "vm")
     assert "virtual machine" in native_sqp.native_reason(compiled, inputs, None, None)
     monkeypatch.setattr(compiled, "backend", "c")
@@ -176,3 +180,16 @@ def test_the_compiled_sqp_is_built_once_and_then_loaded_from_the_cache(tmp_path,
 
     monkeypatch.setattr(subprocess, "run", no_compiler)
     assert compile_source(SOURCE, "level_sqp", (where[0],), link) == first
+
+
+@pytest.mark.slow
+def test_on_the_panda_a_step_equals_the_python_sqps_to_rounding():
+    """The Panda's compiled blocks (its model functions call SX blocks), with its input-rate term."""
+    pytest.importorskip("pinocchio", reason="the Panda needs the optional extra lexmpc[pin]")
+    problem = load_problem("panda", {"duration": 0.2})
+    native, python = controllers(problem, rate_weight=problem.params.get("rate_weight", 0.0))
+    x0, refs = problem.x0, problem.references()
+    for t in (0.0, 0.02, 0.04):
+        a, b = native.step(t, x0, refs), python.step(t, x0, refs)
+        assert np.max(np.abs(a.u - b.u)) <= 1e-8 * (1.0 + np.max(np.abs(b.u)))
+        assert [lv.status for lv in a.levels] == [lv.status for lv in b.levels]

@@ -198,8 +198,9 @@ class CompiledHorizon:
             limit = MAX_BLOCK_INSTRUCTIONS if self.blocks else MAX_INSTRUCTIONS
             raise TooLarge(f"the symbolic model is too large to compile usefully ({self.instructions} "
                            f"instructions, more than {limit}); numpy is faster")
-        #: the names of the compiled functions
-        self.function_names = tuple(f.name() for f in fns)
+        #: the compiled functions' names and the sizes of their inputs and outputs (dense, in order)
+        self.function_sizes = {f.name(): (tuple(int(f.nnz_in(i)) for i in range(f.n_in())),
+                                          tuple(int(f.nnz_out(i)) for i in range(f.n_out()))) for f in fns}
         functions, self.backend, self.reason, library = compile_library(fns, f"horizon_{system.name}_{N}", compile_c)
         #: the generated library (None on the virtual machine): the compiled SQP calls its functions from C
         self.library = library

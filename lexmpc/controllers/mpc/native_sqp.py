@@ -91,10 +91,29 @@ def native_reason(compiled: CompiledHorizon | None, inputs: int, rates: Any, bar
         return "the casadi wheel has no DAQP library"
     if compiled.library is None:
         return "the compiled horizon has no library"
-    missing = [f for f in MODEL_FUNCTIONS if f not in compiled.function_names]
+    missing = [f for f in MODEL_FUNCTIONS if f not in compiled.function_sizes]
     if missing:
         return f"the compiled horizon lacks {', '.join(missing)}"
+    expected = model_sizes(compiled)
+    wrong = [f for f in MODEL_FUNCTIONS if compiled.function_sizes[f] != expected[f]]
+    if wrong:
+        return f"the compiled horizon's {', '.join(wrong)} have other sizes than level_sqp.c reads"
     return ""
+
+
+def model_sizes(compiled: CompiledHorizon) -> dict[str, tuple[tuple[int, ...], tuple[int, ...]]]:
+    """The sizes of the inputs and outputs level_sqp.c gives and reads for each of MODEL_FUNCTIONS."""
+    system = compiled.system
+    N, nx, nu = compiled.N, system.nx, system.nu
+    m_all = sum(t.dim for t in compiled.tasks)
+    ne = 2 * m_all
+    refs = (nx, m_all, m_all)
+    return {"rollout": ((nx, N * nu), (N * nx,)),
+            "jacobians": ((N * nx, N * nu), (N * nx, N * nx * nx, N * nx * nu)),
+            "etas": (refs, (ne, ne * nx)),
+            "etas_N": ((N * nx, N * m_all, N * m_all), (N * ne, N * ne * nx)),
+            "eta_values_N": ((N * nx, N * m_all, N * m_all), (N * ne,)),
+            "terminal": (refs, (len(compiled.tasks),))}
 
 
 _SQP: list[ctypes.CDLL] = []
