@@ -114,8 +114,20 @@ def test_a_spent_budget_stops_after_the_first_iteration(cart_arm):
     assert log.failures == 0 and row_violations(cart_arm, log)["clf_rows"] <= 1e-9
 
 
+def test_with_rate_bounds_it_gives_the_python_sqps_closed_loop_within_the_bounds(cart_arm):
+    """The rate bounds bind (the first step's box from u_prev and the rows along the horizon)."""
+    native, python = controllers(cart_arm, rate_weight=0.01, rate_max=20.0)
+    a, b = cart_arm.simulate(native, progress=False), cart_arm.simulate(python, progress=False)
+    assert a.fallbacks == 0 and a.failures == 0
+    assert np.max(np.abs(np.asarray(a.u) - np.asarray(b.u))) <= 1e-6
+    steps = np.abs(np.diff(np.asarray(a.u), axis=0))
+    assert np.max(steps) <= 20.0 * a.dt * (1 + 1e-9)
+    assert np.isclose(np.max(steps), 20.0 * a.dt, rtol=1e-6)          # they bind
+    rows = row_violations(cart_arm, a)
+    assert rows["clf_rows"] <= 1e-9 and rows["priority_rows"] <= 1e-9
+
+
 @pytest.mark.parametrize(("kw", "why"), [
-    ({"rate_max": 5.0}, "rate bounds are not in the compiled SQP"),
     ({"compiled": False}, "the model numerics are not compiled"),
 ])
 def test_what_it_does_not_take_runs_the_python_sqp_and_says_why(cart_arm, kw, why):

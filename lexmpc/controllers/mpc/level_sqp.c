@@ -13,7 +13,7 @@
  *               backward recursion Lambda_k = K_k + A_{k+1}^T Lambda_{k+1}, [w W]_k = B_k^T Lambda_k
  *   QP          min 1/2 z^T H z + q^T z, H = 2 (W + phi h I) (+ 2 diag(nu) on the slacks), over
  *               z = (u, delta): the terminal rows, G_h u_0 <= h_h, G_s u_0 - delta <= h_s,
- *               u_min <= u_k <= u_max; solved by DAQP (exact active set)
+ *               u_min <= u_k <= u_max, with input rates their cost and bounds; solved by DAQP
  *   globalize   the l1 merit cost + slack + rho sum_l max(0, V_l(x_N) - Vbar_l), rho = 2 max(1, mu):
  *               the full step, then 1/2, 1/4, ... in order, the first that lowers the merit
  *
@@ -66,8 +66,9 @@ typedef struct {
     Dims d;
     int n, nr, cols;                 /* QP variables, general rows, columns of P ([1 u]) */
     int *cost_rows, *t_start, *t_dim, *t_order;
-    double *sqrt_w, *cw, *t_P, *t_L, *u_min, *u_max, *slack_w, *rate_w;
+    double *sqrt_w, *cw, *t_P, *t_L, *u_min, *u_max, *slack_w, *rate_w, *rate_step;
     int has_rates;                   /* the rate cost (lexmpc/controllers/rates.py) is in the level's cost */
+    int *bounded, n_bounded, n_rate_rows;   /* rate bounds |u_{k+1,i} - u_{k,i}| <= r_i h on the inputs bounded */
     Call f_rollout, f_jac, f_etas, f_etas_N, f_values, f_terminal;
     /* work */
     double *Phi, *A, *B, *c, *eta, *E, *Ec, *e, *etaN, *EN, *R, *r, *Gt, *ht;
@@ -130,14 +131,15 @@ void lexmpc_sqp_free(void* handle);
 /* A level: its sizes (ints: N nx nu ne m_all n_eta nt nh ns max_iter max_backtracks has_rates; doubles:
  * phi_h tol primal_tol h), the cost rows among the stacked etas with sqrt(lambda h) and lambda h, the
  * terminal tasks' rows (start, dim, place among the compiled V), P_eps and L_eps (row-major,
- * concatenated), the input bounds (nu each), the slack weights (ns), the rate weights W (nu; read
- * with has_rates), and the entry points of the model functions (f, f_work, f_checkout, f_release for
+ * concatenated), the input bounds (nu each), the slack weights (ns), the rate weights W and the rate
+ * steps r h (nu each, read with has_rates; an infinite step: no rate bound), and the entry points of the model functions (f, f_work, f_checkout, f_release for
  * rollout, jacobians, etas, etas_N, eta_values_N, terminal in turn). NULL when memory runs out or an
  * entry point is missing. */
 void* lexmpc_sqp_new(const int* sizes, const double* scalars, const int* cost_rows, const double* sqrt_w,
                      const double* cw, const int* t_start, const int* t_dim, const int* t_order,
                      const double* t_P, const double* t_L, const double* u_min, const double* u_max,
-                     const double* slack_w, const double* rate_w, void* const* model) {
+                     const double* slack_w, const double* rate_w, const double* rate_step,
+                     void* const* model) {
     Level* L = calloc(1, sizeof(Level));
     if (!L) return NULL;
     Dims* d = &L->d;
@@ -148,7 +150,14 @@ void* lexmpc_sqp_new(const int* sizes, const double* scalars, const int* cost_ro
     d->phi_h = scalars[0]; d->tol = scalars[1]; d->primal_tol = scalars[2]; d->h = scalars[3];
     int N = d->N, nx = d->nx, nu = d->nu, ne = d->ne, m = N * nu, nt = d->nt;
     L->n = m + d->ns;
-    L->nr = nt + d->nh + d->ns;
+    L->bounded = ialloc((size_t)nu);
+    L->rate_step = dalloc((size_t)nu);
+    if (!(L->bounded && L->rate_step)) { lexmpc_sqp_free(L); return NULL; }
+    if (L->has_rates)
+        for (int i = 0; i < nu; i++)
+            if (isfinite(rate_step[i])) { L->bounded[i] = 1; L->rate_step[i] = rate_step[i]; L->n_bounded++; }
+    L->n_rate_rows = (N - 1) * L->n_bounded;
+    L->nr = nt + d->nh + d->ns + L->n_rate_rows;
     L->cols = 1 + m;
     size_t tp = 0;
     for (int l = 0; l < nt; l++) tp += (size_t)t_dim[l] * (size_t)t_dim[l];
@@ -209,17 +218,18 @@ void lexmpc_sqp_free(void* handle) {
                       L->u_min, L->u_max, L->slack_w, L->rate_w, L->Phi, L->A, L->B, L->c, L->eta, L->E, L->Ec, L->e,
                       L->etaN, L->EN, L->R, L->r, L->Gt, L->ht, L->P, L->Lam, L->Lam2, L->K, L->EP, L->wW,
                       L->H, L->q, L->C, L->bu, L->bl, L->z, L->lam, L->dU, L->Ut, L->Xt, L->vals, L->V,
-                      L->muq, L->U0, L->X0, L->sense};
+                      L->muq, L->U0, L->X0, L->sense, L->bounded, L->rate_step};
     for (size_t i = 0; i < sizeof(arrays) / sizeof(arrays[0]); i++) free(arrays[i]);
     free(L);
 }
 
 /* The per-solve data: x0, the references, the first-step rows, the relaxed terminal bounds, and with
- * input rates u_prev and dt (has_prev = 0: no previous input, no first-step rate term). */
+ * input rates u_prev and dt (has_prev = 0: no previous input, no first-step rate term) and the box of
+ * u_0 the rate bounds allow (has_box). */
 typedef struct {
-    const double *x0, *YD, *DYD, *Gh, *hh, *Gs, *hs, *Vbar, *u_prev;
+    const double *x0, *YD, *DYD, *Gh, *hh, *Gs, *hs, *Vbar, *u_prev, *lo0, *hi0;
     double dt;
-    int has_prev;
+    int has_prev, has_box;
 } Step;
 
 /* X[1..N] of U from x0 (X[0] = x0) */
@@ -497,6 +507,23 @@ static int build_qp(Level* L, const Step* s, const double* X, const double* U, c
         L->bu[m + nt + d->nh + i] = s->hs[i];
         L->bl[m + nt + d->nh + i] = -INFINITY;
     }
+    int rr = nt + d->nh + d->ns;                  /* rate rows -r h <= u_{k+1,i} - u_{k,i} <= r h */
+    for (int k = 0; k + 1 < N; k++)
+        for (int i = 0; i < nu; i++) {
+            if (!L->bounded[i]) continue;
+            double* row = L->C + (size_t)rr * n;
+            row[k * nu + i] = -1.0;
+            row[(k + 1) * nu + i] = 1.0;
+            L->bu[m + rr] = L->rate_step[i];
+            L->bl[m + rr] = -L->rate_step[i];
+            rr++;
+        }
+    if (s->has_box)                               /* u_0 within the rate bounds from u_prev */
+        for (int i = 0; i < nu; i++) {
+            if (!L->bounded[i]) continue;
+            if (s->lo0[i] > L->bl[i]) L->bl[i] = s->lo0[i];
+            if (s->hi0[i] < L->bu[i]) L->bu[i] = s->hi0[i];
+        }
     return 0;
 }
 
@@ -544,7 +571,8 @@ static int finite_data(const Level* L) {
 /* One level's SQP from the feasible warm start (U, X): the loop of sqp.py's solve_sqp.
  *
  * In: x0 (nx), YD and DYD (N+1, m_all), Gh (nh, nu), hh, Gs (ns, nu), hs, Vbar (nt), rate_step
- * ([has_prev, dt, u_prev]: the first-step rate term, read with has_rates), budget [s] (< 0: none;
+ * ([has_prev, dt, u_prev, has_box, lo_0, hi_0]: the first-step rate term and the box of u_0, read with
+ * has_rates), budget [s] (< 0: none;
  * no iteration after the first starts when the last one would not fit), mu (nt: the curvature's start).
  * In and out: U (N, nu), X (N+1, nx). Out: mu (the last QP's terminal multipliers), V (nt) at x_N,
  * steps and merits (max_iter each), info = [status, iterations, DAQP exit flag, why a QP failed],
@@ -560,8 +588,9 @@ int lexmpc_sqp_solve(void* handle, const double* x0, const double* YD, const dou
     Level* L = handle;
     const Dims* d = &L->d;
     int N = d->N, nx = d->nx, nu = d->nu, m = N * nu, nt = d->nt, n = L->n;
-    /* rate_step = [has_prev, dt, u_prev (nu)] */
-    Step s = {x0, YD, DYD, Gh, hh, Gs, hs, Vbar, rate_step + 2, rate_step[1], rate_step[0] != 0.0};
+    /* rate_step = [has_prev, dt, u_prev (nu), has_box, lo_0 (nu), hi_0 (nu)] */
+    Step s = {x0, YD, DYD, Gh, hh, Gs, hs, Vbar, rate_step + 2, rate_step + 3 + nu, rate_step + 3 + 2 * nu,
+              rate_step[1], rate_step[0] != 0.0, rate_step[2 + nu] != 0.0};
     double start = now(), qp_time = 0.0, last = 0.0, t_build = 0.0, t_daqp = 0.0, t_search = 0.0;
     int status = ST_MAX_ITER, it = 0, exitflag = 0, why = WHY_NONE;
     double cost, viol;

@@ -15,8 +15,8 @@ summed in another order, so the two agree to rounding at a step (tests/test_nati
 for bit over a closed loop.
 
 What it takes: the compiled numerics in generated C, CasADi's DAQP (the casadi wheel ships the
-library and its headers), the condensed QP's size (N nu <= CONDENSED_MAX_INPUTS), no rate bounds
-(the rate cost is in) and no joint limits. :func:`native_reason` says why not, and the codegen mode
+library and its headers), the condensed QP's size (N nu <= CONDENSED_MAX_INPUTS) and no joint limits
+(the input rates' cost and bounds are in). :func:`native_reason` says why not, and the codegen mode
 then runs its CVXPYgen-generated OSQP instead (lexmpc/qp/codegen.py).
 """
 
@@ -79,8 +79,6 @@ def native_reason(compiled: CompiledHorizon | None, inputs: int, rates: Any, bar
         return "the model numerics are not compiled"
     if compiled.backend != "c":
         return f"the model numerics run in CasADi's virtual machine ({compiled.reason})"
-    if rates is not None and rates.has_bounds:
-        return "rate bounds are not in the compiled SQP (its rate cost is)"
     if barriers is not None:
         return "joint limits are not in the compiled SQP"
     if inputs > CONDENSED_MAX_INPUTS:
@@ -131,7 +129,7 @@ def _library() -> ctypes.CDLL:
         lib = ctypes.CDLL(str(path))
         lib.lexmpc_sqp_new.restype = ctypes.c_void_p
         lib.lexmpc_sqp_new.argtypes = [_int, _double, _int, _double, _double, _int, _int, _int, _double, _double,
-                                       _double, _double, _double, _double, ctypes.c_void_p]
+                                       _double, _double, _double, _double, _double, ctypes.c_void_p]
         lib.lexmpc_sqp_free.argtypes = [ctypes.c_void_p]
         lib.lexmpc_sqp_solve.restype = ctypes.c_int
         # the solve's arrays by address (its buffers are kept, their addresses computed once)
@@ -174,13 +172,11 @@ class NativeLevelSQP:
         slack_weights: nu_j of the soft rows.
         phi: the input weight phi of (62).
         h: the interval [s].
-        rates: the input rates (their cost; not their bounds), or None.
+        rates: the input rates (their cost and bounds), or None.
     """
 
     def __init__(self, compiled: CompiledHorizon, sqp: SQPSettings, cost_tasks: list[Task], tasks: list[Task],
                  n_hard: int, slack_weights: np.ndarray, phi: float, h: float, rates: InputRates | None = None):
-        if rates is not None and rates.has_bounds:
-            raise ValueError("NativeLevelSQP: rate bounds are not in the compiled SQP")
         self._lib = _library()
         if compiled.library is None:
             raise ValueError("NativeLevelSQP: the compiled horizon has no library (CasADi's virtual machine)")
@@ -207,10 +203,12 @@ class NativeLevelSQP:
         u_min, u_max = (np.ascontiguousarray(b, float) for b in system.input_bounds())
         slack = np.ascontiguousarray(slack_weights, float)
         rate_w = np.zeros(self.nu) if rates is None else np.ascontiguousarray(rates.weight, float)
+        # the rate bounds' step r h per input (inf: not bounded)
+        rate_h = np.full(self.nu, np.inf) if rates is None else np.where(rates.bounded, rates.max * h, np.inf)
         handle = self._lib.lexmpc_sqp_new(_iptr(sizes), _ptr(scalars), _iptr(cost_rows), _ptr(np.sqrt(weights)),
                                           _ptr(weights), _iptr(t_start), _iptr(t_dim), _iptr(t_order), _ptr(t_P),
                                           _ptr(t_L), _ptr(u_min), _ptr(u_max), _ptr(slack), _ptr(rate_w),
-                                          self._model.ctypes.data)
+                                          _ptr(np.ascontiguousarray(rate_h, float)), self._model.ctypes.data)
         if not handle:
             raise MemoryError("level_sqp.c could not allocate its work arrays")
         self._handle = handle
@@ -222,7 +220,7 @@ class NativeLevelSQP:
                     "x0": np.zeros(nx), "YD": np.zeros((N + 1, m_all)), "DYD": np.zeros((N + 1, m_all)),
                     "Gh": np.zeros((self.n_hard, nu)), "hh": np.zeros(self.n_hard),
                     "Gs": np.zeros((self.n_soft, nu)), "hs": np.zeros(self.n_soft), "Vbar": np.zeros(self.nt),
-                    "rate_step": np.zeros(2 + nu), "tol": np.zeros(self.nt),
+                    "rate_step": np.zeros(3 + 3 * nu), "tol": np.zeros(self.nt),
                     "alphas": np.array([len(RESTORE_ALPHAS), *RESTORE_ALPHAS], float)}
         self._out: dict[str, np.ndarray] = {"U": np.zeros((N, nu)), "X": np.zeros((N + 1, nx)), "mu": np.zeros(self.nt),
                      "V": np.zeros(self.nt), "steps": np.zeros(sqp.max_iter), "merits": np.zeros(sqp.max_iter),
@@ -256,11 +254,13 @@ class NativeLevelSQP:
         b["x0"][:], b["YD"][:], b["DYD"][:] = nlp.x0, YD, DYD
         b["Gh"][:], b["hh"][:], b["Gs"][:], b["hs"][:] = Gh, hh, rows.Gs, rows.hs
         b["Vbar"][:], b["tol"][:] = nlp.V_bound, nlp.tol
-        rates = nlp.rates
+        rates, rs = nlp.rates, b["rate_step"]
+        rs[:] = 0.0
         if rates is not None and rates.u_prev is not None:      # the first-step rate term
-            b["rate_step"][0], b["rate_step"][1], b["rate_step"][2:] = 1.0, rates.dt, rates.u_prev
-        else:
-            b["rate_step"][0] = 0.0
+            rs[0], rs[1], rs[2:2 + self.nu] = 1.0, rates.dt, rates.u_prev
+        if rates is not None and rates.rates.has_bounds:        # the box of u_0 the rate bounds allow
+            lo, hi = rates.first_box_finite()
+            rs[2 + self.nu], rs[3 + self.nu:3 + 2 * self.nu], rs[3 + 2 * self.nu:] = 1.0, lo, hi
         o["U"][:], o["X"][:] = U0, X0
         o["mu"][:] = 0.0 if multipliers0 is None else multipliers0
         budget = -1.0 if deadline is None else max(deadline - time.perf_counter(), 0.0)
