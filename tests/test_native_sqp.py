@@ -184,14 +184,19 @@ def test_the_compiled_sqp_is_built_once_and_then_loaded_from_the_cache(tmp_path,
         pytest.skip("the casadi wheel has no DAQP library")
     monkeypatch.setenv("LEXMPC_CACHE", str(tmp_path))
     link = (f"-L{where[1]}", "-ldaqp", f"-Wl,-rpath,{where[1]}")
-    first = compile_source(SOURCE, "level_sqp", (where[0],), link)
+    header = tmp_path / "api.h"
+    header.write_text("/* one version of a header */")
+    first = compile_source(SOURCE, "level_sqp", (where[0],), link, depends=(header,))
     assert first.is_file() and first.parent.parent == tmp_path
 
     def no_compiler(*args, **kwargs):
         raise AssertionError("compiled again")
 
     monkeypatch.setattr(subprocess, "run", no_compiler)
-    assert compile_source(SOURCE, "level_sqp", (where[0],), link) == first
+    assert compile_source(SOURCE, "level_sqp", (where[0],), link, depends=(header,)) == first
+    header.write_text("/* another */")                 # another version of what it is built against
+    with pytest.raises(AssertionError, match="compiled again"):
+        compile_source(SOURCE, "level_sqp", (where[0],), link, depends=(header,))
 
 
 @pytest.mark.slow

@@ -152,10 +152,12 @@ def compile_library(fns: list[Any], name: str,
         return {f.name(): f for f in fns}, "vm", reason, None
 
 
-def compile_source(source: Path, name: str, include_dirs: tuple[Path, ...] = (), link: tuple[str, ...] = ()) -> Path:
+def compile_source(source: Path, name: str, include_dirs: tuple[Path, ...] = (), link: tuple[str, ...] = (),
+                   depends: tuple[Path, ...] = ()) -> Path:
     """A C file of ours compiled into a shared library, linked with ``link`` (``-L``/``-l``/rpath
-    arguments), cached like :func:`compile_library` under a key of the source's text, the flags and the
-    link arguments.
+    arguments), cached like :func:`compile_library` under a key of the source's text, the flags, the
+    link arguments and the bytes of the files in ``depends`` (the headers and library it is built
+    against: another version of them builds the library again).
 
     Returns:
         The library's path (load it with ``ctypes.CDLL``).
@@ -171,6 +173,8 @@ def compile_source(source: Path, name: str, include_dirs: tuple[Path, ...] = (),
     text = source.read_text()
     digest = hashlib.sha256(" ".join((*flags, *link, *map(str, include_dirs))).encode())
     digest.update(text.encode())
+    for f in depends:
+        digest.update(f.read_bytes())
     if flags is NATIVE_CFLAGS:
         digest.update(processor().encode())
     folder = cache_dir()
@@ -187,20 +191,19 @@ def compile_source(source: Path, name: str, include_dirs: tuple[Path, ...] = (),
     return lib
 
 
-def _build(cc: str, flags: tuple[str, ...], src: str | list[str], out: Path, extra: tuple[str, ...] = ()) -> None:
-    """Compile ``src`` into the shared library ``out``; flags the compiler refuses (native, AVX2) give
-    way to the plain CFLAGS.
+def _build(cc: str, flags: tuple[str, ...], src: str, out: Path, extra: tuple[str, ...] = ()) -> None:
+    """Compile ``src`` into the shared library ``out`` (``extra``: include and link arguments); flags the
+    compiler refuses (native, AVX2) give way to the plain CFLAGS.
     """
-    sources = [src] if isinstance(src, str) else list(src)
     try:
-        subprocess.run([cc, *flags, *sources, "-o", str(out), *extra, "-lm"], check=True, capture_output=True,
+        subprocess.run([cc, *flags, src, "-o", str(out), *extra, "-lm"], check=True, capture_output=True,
                        timeout=900)
     except subprocess.CalledProcessError as exc:
         if flags == CFLAGS:
             raise
         log.info("the compiler refused %s (%s); compiling with %s", " ".join(flags),
                  exc.stderr.decode(errors="replace").strip()[:200], " ".join(CFLAGS))
-        subprocess.run([cc, *CFLAGS, *sources, "-o", str(out), *extra, "-lm"], check=True, capture_output=True,
+        subprocess.run([cc, *CFLAGS, src, "-o", str(out), *extra, "-lm"], check=True, capture_output=True,
                        timeout=900)
 
 

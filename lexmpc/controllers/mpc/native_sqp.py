@@ -125,7 +125,8 @@ def _library() -> ctypes.CDLL:
         if where is None:
             raise RuntimeError("the casadi wheel has no DAQP library")
         include, libdir = where
-        path = compile_source(SOURCE, "level_sqp", (include,), (f"-L{libdir}", "-ldaqp", f"-Wl,-rpath,{libdir}"))
+        path = compile_source(SOURCE, "level_sqp", (include,), (f"-L{libdir}", "-ldaqp", f"-Wl,-rpath,{libdir}"),
+                              depends=(*sorted(include.glob("*.h")), libdir / "libdaqp.so"))
         lib = ctypes.CDLL(str(path))
         lib.lexmpc_sqp_new.restype = ctypes.c_void_p
         lib.lexmpc_sqp_new.argtypes = [_int, _double, _int, _double, _double, _int, _int, _int, _double, _double,
