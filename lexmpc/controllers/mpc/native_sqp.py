@@ -218,14 +218,14 @@ class NativeLevelSQP:
         N, nx, nu, m_all = self.N, self.nx, self.nu, int(sizes[4])
         #: the solve's buffers, in lexmpc_sqp_solve's order (x0 .. rate_step, then U .. times)
         self._in: dict[str, np.ndarray] = {
-                    "x0": np.zeros(nx), "YD": np.zeros((N + 1, m_all)), "DYD": np.zeros((N + 1, m_all)),
-                    "Gh": np.zeros((self.n_hard, nu)), "hh": np.zeros(self.n_hard),
-                    "Gs": np.zeros((self.n_soft, nu)), "hs": np.zeros(self.n_soft), "Vbar": np.zeros(self.nt),
-                    "rate_step": np.zeros(3 + 3 * nu), "tol": np.zeros(self.nt),
-                    "alphas": np.array([len(RESTORE_ALPHAS), *RESTORE_ALPHAS], float)}
-        self._out: dict[str, np.ndarray] = {"U": np.zeros((N, nu)), "X": np.zeros((N + 1, nx)), "mu": np.zeros(self.nt),
-                     "V": np.zeros(self.nt), "steps": np.zeros(sqp.max_iter), "merits": np.zeros(sqp.max_iter),
-                     "info": np.zeros(4, np.intc), "times": np.zeros(5)}
+            "x0": np.zeros(nx), "YD": np.zeros((N + 1, m_all)), "DYD": np.zeros((N + 1, m_all)),
+            "Gh": np.zeros((self.n_hard, nu)), "hh": np.zeros(self.n_hard), "Gs": np.zeros((self.n_soft, nu)),
+            "hs": np.zeros(self.n_soft), "Vbar": np.zeros(self.nt), "rate_step": np.zeros(3 + 3 * nu),
+            "tol": np.zeros(self.nt), "alphas": np.array([len(RESTORE_ALPHAS), *RESTORE_ALPHAS], float)}
+        self._out: dict[str, np.ndarray] = {
+            "U": np.zeros((N, nu)), "X": np.zeros((N + 1, nx)), "mu": np.zeros(self.nt), "V": np.zeros(self.nt),
+            "steps": np.zeros(sqp.max_iter), "merits": np.zeros(sqp.max_iter), "info": np.zeros(4, np.intc),
+            "times": np.zeros(5)}
         self._addresses = ([a.ctypes.data for a in self._in.values()], [a.ctypes.data for a in self._out.values()])
         #: the last solve's times [s]: linearization and condensing, DAQP, line search
         self.parts = (0.0, 0.0, 0.0)
