@@ -572,8 +572,8 @@ static int finite_data(const Level* L) {
  *
  * In: x0 (nx), YD and DYD (N+1, m_all), Gh (nh, nu), hh, Gs (ns, nu), hs, Vbar (nt), rate_step
  * ([has_prev, dt, u_prev, has_box, lo_0, hi_0]: the first-step rate term and the box of u_0, read with
- * has_rates), budget [s] (< 0: none;
- * no iteration after the first starts when the last one would not fit), mu (nt: the curvature's start).
+ * has_rates), budget [s] (< 0: none; no iteration after the first starts when the last one would not
+ * fit), mu (nt: the curvature's start).
  * In and out: U (N, nu), X (N+1, nx). Out: mu (the last QP's terminal multipliers), V (nt) at x_N,
  * steps and merits (max_iter each), info = [status, iterations, DAQP exit flag, why a QP failed],
  * times = [QP time, of which the linearization and condensing, of which DAQP; the line search [s]; the
@@ -593,7 +593,7 @@ int lexmpc_sqp_solve(void* handle, const double* x0, const double* YD, const dou
               rate_step[1], rate_step[0] != 0.0, rate_step[2 + nu] != 0.0};
     double start = now(), qp_time = 0.0, last = 0.0, t_build = 0.0, t_daqp = 0.0, t_search = 0.0;
     int status = ST_MAX_ITER, it = 0, exitflag = 0, why = WHY_NONE;
-    double cost, viol;
+    double cost = 0.0, viol = 0.0;
     memcpy(L->U0, U, sizeof(double) * (size_t)m);
     memcpy(L->X0, X, sizeof(double) * (size_t)(N + 1) * nx);
     int have = !merit_parts(L, &s, X, U, &cost, &viol);
