@@ -1,0 +1,85 @@
+"""The codegen mode's compiled SQP against the realtime mode's Python SQP: the same step, input by input.
+
+Two checks, each printing the largest and median |du| and the count above 1e-8:
+- random states: the scenario's x(0) with q and dq perturbed (uniform, +-``--spread`` rad and rad/s),
+  each stepped cold by both controllers (reset first: no shifted warm start, no multipliers), at t = 0;
+- a closed loop driven by the Python SQP, the compiled one stepped on the same states with its own
+  warm starts and multipliers (as scripts/compiled_agreement.py does for the model numerics)::
+
+    python scripts/native_sqp_agreement.py [--problem cart-arm] [--states 1000] [--duration 10]
+"""
+
+import argparse
+
+import numpy as np
+
+import lexmpc as lm
+from lexmpc.controllers.base import Controller
+
+
+class Lockstep(Controller):
+    """Applies the first controller's input; steps the second on the same states and records |du|."""
+
+    name = "mpc"
+
+    def __init__(self, first, second):
+        self.first, self.second, self.diff = first, second, []
+
+    def reset(self):
+        self.first.reset()
+        self.second.reset()
+
+    def step(self, t, x, references):
+        a, b = self.first.step(t, x, references), self.second.step(t, x, references)
+        self.diff.append(float(np.max(np.abs(a.u - b.u))))
+        return a
+
+
+def summary(name: str, d: np.ndarray) -> str:
+    return (f"{name}: largest |du| {d.max():.1e}, median {np.median(d):.1e}, above 1e-8: "
+            f"{int(np.sum(d > 1e-8))} of {d.size}")
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--problem", default="cart-arm")
+    ap.add_argument("--states", type=int, default=1000)
+    ap.add_argument("--spread", type=float, default=0.3)
+    ap.add_argument("--duration", type=float, default=10.0)
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+    problem = lm.load_problem(args.problem, {"duration": args.duration})
+    rate = problem.params.get("rate_weight", 0.0)
+
+    def make(mode):
+        return lm.LexMPC(problem.system, problem.hierarchy, input_weight=problem.params["phi"], mode=mode,
+                         rate_weight=rate)
+
+    python, native = make("realtime"), make("codegen")
+    if native.level_sqp != "c":
+        print(f"the compiled SQP is unavailable: {native.level_sqp_reason}")
+        return 1
+    rng = np.random.default_rng(args.seed)
+    refs, x0 = problem.references(), problem.x0
+    diffs, fell = [], {"python": 0, "compiled": 0, "both": 0}
+    for _ in range(args.states):
+        x = x0 + rng.uniform(-args.spread, args.spread, x0.size)
+        python.reset()
+        native.reset()
+        a, b = python.step(0.0, x, refs), native.step(0.0, x, refs)
+        if a.fallback is not None or b.fallback is not None:      # not a comparison of the SQPs: counted
+            fell["both" if a.fallback is not None and b.fallback is not None
+                 else "python" if a.fallback is not None else "compiled"] += 1
+            continue
+        diffs.append(float(np.max(np.abs(a.u - b.u))))
+    print(summary(f"{args.problem}, {len(diffs)} random states (cold)", np.array(diffs)))
+    print(f"  left out, a fallback (a level's QP failed) in both: {fell['both']}, in the Python SQP only: "
+          f"{fell['python']}, in the compiled SQP only: {fell['compiled']}")
+    both = Lockstep(make("realtime"), make("codegen"))
+    problem.simulate(both, progress=False)
+    print(summary(f"{args.problem}, the Python SQP's {args.duration:g} s closed loop", np.array(both.diff)))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
