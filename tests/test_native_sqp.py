@@ -10,6 +10,7 @@ from lexmpc import load_problem
 from lexmpc.controllers.base import Status
 from lexmpc.controllers.mpc.controller import LexMPC
 from lexmpc.controllers.rows import FirstStepRows
+from lexmpc.exceptions import SpecError
 from lexmpc.experiments.bench import row_violations
 
 pytest.importorskip("casadi", reason="the compiled SQP needs the optional extra lexmpc[fast]")
@@ -135,6 +136,15 @@ def test_what_it_does_not_take_runs_the_python_sqp_and_says_why(cart_arm, kw, wh
     mpc = LexMPC(cart_arm.system, cart_arm.hierarchy, mode="codegen", **kw)
     assert mpc.level_sqp == "python" and why in mpc.level_sqp_reason
     assert mpc.info()["qp_path"] == "codegen" and all(level.native is None for level in mpc.levels)
+
+
+def test_naming_daqp_asks_for_the_compiled_sqp(cart_arm):
+    mpc = LexMPC(cart_arm.system, cart_arm.hierarchy, mode="codegen", solver="daqp")
+    if mpc.level_sqp != "c":
+        pytest.skip(mpc.level_sqp_reason)
+    assert mpc.info()["qp_solver"] == "DAQP"
+    with pytest.raises(SpecError, match="solver: DAQP in the codegen mode is its compiled SQP, unavailable"):
+        LexMPC(cart_arm.system, cart_arm.hierarchy, mode="codegen", solver="DAQP", compiled=False)
 
 
 def test_naming_osqp_keeps_the_cvxpygen_solvers(cart_arm):

@@ -97,8 +97,8 @@ class LexMPC(Controller):
         mode: ``"default"``, ``"realtime"``, ``"converged"``, ``"reference"``, ``"codegen"`` or
             ``"rti"`` (the real-time iteration: preparation and feedback; docs/realtime.md). The codegen
             mode runs each level's SQP compiled whole (lexmpc/controllers/mpc/native_sqp.py) where it
-            can (:attr:`level_sqp`), and CVXPYgen-generated OSQP solvers on the sparse QP otherwise or
-            with ``solver="OSQP"``.
+            can (:attr:`level_sqp`; ``solver="DAQP"`` requires it), and CVXPYgen-generated OSQP solvers
+            on the sparse QP otherwise or with ``solver="OSQP"``.
         settings: the QP solver's settings, overriding the mode's.
         shift_warm_start: also try the previous step's solution shifted by one interval.
         direct: force the direct OSQP path on or off (default: the mode's).
@@ -146,7 +146,10 @@ class LexMPC(Controller):
         self.phi = positive("input_weight", input_weight)
         self.mode = mode
         inputs = self.N * system.nu
-        self.solver = resolve(mode, solver, settings, direct, condensed, inputs)
+        # in the codegen mode DAQP names its compiled SQP (lexmpc/controllers/mpc/native_sqp.py), whose QPs
+        # are DAQP's; the mode's own solver resolution (CVXPYgen's OSQP) is what it falls back on
+        daqp_named = mode == "codegen" and isinstance(solver, str) and solver.upper() == "DAQP"
+        self.solver = resolve(mode, None if daqp_named else solver, settings, direct, condensed, inputs)
         #: the levels solve the condensed QP (else the sparse one)
         self.condensed = uses_condensed(mode, solver, direct, condensed, inputs)
         base = MODES[mode]
@@ -214,8 +217,12 @@ class LexMPC(Controller):
         #: codegen mode, lexmpc/controllers/mpc/native_sqp.py) or "python"; and why not "c" in the
         #: codegen mode ("" otherwise)
         self.level_sqp, self.level_sqp_reason = "python", ""
-        if mode == "codegen" and solver is None and settings is None:
+        if mode == "codegen" and (solver is None or daqp_named) and settings is None:
             self.level_sqp_reason = self._compile_levels(inputs)
+            if self.level_sqp_reason and daqp_named:
+                raise SpecError("solver", f"DAQP in the codegen mode is its compiled SQP, unavailable here "
+                                          f"({self.level_sqp_reason}); name OSQP for CVXPYgen's solvers, or "
+                                          f"use mode 'realtime' (DAQP on the Python SQP)")
             if self.level_sqp_reason:
                 log.warning("lexmpc: the codegen mode's compiled SQP is unavailable (%s); its levels run the "
                             "SQP in Python on CVXPYgen-generated OSQP solvers", self.level_sqp_reason)
