@@ -117,6 +117,10 @@ def test_a_missing_extra_is_refused_before_anything_runs(monkeypatch, capsys, tm
     monkeypatch.setattr(bench, "run", no_bench)
     code = main(["bench", "--short", "--out", str(tmp_path / "b.json")])
     assert code == 2 and "pip install 'lexmpc[bench]'" in capsys.readouterr().err
+    # without a compiler the codegen mode runs CVXPYgen's solvers: refused before the benchmark runs
+    monkeypatch.setenv("LEXMPC_COMPILE", "0")
+    code = main(["bench", "--short", "--no-reference", "--modes", "codegen", "--out", str(tmp_path / "b.json")])
+    assert code == 2 and "pip install 'lexmpc[codegen]'" in capsys.readouterr().err
 
 
 def test_no_partial_folder_is_left_when_writing_fails(tmp_path, monkeypatch):

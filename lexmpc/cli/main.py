@@ -332,8 +332,11 @@ def cmd_bench(args: argparse.Namespace) -> int:
         return _fail(f"--out: {args.out} is a folder; give the path of the JSON file")
     check_output(args.out.parent / f".{args.out.name}.probe", overwrite=True)
     if "codegen" in modes:
-        from ..qp.codegen import require_cvxpygen
-        require_cvxpygen()
+        from ..controllers.mpc.native_sqp import daqp_location
+        from ..model.compiled import compiler
+        if compiler() is None or daqp_location() is None:     # the codegen mode runs CVXPYgen's solvers
+            from ..qp.codegen import require_cvxpygen
+            require_cvxpygen()
     if not args.no_reference:
         from ..model.symbolic import require_casadi
         require_casadi("bench", "the CasADi/IPOPT reference solver")
