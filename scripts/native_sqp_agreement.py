@@ -12,27 +12,9 @@ Two checks, each printing the largest and median |du| and the count above 1e-8:
 import argparse
 
 import numpy as np
+from compiled_agreement import Lockstep  # the same lockstep, from the script next to this one
 
 import lexmpc as lm
-from lexmpc.controllers.base import Controller
-
-
-class Lockstep(Controller):
-    """Applies the first controller's input; steps the second on the same states and records |du|."""
-
-    name = "mpc"
-
-    def __init__(self, first, second):
-        self.first, self.second, self.diff = first, second, []
-
-    def reset(self):
-        self.first.reset()
-        self.second.reset()
-
-    def step(self, t, x, references):
-        a, b = self.first.step(t, x, references), self.second.step(t, x, references)
-        self.diff.append(float(np.max(np.abs(a.u - b.u))))
-        return a
 
 
 def summary(name: str, d: np.ndarray) -> str:
