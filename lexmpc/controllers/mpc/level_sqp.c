@@ -72,7 +72,7 @@ typedef struct {
     Call f_rollout, f_jac, f_etas, f_etas_N, f_values, f_terminal;
     /* work */
     double *Phi, *A, *B, *c, *eta, *E, *Ec, *e, *etaN, *EN, *R, *r, *Gt, *ht;
-    double *P, *Lam, *Lam2, *K, *EP, *wW, *H, *q, *C, *bu, *bl, *z, *lam, *dU, *Ut, *Xt, *vals, *V, *muq;
+    double *P, *Lam, *Lam2, *K, *QEe, *wW, *H, *q, *C, *bu, *bl, *z, *lam, *dU, *Ut, *Xt, *vals, *V, *muq;
     double *U0, *X0;                 /* the warm start, kept for the restoration */
     int *sense;
 } Level;
@@ -193,14 +193,14 @@ void* lexmpc_sqp_new(const int* sizes, const double* scalars, const int* cost_ro
     L->e = dalloc(Nn * d->n_eta); L->etaN = dalloc((size_t)ne); L->EN = dalloc((size_t)ne * nx);
     L->R = dalloc((size_t)ne * nx); L->r = dalloc((size_t)ne); L->Gt = dalloc((size_t)nt * nx);
     L->ht = dalloc((size_t)nt); L->P = dalloc(Nn * nx * cols); L->Lam = dalloc((size_t)nx * cols);
-    L->Lam2 = dalloc((size_t)nx * cols); L->K = dalloc((size_t)nx * cols); L->EP = dalloc((size_t)nx * (nx + 1));
+    L->Lam2 = dalloc((size_t)nx * cols); L->K = dalloc((size_t)nx * cols); L->QEe = dalloc((size_t)nx * (nx + 1));
     L->wW = dalloc((size_t)m * cols); L->H = dalloc(n * n); L->q = dalloc(n); L->C = dalloc(nr * n);
     L->bu = dalloc(m + nr); L->bl = dalloc(m + nr); L->z = dalloc(n); L->lam = dalloc(m + nr + n);
     L->dU = dalloc((size_t)m); L->Ut = dalloc((size_t)m); L->Xt = dalloc((Nn + 1) * nx);
     L->vals = dalloc(Nn * ne); L->V = dalloc((size_t)nt); L->muq = dalloc((size_t)nt);
     L->U0 = dalloc((size_t)m); L->X0 = dalloc((Nn + 1) * nx); L->sense = ialloc(m + nr);
     if (bad || !(L->Phi && L->A && L->B && L->c && L->eta && L->E && L->Ec && L->e && L->etaN && L->EN && L->R
-                 && L->r && L->Gt && L->ht && L->P && L->Lam && L->Lam2 && L->K && L->EP && L->wW && L->H
+                 && L->r && L->Gt && L->ht && L->P && L->Lam && L->Lam2 && L->K && L->QEe && L->wW && L->H
                  && L->q && L->C && L->bu && L->bl && L->z && L->lam && L->dU && L->Ut && L->Xt && L->vals
                  && L->V && L->muq && L->U0 && L->X0 && L->sense)) {
         lexmpc_sqp_free(L);
@@ -216,7 +216,7 @@ void lexmpc_sqp_free(void* handle) {
     free_call(&L->f_values); free_call(&L->f_terminal);
     void* arrays[] = {L->cost_rows, L->t_start, L->t_dim, L->t_order, L->sqrt_w, L->cw, L->t_P, L->t_L,
                       L->u_min, L->u_max, L->slack_w, L->rate_w, L->Phi, L->A, L->B, L->c, L->eta, L->E, L->Ec, L->e,
-                      L->etaN, L->EN, L->R, L->r, L->Gt, L->ht, L->P, L->Lam, L->Lam2, L->K, L->EP, L->wW,
+                      L->etaN, L->EN, L->R, L->r, L->Gt, L->ht, L->P, L->Lam, L->Lam2, L->K, L->QEe, L->wW,
                       L->H, L->q, L->C, L->bu, L->bl, L->z, L->lam, L->dU, L->Ut, L->Xt, L->vals, L->V,
                       L->muq, L->U0, L->X0, L->sense, L->bounded, L->rate_step};
     for (size_t i = 0; i < sizeof(arrays) / sizeof(arrays[0]); i++) free(arrays[i]);
@@ -386,8 +386,8 @@ static int build_qp(Level* L, const Step* s, const double* X, const double* U, c
        Lambda_k that block row k of [w W] = B_k^T Lambda_k needs for the blocks j <= k (W is symmetric,
        its upper blocks are the lower ones mirrored) */
     double *Lam = L->Lam, *Lnew = L->Lam2;
-    double* Q = L->EP;                                /* Q_k = E_k^T E_k (+ R^T R at k = N-1), nx x nx */
-    double* Ee = L->EP + (size_t)nx * nx;             /* E_k^T e_k (+ R^T r), nx */
+    double* Q = L->QEe;                               /* Q_k = E_k^T E_k (+ R^T R at k = N-1), nx x nx */
+    double* Ee = L->QEe + (size_t)nx * nx;            /* E_k^T e_k (+ R^T r), nx */
     for (int k = N - 1; k >= 0; k--) {
         const int wk = 1 + (k + 1) * nu;
         const double* Ek = L->Ec + (size_t)k * ne_c * nx;
