@@ -360,13 +360,11 @@ class MPCLevel:
             filtered = self.p == 1 and self.barriers is not None      # the nominal input is the filtered one
             return LevelOutcome(report, data.above, Fallback(kind, self.p, cause, filtered))
         alpha = sol.restored_alpha                       # the compiled SQP restores in C
-        if alpha == 0.0:
-            sol.status = Status.WARM_START
-        elif alpha is None and not nlp.acceptable(sol.X):
+        if alpha is None and not nlp.acceptable(sol.X):
             # back along the segment to the feasible warm start until the terminal bounds hold
             sol.U, sol.X, alpha = restore_feasibility(nlp, warm.U, sol.U, X0=warm.X)
-            if alpha == 0.0:
-                sol.status = Status.WARM_START
+        if alpha == 0.0:
+            sol.status = Status.WARM_START
         report = self._report(sol, rows, nlp, alpha)
         self._memory = _Memory(sol.U, sol.multipliers, t)
         return LevelOutcome(report, Plan(sol.U, sol.X))

@@ -215,6 +215,13 @@ class LevelNLP:
             return known.copy()
         return self._terminal_values(X)
 
+    def know_terminal_values(self, X: np.ndarray, V: np.ndarray) -> None:
+        """Keep V_l(x_N) of a trajectory X (N+1, nx) computed elsewhere by the same compiled function
+        (the compiled SQP's), so that :meth:`terminal_values` and :meth:`acceptable` do not compute
+        them again; X must not be modified afterwards.
+        """
+        self._terminal.put(np.array(V, float), X)
+
     def _terminal_values(self, X: np.ndarray) -> np.ndarray:
         if self.compiled is None:
             return terminal_values(self.system, self.terminal_tasks, X[..., -1, :], self.grid)

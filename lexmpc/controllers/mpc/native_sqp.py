@@ -282,7 +282,10 @@ class NativeLevelSQP:
                 solver_status, reason = _WHY.get(why, ("solver_error", "the compiled SQP failed"))
         n_rec = min(it, self.max_iter)          # the iterations whose QP was solved
         alpha = float(times[4])
-        return LevelSolution(U=o["U"].copy(), X=o["X"].copy(), V_terminal=o["V"].copy(), status=status,
+        X, V = o["X"].copy(), o["V"].copy()
+        if np.all(np.isfinite(V)):
+            nlp.know_terminal_values(X, V)      # the same compiled terminal function, the same x_N
+        return LevelSolution(U=o["U"].copy(), X=X, V_terminal=V, status=status,
                              iterations=it, qp_time=float(times[0]), step_norms=[float(v) for v in o["steps"][:n_rec]],
                              merits=[float(v) for v in o["merits"][:n_rec]], multipliers=o["mu"].copy(),
                              solver_status=solver_status, solver_reason=reason, qp_failures=failures,
