@@ -336,6 +336,8 @@ def summarize(problem: Problem, log: Log, controller_options: dict | None = None
             settings[key] = info[resolved]
     if settings.get("compiled") is None and "numerics" in info:
         settings["compiled"] = info["numerics"] != "numpy"
+    if settings.get("compiled_sqp") is None and "level_sqp" in info:
+        settings["compiled_sqp"] = info["level_sqp"] == "c"
     return {"problem": problem.name, "controller": log.controller,
             "parameters": _json_safe(p.as_dict()), "overridden": list(p.overridden),
             "derived": list(p.derived),

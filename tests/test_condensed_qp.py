@@ -251,11 +251,11 @@ def test_a_solver_exception_is_a_failed_outcome(monkeypatch):
 
 
 def test_the_realtime_mode_runs_on_the_condensed_qp():
-    """1 s of the realtime mode (its default: the condensed QP, DAQP on the dense path): no fallback,
-    no failure, the first-step rows exact at every step, and the inputs of the sparse realtime loop
-    (direct OSQP) over the first steps."""
+    """1 s of the realtime mode's Python SQP (its default QP: the condensed QP, DAQP on the dense path):
+    no fallback, no failure, the first-step rows exact at every step, and the inputs of the sparse
+    realtime loop (direct OSQP) over the first steps."""
     problem = load_problem("cart-arm", {"duration": 1.0})
-    mpc = problem.controller("mpc", mode="realtime")
+    mpc = problem.controller("mpc", mode="realtime", compiled_sqp=False)
     assert mpc.condensed and mpc.solver.name == "DAQP" and mpc.solver.path == "dense"
     assert all(isinstance(lv.qp, CondensedLevelQP) for lv in mpc.levels)
     log = problem.simulate(mpc, progress=False)

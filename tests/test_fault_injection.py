@@ -78,7 +78,8 @@ CASES = {
     "pointwise": ("pointwise", {}, 1.0),
     "pointwise-clarabel": ("pointwise", {"solver": "CLARABEL"}, 1.0),
     "mpc-default": ("mpc", {"horizon": 0.2, "intervals": 10}, 0.3),
-    "mpc-realtime": ("mpc", {"mode": "realtime"}, 0.3),
+    # the Python SQP loop, whose QP solver the faults go into (the compiled loop's: tests/test_native_sqp.py)
+    "mpc-realtime": ("mpc", {"mode": "realtime", "compiled_sqp": False}, 0.3),
     "mpc-converged": ("mpc", {"mode": "converged", "horizon": 0.2, "intervals": 10}, 0.3),
     "mpc-reference": ("mpc", {"mode": "reference", "horizon": 0.2, "intervals": 10}, 0.3),
 }
@@ -158,7 +159,7 @@ class InterruptingSolver(QPSolver):
 
 def test_an_interrupted_solve_ends_the_run_as_an_interruption_not_a_failure():
     problem = lm.load_problem("cart-arm")
-    mpc = problem.controller("mpc", mode="realtime")
+    mpc = problem.controller("mpc", mode="realtime", compiled_sqp=False)
     mpc.solver = InterruptingSolver(mpc.solver, at=12)
     log = problem.simulate(mpc, duration=2.0, progress="none")
     assert log.interrupted and not log.diverged and 0 < len(log.t) < 100

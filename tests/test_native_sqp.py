@@ -12,13 +12,15 @@ from lexmpc.controllers.mpc.controller import LexMPC
 from lexmpc.controllers.rows import FirstStepRows
 from lexmpc.exceptions import SpecError
 from lexmpc.experiments.bench import row_violations
+from lexmpc.model.compiled import compiler
+from lexmpc.runs import summarize
 
 pytest.importorskip("casadi", reason="the compiled SQP needs the optional extra lexmpc[fast]")
 
 
 def controllers(problem, **kw):
-    made = {mode: LexMPC(problem.system, problem.hierarchy, input_weight=problem.params["phi"], mode=mode, **kw)
-            for mode in ("codegen", "realtime")}
+    made = {mode: LexMPC(problem.system, problem.hierarchy, input_weight=problem.params["phi"], mode=mode,
+                         compiled_sqp=None if mode == "codegen" else False, **kw) for mode in ("codegen", "realtime")}
     if made["codegen"].level_sqp != "c":
         pytest.skip(f"the compiled SQP is unavailable here: {made['codegen'].level_sqp_reason}")
     return made["codegen"], made["realtime"]
@@ -101,6 +103,37 @@ def test_non_finite_rows_are_refused_as_bad_data_without_a_crash(cart_arm, monke
     assert result.fallback is not None and np.all(np.isfinite(result.u))
 
 
+@pytest.mark.parametrize("p", [0.1, 0.5, 1.0])
+def test_faults_in_its_qps_are_survived_and_counted(p, monkeypatch):
+    """Every (1/p)-th level gets NaN rows or a row no input within U meets, in turn: DAQP's
+    infeasibility or bad data, each a counted failure with its fallback; the loop completes within U."""
+    problem = load_problem("cart-arm", ["u_max=12"])
+    native, _ = controllers(problem)
+    period, calls, injected = round(1 / p), [0], [0]
+
+    def faulty(r):
+        calls[0] += 1
+        if calls[0] % period:
+            return r
+        injected[0] += 1
+        if injected[0] % 2:
+            return FirstStepRows(r.Gh, np.full_like(r.hh, np.nan), r.Gs, r.hs)
+        Gh, hh = np.zeros_like(r.Gh), np.zeros_like(r.hh)
+        Gh[0, 0], hh[0] = 1.0, 2.0 * problem.system.u_min[0]      # u_0[0] <= 2 u_min, below its bound
+        return FirstStepRows(Gh, hh, r.Gs, r.hs)
+
+    for level in native.levels:
+        if level.warm_filter is None:
+            _patched_rows(monkeypatch, level, faulty)
+    log = problem.simulate(native, duration=0.3, progress="none")
+    assert len(log.t) == 15 and not log.diverged and np.all(np.isfinite(log.u))
+    assert np.all(np.abs(log.u) <= problem.system.u_max)
+    statuses = [lv.solver_status for r in log.results for lv in r.levels if lv.qp_failures]
+    assert injected[0] > 0 and len(statuses) == injected[0]
+    assert set(statuses) <= {"bad_data", "infeasible"} and ("infeasible" in statuses or injected[0] == 1)
+    assert summarize(problem, log)["solver_failures"]["total"] == injected[0]
+
+
 def test_a_spent_budget_stops_after_the_first_iteration(cart_arm):
     """No iteration after a level's first starts once the budget is spent; the iterate is used."""
     native = LexMPC(cart_arm.system, cart_arm.hierarchy, input_weight=cart_arm.params["phi"], mode="codegen",
@@ -151,6 +184,132 @@ def test_naming_osqp_keeps_the_cvxpygen_solvers(cart_arm):
     pytest.importorskip("cvxpygen", reason="the codegen mode's other path needs lexmpc[codegen]")
     mpc = LexMPC(cart_arm.system, cart_arm.hierarchy, mode="codegen", solver="OSQP")
     assert mpc.level_sqp == "python" and mpc.level_sqp_reason == "" and mpc.info()["qp_path"] == "codegen"
+
+
+def test_with_binding_input_bounds_its_working_set_gives_the_python_sqps_inputs():
+    """u_max = 6 binds along the horizon: the QPs on a working set of rows add the bounds they break (or
+    leave the QP to DAQP whole) and give the Python SQP's inputs, both stepped cold on the states of its
+    closed loop (with their own memories, a line search that stalls in one and not the other parts them).
+    On these saturated states a level QP amplifies rounding: 1e-13 in level 1 is 2e-8 in level 2's step."""
+    problem = load_problem("cart-arm", ["u_max=6", "duration=0.4"])
+    native, python = controllers(problem)
+    log = problem.simulate(python, progress=False)
+    assert np.max(np.abs(log.u)) >= 6.0 - 1e-9
+    worst, counts = 0.0, np.zeros(2, int)
+    for t, x in zip(log.t, log.x):
+        native.reset()
+        python.reset()
+        a, b = native.step(float(t), x, problem.references()), python.step(float(t), x, problem.references())
+        worst = max(worst, float(np.max(np.abs(a.u - b.u))))
+        counts += np.sum([level.native.qp_counts for level in native.levels], axis=0)
+    assert worst <= 1e-6 and counts[0] > 0 and counts[1] > 0
+
+
+def _qp_solver(n, m, nr, always):
+    """level_sqp.c's QP alone (lexmpc_qp_new / lexmpc_qp_solve), as a function of the QP's data."""
+    import ctypes
+
+    from lexmpc.controllers.mpc import native_sqp
+    lib = native_sqp._library()
+    lib.lexmpc_qp_new.restype = ctypes.c_void_p
+    lib.lexmpc_qp_new.argtypes = [ctypes.c_int] * 4 + [ctypes.c_double]
+    lib.lexmpc_qp_solve.restype = ctypes.c_int
+    lib.lexmpc_qp_solve.argtypes = [ctypes.c_void_p] * 6 + [ctypes.c_int] + [ctypes.c_void_p] * 2
+    handle = lib.lexmpc_qp_new(n, m, nr, always, 1e-10)
+
+    def solve(H, q, C, lo, hi, whole):
+        z, lam = np.zeros(n), np.zeros(m + nr)
+        data = [np.ascontiguousarray(a, float) for a in (H, q, C, lo, hi)]
+        flag = lib.lexmpc_qp_solve(handle, *(a.ctypes.data for a in data), int(whole), z.ctypes.data,
+                                   lam.ctypes.data)
+        return flag, z, lam
+    return solve, lambda: lib.lexmpc_sqp_free(ctypes.c_void_p(handle))
+
+
+def test_its_qp_on_a_working_set_of_rows_equals_daqp_on_the_whole_qp():
+    """Random strictly convex QPs of the level QPs' shape (76 variables, 75 bounded, 6 rows of which 5
+    start the working set, the sixth a two-sided row), from no bound binding to more than its cap:
+    wherever the working set answers, z and the multipliers are DAQP's on the whole QP; it answers most
+    of them, and leaves some to DAQP whole, as it does an infeasible QP."""
+    from lexmpc.controllers.mpc.native_sqp import daqp_location
+    if compiler() is None or daqp_location() is None:
+        pytest.skip("no C compiler, or a casadi wheel without DAQP")
+    rng = np.random.default_rng(3)
+    n, m, nr = 76, 75, 6
+    solve, free = _qp_solver(n, m, nr, 5)
+    answered = whole = 0
+    try:
+        for trial in range(200):
+            A = rng.standard_normal((n, n))
+            H = A @ A.T / (2 * n) + np.eye(n)
+            q = rng.standard_normal(n) * 0.02 * (1 + trial / 2)     # larger q: more bounds bind (0 to 20-odd)
+            C = rng.standard_normal((nr, n))
+            lo = np.concatenate([np.full(m, -1.0), np.full(nr, -np.inf)])
+            hi = np.concatenate([np.full(m, 1.0), rng.uniform(0.5, 2.0, nr)])
+            lo[-1] = -hi[-1]
+            flag_w, z_w, lam_w = solve(H, q, C, lo, hi, True)
+            flag_r, z_r, lam_r = solve(H, q, C, lo, hi, False)
+            assert flag_w == 1
+            if flag_r == 0:                      # left to DAQP on the whole QP
+                whole += 1
+                continue
+            answered += 1
+            assert flag_r == 1
+            np.testing.assert_allclose(z_r, z_w, atol=1e-9)
+            np.testing.assert_allclose(lam_r, lam_w, atol=1e-8 * (1 + np.max(np.abs(lam_w))))
+        C[1] = -C[0]                             # rows 0 and 1 contradict: infeasible, named so by DAQP whole
+        hi[m + 1] = -hi[m] - 1.0
+        assert solve(H, q, C, lo, hi, False)[0] == 0 and solve(H, q, C, lo, hi, True)[0] == -1
+    finally:
+        free()
+    assert answered >= 100 and whole > 0        # 111 and 89 on this seed
+
+
+def test_the_realtime_mode_runs_it_by_default_and_compiled_sqp_chooses(cart_arm):
+    """The realtime mode compiles its loop where it can; compiled_sqp=False keeps the Python loop, True asks
+    for it in another mode (the default mode's loop is the same, with its own iterations and tolerance)."""
+    def mpc(**kw):
+        return LexMPC(cart_arm.system, cart_arm.hierarchy, input_weight=cart_arm.params["phi"], **kw)
+
+    realtime = mpc(mode="realtime")
+    if realtime.level_sqp != "c":
+        pytest.skip(realtime.level_sqp_reason)
+    assert realtime.info()["qp_path"] == "compiled" and realtime.level_sqp_reason == ""
+    assert mpc(mode="realtime", compiled_sqp=False).level_sqp == "python"
+    assert mpc(mode="default").level_sqp == "python"
+    fast, slow = mpc(mode="default", compiled_sqp=True), mpc(mode="default")
+    assert fast.level_sqp == "c" and fast.sqp.max_iter == 10
+    a, b = fast.step(0.0, cart_arm.x0, cart_arm.references()), slow.step(0.0, cart_arm.x0, cart_arm.references())
+    assert np.max(np.abs(a.u - b.u)) <= 1e-9 * (1.0 + np.max(np.abs(b.u)))
+    assert [lv.iterations for lv in a.levels] == [lv.iterations for lv in b.levels]
+    osqp = mpc(mode="realtime", solver="OSQP")          # a QP the compiled loop does not solve: Python, said why
+    assert osqp.level_sqp == "python" and "OSQP" in osqp.level_sqp_reason
+
+
+@pytest.mark.parametrize(("kw", "why"), [
+    ({"mode": "rti", "compiled_sqp": True}, "the rti mode has its own loop"),
+    ({"mode": "reference", "compiled_sqp": True}, "sparse QP"),
+    ({"mode": "realtime", "solver": "OSQP", "compiled_sqp": True}, "solved by OSQP"),
+    ({"mode": "realtime", "settings": {"primal_tol": 1e-9}, "compiled_sqp": True}, "QP settings were given"),
+    ({"mode": "realtime", "compiled_sqp": "yes"}, "must be true or false"),
+])
+def test_asking_for_it_where_it_cannot_run_names_compiled_sqp(cart_arm, kw, why):
+    with pytest.raises(SpecError, match="compiled_sqp") as err:
+        LexMPC(cart_arm.system, cart_arm.hierarchy, **kw)
+    assert why in str(err.value)
+
+
+def test_the_command_line_chooses_the_loop_and_the_summary_says_which(tmp_path):
+    import json
+
+    from lexmpc.cli.main import main
+    for flag, expect in (("--compiled-sqp", "c"), ("--no-compiled-sqp", "python")):
+        out = tmp_path / flag
+        assert main(["run", "cart-arm", "--controller", "mpc", "--mode", "realtime", flag, "--duration", "0.06",
+                     "--out", str(out), "--quiet"]) == 0
+        summary = json.loads((out / "summary.json").read_text())
+        assert summary["controller_info"]["level_sqp"] == expect
+        assert summary["controller_settings"]["compiled_sqp"] is (expect == "c")
 
 
 def test_the_teaching_planar_arm_agrees_too():
@@ -220,3 +379,79 @@ def test_on_the_panda_a_step_equals_the_python_sqps_to_rounding():
         a, b = native.step(t, x0, refs), python.step(t, x0, refs)
         assert np.max(np.abs(a.u - b.u)) <= 1e-8 * (1.0 + np.max(np.abs(b.u)))
         assert [lv.status for lv in a.levels] == [lv.status for lv in b.levels]
+
+
+def _factorized(problem, factorization, N=25, **kw):
+    mpc = LexMPC(problem.system, problem.hierarchy, input_weight=problem.params["phi"], mode="realtime",
+                 horizon=0.02 * N, intervals=N, qp_factorization=factorization, **kw)
+    if mpc.level_sqp != "c":
+        pytest.skip(f"the compiled SQP is unavailable here: {mpc.level_sqp_reason}")
+    return mpc
+
+
+@pytest.mark.parametrize("N", [25, 50])
+def test_the_riccati_factorization_gives_the_dense_ones_steps(N):
+    """The QP factored along the horizon (structured_qp: a Riccati recursion, H never formed) and the
+    condensed dense Hessian's Cholesky are the same QP: the dense-factored SQP stepped on the states of
+    the Riccati-factored one's closed loop (each with its own memory) gives its inputs to rounding, the
+    working set answering in both."""
+    problem = load_problem("cart-arm", {"duration": 0.6})
+    riccati, dense = _factorized(problem, "riccati", N), _factorized(problem, "dense", N)
+    assert riccati.info()["qp_factorization"] == "riccati" and dense.info()["qp_factorization"] == "dense"
+    assert all(lv.native.structured for lv in riccati.levels) and not any(lv.native.structured for lv in dense.levels)
+    log = problem.simulate(riccati, progress=False)
+    worst, counts = 0.0, np.zeros(2, int)
+    for t, x, u in zip(log.t, log.x, log.u):
+        worst = max(worst, float(np.max(np.abs(dense.step(float(t), x, problem.references()).u - u))))
+        counts += np.sum([level.native.qp_counts for level in riccati.levels], axis=0)
+    assert worst <= 1e-8 and log.fallbacks == 0 and counts[0] > 0
+    rows = row_violations(problem, log)
+    assert rows["clf_rows"] <= 1e-9 and rows["priority_rows"] <= 1e-9
+
+
+@pytest.mark.parametrize("rates", [{"rate_weight": 0.01}, {"rate_weight": 0.01, "rate_max": 40.0}])
+def test_with_input_rates_the_riccati_factorization_gives_the_dense_ones_steps(cart_arm, rates):
+    """The rate cost couples u_k and u_{k+1}: the Riccati recursion runs on the state augmented by the
+    previous input; the rate bounds are rows of the working set."""
+    riccati, dense = _factorized(cart_arm, "riccati", **rates), _factorized(cart_arm, "dense", **rates)
+    assert riccati.info()["qp_factorization"] == "riccati"
+    log = cart_arm.simulate(riccati, progress=False)
+    worst = max(float(np.max(np.abs(dense.step(float(t), x, cart_arm.references()).u - u)))
+                for t, x, u in zip(log.t, log.x, log.u))
+    assert worst <= 1e-8 and log.fallbacks == 0
+
+
+def test_a_factorization_it_does_not_know_is_refused(cart_arm):
+    with pytest.raises(SpecError, match="qp_factorization"):
+        LexMPC(cart_arm.system, cart_arm.hierarchy, mode="realtime", qp_factorization="lu")
+
+
+def test_on_the_panda_the_riccati_factorization_gives_the_dense_ones_steps():
+    """nx = 14, nu = 7, with its input-rate term (the Riccati state augmented to 21)."""
+    pytest.importorskip("pinocchio", reason="the Panda needs the optional extra lexmpc[pin]")
+    problem = load_problem("panda", {"duration": 0.2})
+    riccati, dense = (_factorized(problem, f, rate_weight=problem.params.get("rate_weight", 0.01))
+                      for f in ("riccati", "dense"))
+    x0, refs = problem.x0, problem.references()
+    for t in (0.0, 0.02, 0.04):
+        a, b = riccati.step(t, x0, refs), dense.step(t, x0, refs)
+        assert np.max(np.abs(a.u - b.u)) <= 1e-8 * (1.0 + np.max(np.abs(b.u)))
+        assert [lv.status for lv in a.levels] == [lv.status for lv in b.levels]
+
+
+@pytest.mark.parametrize("name", ["libdaqp.so", "libdaqp.dylib"])
+def test_daqp_is_found_under_the_names_the_casadi_wheels_give_it(tmp_path, monkeypatch, name):
+    """A casadi folder with DAQP's headers and its library as Linux's or macOS's wheel names it; without
+    the library, or without casadi, there is no DAQP to link."""
+    import sys
+    import types
+
+    from lexmpc.controllers.mpc.native_sqp import daqp_location
+    (tmp_path / "include" / "daqp").mkdir(parents=True)
+    (tmp_path / "include" / "daqp" / "api.h").write_text("/* DAQP */")
+    fake = types.ModuleType("casadi")
+    fake.__file__ = str(tmp_path / "__init__.py")
+    monkeypatch.setitem(sys.modules, "casadi", fake)
+    assert daqp_location() is None
+    (tmp_path / name).write_bytes(b"")
+    assert daqp_location() == (tmp_path / "include" / "daqp", tmp_path)

@@ -93,7 +93,12 @@ def test_the_short_benchmark_runs_and_writes_its_figures(tmp_path):
     if "timing" in r["panda"]:                    # the machine's speed around the Panda's realtime loop
         assert set(r["panda"]["speed_probe_s"]) == {"before", "after_realtime"}
         assert r["panda"]["codegen"]["fallbacks"] == 0 and r["panda"]["codegen"]["timing"]["median_ms"] > 0
-    assert all(m["level_sqp"] == "python" for m in r["modes"].values())
+    assert r["modes"]["converged"]["level_sqp"] == "python"
+    if r["modes"]["realtime"]["level_sqp"] == "c":   # the compiled loop, with its Python twin beside it
+        py = r["python_sqp"]
+        assert py["level_sqp"] == "python" and py["ratio_over_compiled"] > 0 and py["violations"]["clf_rows"] <= 1e-7
+        inter = py["interleaved"]            # the two loops stepped in turn on the same states
+        assert inter["level_sqp"] == "c" and inter["ratio_of_medians"] > 0 and inter["max_abs_u_difference"] < 1e-6
 
 
 def test_the_benchmark_times_the_compiled_sqps_parts(tmp_path):

@@ -180,6 +180,9 @@ def _controller_options(ap: argparse.ArgumentParser) -> None:
     g.add_argument("--condensed", action=argparse.BooleanOptionalAction, default=None,
                    help="MPC levels solve the condensed QP (dynamics eliminated; the realtime mode's default, "
                         "DAQP) or, with --no-condensed, the sparse QP (default: the mode's)")
+    g.add_argument("--compiled-sqp", action=argparse.BooleanOptionalAction, default=None, dest="compiled_sqp",
+                   help="MPC levels run their SQP loop compiled whole with DAQP's C library (the realtime and "
+                        "codegen modes' default where it can run) or, with --no-compiled-sqp, in Python")
 
 
 def controller_options(args: argparse.Namespace, controller: str) -> dict:

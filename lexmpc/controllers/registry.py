@@ -46,7 +46,7 @@ CONTROLLERS: dict[str, ControllerEntry] = {
     "mpc": ControllerEntry("lexmpc.controllers.mpc.controller", "LexMPC",
                            "the lexicographic CLF-MPC of Algorithm 1 (17)-(18)",
                            ("solver", "horizon", "intervals", "sqp_iterations", "mode", "deadline", "condensed",
-                            "input_weight", "rate_weight", "rate_max")),
+                            "compiled_sqp", "input_weight", "rate_weight", "rate_max")),
 }
 
 

@@ -119,6 +119,16 @@ class LexMPC(Controller):
             when the system's and the outputs' equations run on CasADi symbols and keeps numpy
             otherwise, with a logged notice; True requires them; False keeps numpy.
             :attr:`numerics` says which runs.
+        compiled_sqp: each level's SQP loop compiled whole with DAQP's C library
+            (lexmpc/controllers/mpc/native_sqp.py; the same maths as the Python loop of
+            lexmpc/controllers/mpc/sqp.py on the condensed QP with DAQP): None uses it in the realtime and
+            codegen modes where it can run (:attr:`level_sqp` says which runs, and
+            :attr:`level_sqp_reason` why not) and keeps the Python loop otherwise; True requires it (any
+            mode whose level QPs are condensed and solved by DAQP); False keeps the Python loop.
+        qp_factorization: how the compiled level SQP solves its QPs: "riccati" (the default) factors
+            the Hessian along the horizon by a Riccati recursion, O(N) and H never formed
+            (level_sqp.c, ``structured_qp``), "dense" condenses it and factors the dense
+            (N nu) x (N nu) Hessian, O((N nu)^3); the same QP, equal to rounding.
     """
 
     name = "mpc"
@@ -128,7 +138,8 @@ class LexMPC(Controller):
                  sqp_tol: float | None = None, model_substeps: int = 1, mode: str = "default",
                  settings: dict | None = None, shift_warm_start: bool = True, direct: bool | None = None,
                  deadline: float | None = None, barriers: JointLimits | None = None, rate_weight: Any = 0.0,
-                 rate_max: Any = None, compiled: bool | None = None, condensed: bool | None = None):
+                 rate_max: Any = None, compiled: bool | None = None, condensed: bool | None = None,
+                 compiled_sqp: bool | None = None, qp_factorization: str = "riccati"):
         check_binding(system, hierarchy, barriers)
         if not isinstance(mode, str) or mode not in MODES:
             raise SpecError("mode", f"unknown {mode!r}{did_you_mean(mode, MODES)}; valid modes: {', '.join(MODES)}")
@@ -213,22 +224,54 @@ class LexMPC(Controller):
                                 self.barriers, shift_warm_start, warm_filter=first_filter if p == 1 else None,
                                 rates=self.rates, compiled=self.compiled, condensed=self.condensed)
                        for p in range(1, hierarchy.solved_levels + 1)]
-        #: where each level's SQP loop runs: "c" (compiled whole with the model numerics and DAQP: the
-        #: codegen mode, lexmpc/controllers/mpc/native_sqp.py) or "python"; and why not "c" in the
-        #: codegen mode ("" otherwise)
+        #: where each level's SQP loop runs: "c" (compiled whole with the model numerics and DAQP,
+        #: lexmpc/controllers/mpc/native_sqp.py) or "python"; and why not "c" ("" when it is, or when it
+        #: was not asked for)
         self.level_sqp, self.level_sqp_reason = "python", ""
-        if mode == "codegen" and (solver is None or daqp_named) and settings is None:
-            self.level_sqp_reason = self._compile_levels(inputs)
-            if self.level_sqp_reason and daqp_named:
-                raise SpecError("solver", f"DAQP in the codegen mode is its compiled SQP, unavailable here "
-                                          f"({self.level_sqp_reason}); name OSQP for CVXPYgen's solvers, or "
-                                          f"use mode 'realtime' (DAQP on the Python SQP)")
-            if self.level_sqp_reason:
+        if qp_factorization not in ("riccati", "dense"):
+            raise SpecError("qp_factorization", f"unknown {qp_factorization!r}; valid: riccati, dense")
+        self.qp_factorization = qp_factorization
+        if compiled_sqp is not None and not isinstance(compiled_sqp, bool):
+            raise SpecError("compiled_sqp", f"must be true or false (or None: the mode's default), "
+                                            f"got {compiled_sqp!r}")
+        if compiled_sqp is None:
+            wanted = (mode == "codegen" and (solver is None or daqp_named) and settings is None) or mode == "realtime"
+        else:
+            wanted = compiled_sqp
+        if wanted:
+            why = self._sqp_path_reason(mode, solver, settings) or self._compile_levels(inputs)
+            self.level_sqp_reason = why
+            if why and compiled_sqp:
+                raise SpecError("compiled_sqp", f"the compiled level SQP is unavailable here ({why}); leave "
+                                                f"compiled_sqp unset to run the SQP in Python where it cannot run")
+            if why and daqp_named:
+                raise SpecError("solver", f"DAQP in the codegen mode is its compiled SQP, unavailable here ({why}); "
+                                          f"name OSQP for CVXPYgen's solvers, or use mode 'realtime' (DAQP on the "
+                                          f"Python SQP where the compiled one cannot run)")
+            if why and mode == "codegen":
                 log.warning("lexmpc: the codegen mode's compiled SQP is unavailable (%s); its levels run the "
-                            "SQP in Python on CVXPYgen-generated OSQP solvers", self.level_sqp_reason)
+                            "SQP in Python on CVXPYgen-generated OSQP solvers", why)
+            elif why:
+                log.info("lexmpc: the MPC's level SQP runs in Python: %s", why)
         if self.solver.codegen and self.level_sqp != "c":
             from ...qp.codegen import require_cvxpygen
             require_cvxpygen()               # refused here, not at the first step
+
+    def _sqp_path_reason(self, mode: str, solver: str | None, settings: dict | None) -> str:
+        """Why the levels' QPs are not those the compiled SQP solves (condensed, DAQP with its default
+        settings, one SQP per level) in this configuration ("" when they are).
+        """
+        if mode in ("rti", "reference"):
+            return f"the {mode} mode has its own loop" if mode == "rti" else "the reference mode solves the sparse QP"
+        if settings is not None:
+            return "QP settings were given (the compiled SQP runs DAQP with its own)"
+        if mode == "codegen":
+            return "" if solver is None or solver.upper() == "DAQP" else f"the QP solver {solver} was named"
+        if self.solver.name != "DAQP" or self.solver.path != "dense":
+            return f"the level QPs are solved by {self.solver.name} on the {self.solver.path} path, not DAQP"
+        if not self.condensed:
+            return "the level QPs are sparse"
+        return ""
 
     def _compile_levels(self, inputs: int) -> str:
         """Give every level its SQP compiled whole (:class:`NativeLevelSQP`); why not ("" when done)."""
@@ -237,7 +280,8 @@ class LexMPC(Controller):
             return why
         try:
             natives = [NativeLevelSQP(self.compiled, self.sqp, level.cost_tasks, level.tasks, level.n_hard_rows,
-                                      level.slack_weights, self.phi, self.h, self.rates) for level in self.levels]
+                                      level.slack_weights, self.phi, self.h, self.rates,
+                                      structured=self.qp_factorization == "riccati") for level in self.levels]
         except Exception as exc:             # a compiler or linker that fails: the Python SQP stays
             return f"building it failed ({type(exc).__name__}: {str(exc)[:200]})"
         for level, native in zip(self.levels, natives):
@@ -275,7 +319,13 @@ class LexMPC(Controller):
                 "qp_fallbacks": [] if native else list(self.solver.fallbacks),
                 "condensed": native or bool(self.condensed),
                 "level_sqp": self.level_sqp, "level_sqp_reason": self.level_sqp_reason,
+                "qp_factorization": self._factorization() if native else "",
                 "sqp_iterations": int(self.sqp.max_iter), "sqp_tol": float(self.sqp.tol)}
+
+    def _factorization(self) -> str:
+        """How the compiled level SQP factors its QPs: "riccati" or "dense"."""
+        native = self.levels[0].native if self.levels else None
+        return "riccati" if native is not None and native.structured else "dense"
 
     def reset(self) -> None:
         """Forget the shifted warm starts, multipliers and previous input of earlier steps."""

@@ -1,4 +1,4 @@
-/* The SQP of one MPC level in C: the codegen mode's compiled level solve (native_sqp.py).
+/* The SQP of one MPC level in C: the compiled level solve of the realtime and codegen modes (native_sqp.py).
  *
  * Linked to DAQP, it calls the horizon's CasADi-generated model functions (rollout, jacobians, etas,
  * etas_N, eta_values_N, terminal: compiled_horizon.py) through the pointers it is given from their
@@ -13,7 +13,11 @@
  *               backward recursion Lambda_k = K_k + A_{k+1}^T Lambda_{k+1}, [w W]_k = B_k^T Lambda_k
  *   QP          min 1/2 z^T H z + q^T z, H = 2 (W + phi h I) (+ 2 diag(nu) on the slacks), over
  *               z = (u, delta): the terminal rows, G_h u_0 <= h_h, G_s u_0 - delta <= h_s,
- *               u_min <= u_k <= u_max, with input rates their cost and bounds; solved by DAQP
+ *               u_min <= u_k <= u_max, with input rates their cost and bounds; solved by DAQP on a
+ *               working set of the rows (qp_on_rows), by DAQP on the whole QP where that does not answer
+ *   structured  by default H is not formed: a Riccati recursion along the horizon factors it
+ *               (structured_qp, O(N)), and the working set's problem needs only H^-1 q and H^-1 a_s
+ *               (riccati_solve, qp_on_rows_structured); the condensing above runs only for the whole QP
  *   globalize   the l1 merit cost + slack + rho sum_l max(0, V_l(x_N) - Vbar_l), rho = 2 max(1, mu):
  *               the full step, then 1/2, 1/4, ... in order, the first that lowers the merit
  *
@@ -75,6 +79,17 @@ typedef struct {
     double *P, *Lam, *Lam2, *K, *QEe, *wW, *H, *q, *C, *bu, *bl, *z, *lam, *dU, *Ut, *Xt, *vals, *V, *muq;
     double *U0, *X0;                 /* the warm start, kept for the restoration */
     int *sense;
+    /* the QP on a working set of its rows (qp_on_rows): H = U^T U, z_u, the working set's columns
+       U^-T a_s and their QR, the small LDP's data */
+    int k_max, *ws, *ws_in;
+    double *Uf, *zu, *Mt, *Qw, *qb, *ld_A, *ld_H, *ld_f, *ld_bu, *ld_bl, *ld_v, *ld_lam, *wv;
+    int *ld_sense;
+    int rows_solves, whole_solves;   /* QPs answered on a working set, and by DAQP on the whole QP */
+    /* the level QP in the horizon's structure (structured, without input rates): Q_k = E_k^T E_k and
+       E_k^T e_k per stage (+ R^T R, R^T r at the last), the free response g_k, the Riccati factor of H
+       (the Cholesky factors of G_k and the gains F_k), its work, and the working set's Gram matrix */
+    int structured, n_curv, n_aug;   /* n_aug: the Riccati's state, x or (x, u_prev) with rates */
+    double *Qs, *Ees, *g, *Lg, *F, *Gx, *S, *S2, *SA, *SB, *At, *Bt, *tk, *sv, *xv, *gram;
 } Level;
 
 #define A_(k, i, j) (L->A[((size_t)(k) * nx + (j)) * nx + (i)])        /* A_k[i][j] */
@@ -129,7 +144,7 @@ static int* ialloc(size_t n) { return calloc(n ? n : 1, sizeof(int)); }
 void lexmpc_sqp_free(void* handle);
 
 /* A level: its sizes (ints: N nx nu ne m_all n_eta nt nh ns max_iter max_backtracks has_rates; doubles:
- * phi_h tol primal_tol h), the cost rows among the stacked etas with sqrt(lambda h) and lambda h, the
+ * structured; doubles: phi_h tol primal_tol h), the cost rows among the stacked etas with sqrt(lambda h) and lambda h, the
  * terminal tasks' rows (start, dim, place among the compiled V), P_eps and L_eps (row-major,
  * concatenated), the input bounds (nu each), the slack weights (ns), the rate weights W and the rate
  * steps r h (nu each, read with has_rates; an infinite step: no rate bound), and the entry points of the model functions (f, f_work, f_checkout, f_release for
@@ -147,6 +162,7 @@ void* lexmpc_sqp_new(const int* sizes, const double* scalars, const int* cost_ro
     d->n_eta = sizes[5]; d->nt = sizes[6]; d->nh = sizes[7]; d->ns = sizes[8]; d->max_iter = sizes[9];
     d->max_backtracks = sizes[10];
     L->has_rates = sizes[11];
+    L->structured = sizes[12];
     d->phi_h = scalars[0]; d->tol = scalars[1]; d->primal_tol = scalars[2]; d->h = scalars[3];
     int N = d->N, nx = d->nx, nu = d->nu, ne = d->ne, m = N * nu, nt = d->nt;
     L->n = m + d->ns;
@@ -199,6 +215,25 @@ void* lexmpc_sqp_new(const int* sizes, const double* scalars, const int* cost_ro
     L->dU = dalloc((size_t)m); L->Ut = dalloc((size_t)m); L->Xt = dalloc((Nn + 1) * nx);
     L->vals = dalloc(Nn * ne); L->V = dalloc((size_t)nt); L->muq = dalloc((size_t)nt);
     L->U0 = dalloc((size_t)m); L->X0 = dalloc((Nn + 1) * nx); L->sense = ialloc(m + nr);
+    L->k_max = L->nr + (int)(n / 4) + 1;
+    size_t km = (size_t)L->k_max;
+    L->ws = ialloc(km); L->ws_in = ialloc(m + nr); L->Uf = dalloc(n * n); L->zu = dalloc(n);
+    L->Mt = dalloc(km * n); L->Qw = dalloc(km * n); L->qb = dalloc(2 * km); L->ld_A = dalloc(km * km); L->ld_H = dalloc(km * km); L->ld_f = dalloc(km);
+    L->ld_bu = dalloc(km); L->ld_bl = dalloc(km); L->ld_v = dalloc(km); L->ld_lam = dalloc(km);
+    L->wv = dalloc(n); L->ld_sense = ialloc(km);
+    if (L->structured) {
+        size_t na = (size_t)nx + (L->has_rates ? (size_t)nu : 0);
+        L->n_aug = (int)na;
+        L->Qs = dalloc(Nn * nx * nx); L->Ees = dalloc(Nn * nx); L->g = dalloc(Nn * nx);
+        L->Lg = dalloc(Nn * nu * nu); L->F = dalloc(Nn * nu * na); L->Gx = dalloc((size_t)nu * na);
+        L->S = dalloc(na * na); L->S2 = dalloc(na * na); L->SA = dalloc(na * na); L->SB = dalloc(na * nu);
+        L->At = dalloc(Nn * na * na); L->Bt = dalloc(Nn * na * nu);   /* every stage's, for the solves */
+        L->tk = dalloc(Nn * nu); L->sv = dalloc(na); L->xv = dalloc(na); L->gram = dalloc(km * km);
+        if (!(L->Qs && L->Ees && L->g && L->Lg && L->F && L->Gx && L->S && L->S2 && L->SA && L->SB && L->At
+              && L->Bt && L->tk && L->sv && L->xv && L->gram)) bad = 1;
+    }
+    if (!(L->ws && L->ws_in && L->Uf && L->zu && L->Mt && L->Qw && L->qb && L->ld_A && L->ld_H && L->ld_f && L->ld_bu && L->ld_bl
+          && L->ld_v && L->ld_lam && L->wv && L->ld_sense)) bad = 1;
     if (bad || !(L->Phi && L->A && L->B && L->c && L->eta && L->E && L->Ec && L->e && L->etaN && L->EN && L->R
                  && L->r && L->Gt && L->ht && L->P && L->Lam && L->Lam2 && L->K && L->QEe && L->wW && L->H
                  && L->q && L->C && L->bu && L->bl && L->z && L->lam && L->dU && L->Ut && L->Xt && L->vals
@@ -218,7 +253,10 @@ void lexmpc_sqp_free(void* handle) {
                       L->u_min, L->u_max, L->slack_w, L->rate_w, L->Phi, L->A, L->B, L->c, L->eta, L->E, L->Ec, L->e,
                       L->etaN, L->EN, L->R, L->r, L->Gt, L->ht, L->P, L->Lam, L->Lam2, L->K, L->QEe, L->wW,
                       L->H, L->q, L->C, L->bu, L->bl, L->z, L->lam, L->dU, L->Ut, L->Xt, L->vals, L->V,
-                      L->muq, L->U0, L->X0, L->sense, L->bounded, L->rate_step};
+                      L->muq, L->U0, L->X0, L->sense, L->bounded, L->rate_step, L->ws, L->ws_in, L->Uf,
+                      L->zu, L->Mt, L->Qw, L->qb, L->ld_A, L->ld_H, L->ld_f, L->ld_bu, L->ld_bl, L->ld_v, L->ld_lam, L->wv,
+                      L->ld_sense, L->Qs, L->Ees, L->g, L->Lg, L->F, L->Gx, L->S, L->S2, L->SA, L->SB, L->At, L->Bt, L->tk,
+                      L->sv, L->xv, L->gram};
     for (size_t i = 0; i < sizeof(arrays) / sizeof(arrays[0]); i++) free(arrays[i]);
     free(L);
 }
@@ -298,11 +336,11 @@ static int merit_parts(Level* L, const Step* s, const double* X, const double* U
 }
 
 /* The QP data at the iterate (X, U) with the terminal multipliers mu: H, q, C and the bounds. */
-static int build_qp(Level* L, const Step* s, const double* X, const double* U, const double* mu) {
+/* linearize (level_nlp.py, LevelNLP.linearize): A_k, B_k, c_k; E_k, e_k; the terminal rows' G_t, h_t and
+   the curvature rows R, r (L->n_curv of them). Returns 1 when a model function fails. */
+static int linearize(Level* L, const Step* s, const double* X, const double* U, const double* mu) {
     const Dims* d = &L->d;
-    int N = d->N, nx = d->nx, nu = d->nu, ne = d->ne, ne_c = d->n_eta, nt = d->nt, m = N * nu;
-    int cols = L->cols, n = L->n;
-    /* linearize (level_nlp.py, LevelNLP.linearize) */
+    int N = d->N, nx = d->nx, nu = d->nu, ne = d->ne, ne_c = d->n_eta, nt = d->nt;
     if (call3(&L->f_jac, X, U, NULL, L->Phi, L->A, L->B)) return 1;
     for (int k = 0; k < N; k++)
         for (int i = 0; i < nx; i++) {
@@ -360,7 +398,57 @@ static int build_qp(Level* L, const Step* s, const double* X, const double* U, c
             L->r[rrow] = rv;
         }
     }
-    int n_curv = rrow;
+    L->n_curv = rrow;
+    return 0;
+}
+
+/* the rows of the QP but the terminal ones (_fill_rows): the simple bounds on u, the hard and soft
+   first-step rows, the rate rows, u_0's box from the rate bounds; C zeroed first */
+static void other_rows(Level* L, const Step* s) {
+    const Dims* d = &L->d;
+    int N = d->N, nu = d->nu, nt = d->nt, m = N * nu, n = L->n;
+    memset(L->C, 0, sizeof(double) * (size_t)L->nr * n);
+    for (int i = 0; i < m; i++) {
+        L->bl[i] = L->u_min[i % nu];
+        L->bu[i] = L->u_max[i % nu];
+    }
+    for (int i = 0; i < d->nh; i++) {
+        double* row = L->C + (size_t)(nt + i) * n;
+        for (int j = 0; j < nu; j++) row[j] = s->Gh[i * nu + j];
+        L->bu[m + nt + i] = s->hh[i];
+        L->bl[m + nt + i] = -INFINITY;
+    }
+    for (int i = 0; i < d->ns; i++) {
+        double* row = L->C + (size_t)(nt + d->nh + i) * n;
+        for (int j = 0; j < nu; j++) row[j] = s->Gs[i * nu + j];
+        row[m + i] = -1.0;
+        L->bu[m + nt + d->nh + i] = s->hs[i];
+        L->bl[m + nt + d->nh + i] = -INFINITY;
+    }
+    int rr = nt + d->nh + d->ns;                  /* rate rows -r h <= u_{k+1,i} - u_{k,i} <= r h */
+    for (int k = 0; k + 1 < N; k++)
+        for (int i = 0; i < nu; i++) {
+            if (!L->bounded[i]) continue;
+            double* row = L->C + (size_t)rr * n;
+            row[k * nu + i] = -1.0;
+            row[(k + 1) * nu + i] = 1.0;
+            L->bu[m + rr] = L->rate_step[i];
+            L->bl[m + rr] = -L->rate_step[i];
+            rr++;
+        }
+    if (s->has_box)                               /* u_0 within the rate bounds from u_prev */
+        for (int i = 0; i < nu; i++) {
+            if (!L->bounded[i]) continue;
+            if (s->lo0[i] > L->bl[i]) L->bl[i] = s->lo0[i];
+            if (s->hi0[i] < L->bu[i]) L->bu[i] = s->hi0[i];
+        }
+}
+
+/* condense the linearization (condensed_qp.py): the dense H, q and rows of the level QP */
+static void condense(Level* L, const Step* s) {
+    const Dims* d = &L->d;
+    int N = d->N, nx = d->nx, nu = d->nu, ne_c = d->n_eta, nt = d->nt, m = N * nu;
+    int cols = L->cols, n = L->n, n_curv = L->n_curv;
     /* condense: P_k = [g_k Gamma_k] (condensed_qp.py, Condensing.prediction) */
     memset(L->P, 0, sizeof(double) * (size_t)N * nx * cols);
     for (int i = 0; i < nx; i++) {
@@ -476,12 +564,8 @@ static int build_qp(Level* L, const Step* s, const double* X, const double* U, c
                 L->q[i] -= w * s->u_prev[i];
             }
     }
-    /* rows (_fill_rows): terminal, hard, soft; the simple bounds on u first */
-    memset(L->C, 0, sizeof(double) * (size_t)L->nr * n);
-    for (int i = 0; i < m; i++) {
-        L->bl[i] = L->u_min[i % nu];
-        L->bu[i] = L->u_max[i % nu];
-    }
+    /* rows (_fill_rows): the terminal ones from P_{N-1}, the others */
+    other_rows(L, s);
     const double* PN = &P_(N - 1, 0, 0);
     for (int l = 0; l < nt; l++) {
         double* row = L->C + (size_t)l * n;
@@ -494,36 +578,271 @@ static int build_qp(Level* L, const Step* s, const double* X, const double* U, c
         L->bu[m + l] = L->ht[l] - g0;
         L->bl[m + l] = -INFINITY;
     }
-    for (int i = 0; i < d->nh; i++) {
-        double* row = L->C + (size_t)(nt + i) * n;
-        for (int j = 0; j < nu; j++) row[j] = s->Gh[i * nu + j];
-        L->bu[m + nt + i] = s->hh[i];
-        L->bl[m + nt + i] = -INFINITY;
-    }
-    for (int i = 0; i < d->ns; i++) {
-        double* row = L->C + (size_t)(nt + d->nh + i) * n;
-        for (int j = 0; j < nu; j++) row[j] = s->Gs[i * nu + j];
-        row[m + i] = -1.0;
-        L->bu[m + nt + d->nh + i] = s->hs[i];
-        L->bl[m + nt + d->nh + i] = -INFINITY;
-    }
-    int rr = nt + d->nh + d->ns;                  /* rate rows -r h <= u_{k+1,i} - u_{k,i} <= r h */
-    for (int k = 0; k + 1 < N; k++)
-        for (int i = 0; i < nu; i++) {
-            if (!L->bounded[i]) continue;
-            double* row = L->C + (size_t)rr * n;
-            row[k * nu + i] = -1.0;
-            row[(k + 1) * nu + i] = 1.0;
-            L->bu[m + rr] = L->rate_step[i];
-            L->bl[m + rr] = -L->rate_step[i];
-            rr++;
+}
+
+/* n x n Cholesky G = Lg Lg^T in place from G's lower triangle (row-major; the upper set to 0); 1 when G is
+   not positive definite */
+static int small_cholesky(double* G, int n) {
+    for (int j = 0; j < n; j++) {
+        double v = G[j * n + j];
+        for (int c = 0; c < j; c++) v -= G[j * n + c] * G[j * n + c];
+        if (!(v > 0.0)) return 1;
+        double r = sqrt(v);
+        G[j * n + j] = r;
+        for (int i = j + 1; i < n; i++) {
+            double w = G[i * n + j];
+            for (int c = 0; c < j; c++) w -= G[i * n + c] * G[j * n + c];
+            G[i * n + j] = w / r;
         }
-    if (s->has_box)                               /* u_0 within the rate bounds from u_prev */
-        for (int i = 0; i < nu; i++) {
-            if (!L->bounded[i]) continue;
-            if (s->lo0[i] > L->bl[i]) L->bl[i] = s->lo0[i];
-            if (s->hi0[i] < L->bu[i]) L->bu[i] = s->hi0[i];
+        for (int c = j + 1; c < n; c++) G[j * n + c] = 0.0;
+    }
+    return 0;
+}
+
+/* x <- G^-1 x with G = Lg Lg^T */
+static void small_solve(const double* Lg, int n, double* x) {
+    for (int i = 0; i < n; i++) {
+        double v = x[i];
+        for (int c = 0; c < i; c++) v -= Lg[i * n + c] * x[c];
+        x[i] = v / Lg[i * n + i];
+    }
+    for (int i = n - 1; i >= 0; i--) {
+        double v = x[i];
+        for (int c = i + 1; c < n; c++) v -= Lg[c * n + i] * x[c];
+        x[i] = v / Lg[i * n + i];
+    }
+}
+
+/* Stage k's dynamics on the augmented state of structured_qp: x~ = x, At = A_k, Bt = B_k; with input rates
+ * x~_k = (x_k, u_{k-1}), At = [A_k 0; 0 0], Bt = [B_k; I] (row-major, n_aug = nx + nu) */
+static void stage_matrices(const Level* L, int k, double* At, double* Bt) {
+    int nx = L->d.nx, nu = L->d.nu, na = L->n_aug;
+    memset(At, 0, sizeof(double) * (size_t)na * na);
+    memset(Bt, 0, sizeof(double) * (size_t)na * nu);
+    for (int i = 0; i < nx; i++) {
+        for (int j = 0; j < nx; j++) At[i * na + j] = A_(k, i, j);
+        for (int j = 0; j < nu; j++) Bt[i * nu + j] = B_(k, i, j);
+    }
+    if (na > nx)
+        for (int j = 0; j < nu; j++) Bt[(nx + j) * nu + j] = 1.0;
+}
+
+/* The level QP in the horizon's structure, without forming H (structured levels, no input rates).
+ *
+ * H's u-block is the Hessian of sum_k |E_k x_{k+1}|^2 + |R x_N|^2 + phi h |u|^2 over x_{k+1} = A_k x_k +
+ * B_k u_k from x_0 = 0 (the condensing eliminates exactly these states), so H^-1 b is the input of an
+ * LQ problem, and a Riccati recursion factors it in O(N nx^3) (riccati_solve applies it in O(N nx^2)):
+ *
+ *     S_N = 2 Q_{N-1};  for k = N-1 .. 1:  G_k = 2 phi h I + B_k^T S_{k+1} B_k,  F_k = G_k^-1 B_k^T S_{k+1} A_k,
+ *                                          S_k = 2 Q_{k-1} + A_k^T S_{k+1} A_k - (B_k^T S_{k+1} A_k)^T F_k;
+ *     G_0 = 2 phi h I + B_0^T S_1 B_0,
+ *
+ * with Q_k = E_k^T E_k (+ R^T R at k = N-1). q and the terminal rows come from the free response
+ * g_k = A_k g_{k-1} + c_k (g_0 = c_0) by adjoint recursions, q_k = 2 B_k^T lambda_k with lambda_k =
+ * Q_k g_k - E_k^T e_k + A_{k+1}^T lambda_{k+1}, and the row of V_l: B_k^T (A_{N-1} .. A_{k+1})^T grad V_l:
+ * the same H, q and rows as condense's, to rounding. Returns 1 when a G_k or the slacks' weights are
+ * not positive definite (the caller then condenses). */
+static int structured_qp(Level* L, const Step* s) {
+    const Dims* d = &L->d;
+    int N = d->N, nx = d->nx, nu = d->nu, ne_c = d->n_eta, nt = d->nt, m = N * nu, n = L->n;
+    for (int j = 0; j < d->ns; j++)
+        if (!(L->slack_w[j] > 0.0)) return 1;         /* the slacks' block of H must be definite */
+    for (int k = 0; k < N; k++) {                     /* Q_k, E_k^T e_k */
+        double* Q = L->Qs + (size_t)k * nx * nx;
+        double* Ee = L->Ees + (size_t)k * nx;
+        memset(Q, 0, sizeof(double) * (size_t)nx * nx);
+        memset(Ee, 0, sizeof(double) * (size_t)nx);
+        for (int pass = 0; pass < 2; pass++) {
+            if (pass == 1 && k != N - 1) break;
+            const double* M = pass == 0 ? L->Ec + (size_t)k * ne_c * nx : L->R;
+            const double* mv = pass == 0 ? L->e + k * ne_c : L->r;
+            int rows = pass == 0 ? ne_c : L->n_curv;
+            for (int a = 0; a < rows; a++) {
+                const double* ma = M + (size_t)a * nx;
+                for (int i = 0; i < nx; i++) {
+                    double mi = ma[i];
+                    if (mi == 0.0) continue;
+                    for (int j = 0; j < nx; j++) Q[i * nx + j] += mi * ma[j];
+                    Ee[i] += mi * mv[a];
+                }
+            }
         }
+    }
+    for (int k = 0; k < N; k++)                        /* the free response */
+        for (int i = 0; i < nx; i++) {
+            double v = L->c[k * nx + i];
+            if (k > 0)
+                for (int j = 0; j < nx; j++) v += A_(k, i, j) * L->g[(k - 1) * nx + j];
+            L->g[k * nx + i] = v;
+        }
+    double* lam = L->sv;                               /* q by the adjoint recursion */
+    double* nxt = L->xv;
+    for (int k = N - 1; k >= 0; k--) {
+        const double* Q = L->Qs + (size_t)k * nx * nx;
+        for (int i = 0; i < nx; i++) {
+            double v = -L->Ees[k * nx + i];
+            for (int j = 0; j < nx; j++) v += Q[i * nx + j] * L->g[k * nx + j];
+            if (k < N - 1)
+                for (int j = 0; j < nx; j++) v += A_(k + 1, j, i) * lam[j];
+            nxt[i] = v;
+        }
+        memcpy(lam, nxt, sizeof(double) * (size_t)nx);
+        for (int j = 0; j < nu; j++) {
+            double v = 0.0;
+            for (int i = 0; i < nx; i++) v += B_(k, i, j) * lam[i];
+            L->q[k * nu + j] = 2.0 * v;
+        }
+    }
+    for (int j = m; j < n; j++) L->q[j] = 0.0;
+    other_rows(L, s);
+    for (int l = 0; l < nt; l++) {                     /* the terminal rows, by the adjoint of x_N */
+        double* row = L->C + (size_t)l * n;
+        double g0 = 0.0;
+        for (int i = 0; i < nx; i++) {
+            lam[i] = L->Gt[l * nx + i];
+            g0 += lam[i] * L->g[(N - 1) * nx + i];
+        }
+        for (int k = N - 1; k >= 0; k--) {
+            for (int j = 0; j < nu; j++) {
+                double v = 0.0;
+                for (int i = 0; i < nx; i++) v += B_(k, i, j) * lam[i];
+                row[k * nu + j] = v;
+            }
+            if (k == 0) break;
+            for (int i = 0; i < nx; i++) {
+                double v = 0.0;
+                for (int j = 0; j < nx; j++) v += A_(k, j, i) * lam[j];
+                nxt[i] = v;
+            }
+            memcpy(lam, nxt, sizeof(double) * (size_t)nx);
+        }
+        L->bu[m + l] = L->ht[l] - g0;
+        L->bl[m + l] = -INFINITY;
+    }
+    if (L->has_rates && s->has_prev)                  /* the first-step rate term's linear part */
+        for (int i = 0; i < nu; i++) L->q[i] -= 2.0 * L->rate_w[i] / s->dt * s->u_prev[i];
+    /* the Riccati factor, on the stages' augmented state (stage_matrices) */
+    int na = L->n_aug;
+    double *S = L->S, *S2 = L->S2, *SA = L->SA, *SB = L->SB;
+    const double* QN = L->Qs + (size_t)(N - 1) * nx * nx;
+    memset(S, 0, sizeof(double) * (size_t)na * na);
+    for (int i = 0; i < nx; i++)
+        for (int j = 0; j < nx; j++) S[i * na + j] = 2.0 * QN[i * nx + j];
+    for (int k = N - 1; k >= 0; k--) {
+        double *At = L->At + (size_t)k * na * na, *Bt = L->Bt + (size_t)k * na * nu;
+        stage_matrices(L, k, At, Bt);
+        for (int i = 0; i < na; i++)                   /* SB = S Bt */
+            for (int j = 0; j < nu; j++) {
+                double v = 0.0;
+                for (int c = 0; c < na; c++) v += S[i * na + c] * Bt[c * nu + j];
+                SB[i * nu + j] = v;
+            }
+        double* G = L->Lg + (size_t)k * nu * nu;       /* G_k = R_k + Bt^T S Bt */
+        for (int i = 0; i < nu; i++)
+            for (int j = 0; j < nu; j++) {
+                double v = 0.0;
+                if (i == j) {
+                    v = 2.0 * d->phi_h;
+                    if (L->has_rates && k > 0) v += 2.0 * L->rate_w[i] / d->h;
+                    if (L->has_rates && k == 0 && s->has_prev) v += 2.0 * L->rate_w[i] / s->dt;
+                }
+                for (int c = 0; c < na; c++) v += Bt[c * nu + i] * SB[c * nu + j];
+                G[i * nu + j] = v;
+            }
+        if (small_cholesky(G, nu)) return 1;
+        if (k == 0) break;
+        for (int i = 0; i < na; i++)                   /* SA = S At */
+            for (int j = 0; j < na; j++) {
+                double v = 0.0;
+                for (int c = 0; c < na; c++) v += S[i * na + c] * At[c * na + j];
+                SA[i * na + j] = v;
+            }
+        double *F = L->F + (size_t)k * nu * na, *Gx = L->Gx;   /* Gx = M_k^T + Bt^T S At, F_k = G_k^-1 Gx */
+        for (int i = 0; i < nu; i++)
+            for (int j = 0; j < na; j++) {
+                double v = 0.0;
+                for (int c = 0; c < na; c++) v += Bt[c * nu + i] * SA[c * na + j];
+                if (L->has_rates && j == nx + i) v -= 2.0 * L->rate_w[i] / d->h;   /* M_k = [0; -2 W / h] */
+                Gx[i * na + j] = v;
+            }
+        if (nu > 64) return 1;
+        for (int j = 0; j < na; j++) {
+            double col[64];
+            for (int i = 0; i < nu; i++) col[i] = Gx[i * na + j];
+            small_solve(G, nu, col);
+            for (int i = 0; i < nu; i++) F[i * na + j] = col[i];
+        }
+        const double* Q = L->Qs + (size_t)(k - 1) * nx * nx;   /* S_k = Qt_k + At^T S At - Gx^T F */
+        for (int i = 0; i < na; i++)
+            for (int j = 0; j < na; j++) {
+                double v = 0.0;
+                if (i < nx && j < nx) v = 2.0 * Q[i * nx + j];
+                else if (i == j && L->has_rates) v = 2.0 * L->rate_w[i - nx] / d->h;   /* Qt_k: 2 W / h on u_{k-1} */
+                for (int c = 0; c < na; c++) v += At[c * na + i] * SA[c * na + j];
+                for (int c = 0; c < nu; c++) v -= Gx[c * na + i] * F[c * na + j];
+                S2[i * na + j] = v;
+            }
+        for (int i = 0; i < na; i++)                   /* symmetric, as it is in exact arithmetic */
+            for (int j = 0; j < na; j++) S[i * na + j] = 0.5 * (S2[i * na + j] + S2[j * na + i]);
+    }
+    return 0;
+}
+
+/* y <- H^-1 b (structured_qp's factor and stage matrices; b and y of n entries, the slacks' block diagonal) */
+static void riccati_solve(Level* L, const double* b, double* y) {
+    const Dims* d = &L->d;
+    int N = d->N, nu = d->nu, m = N * nu, na = L->n_aug;
+    double *sv = L->sv, *xv = L->xv, *t = L->tk;
+    memset(sv, 0, sizeof(double) * (size_t)na);
+    for (int k = N - 1; k >= 0; k--) {                 /* t_k = b_k + Bt^T s, s <- At^T s - F_k^T t_k */
+        const double *At = L->At + (size_t)k * na * na, *Bt = L->Bt + (size_t)k * na * nu;
+        double* tk = t + (size_t)k * nu;
+        for (int j = 0; j < nu; j++) {
+            double v = b[k * nu + j];
+            for (int i = 0; i < na; i++) v += Bt[i * nu + j] * sv[i];
+            tk[j] = v;
+        }
+        if (k == 0) break;
+        const double* F = L->F + (size_t)k * nu * na;
+        for (int i = 0; i < na; i++) {
+            double v = 0.0;
+            for (int j = 0; j < na; j++) v += At[j * na + i] * sv[j];
+            for (int j = 0; j < nu; j++) v -= F[j * na + i] * tk[j];
+            xv[i] = v;
+        }
+        memcpy(sv, xv, sizeof(double) * (size_t)na);
+    }
+    memset(xv, 0, sizeof(double) * (size_t)na);        /* forward: u_k = G_k^-1 t_k - F_k x_k from x_0 = 0 */
+    for (int k = 0; k < N; k++) {
+        double* u = y + (size_t)k * nu;
+        memcpy(u, t + (size_t)k * nu, sizeof(double) * (size_t)nu);
+        small_solve(L->Lg + (size_t)k * nu * nu, nu, u);
+        if (k > 0) {
+            const double* F = L->F + (size_t)k * nu * na;
+            for (int j = 0; j < nu; j++) {
+                double v = 0.0;
+                for (int i = 0; i < na; i++) v += F[j * na + i] * xv[i];
+                u[j] -= v;
+            }
+        }
+        if (k == N - 1) break;
+        const double *At = L->At + (size_t)k * na * na, *Bt = L->Bt + (size_t)k * na * nu;
+        for (int i = 0; i < na; i++) {                 /* x_{k+1} = At x_k + Bt u_k (x_0 = 0) */
+            double v = 0.0;
+            if (k > 0)
+                for (int j = 0; j < na; j++) v += At[i * na + j] * xv[j];
+            for (int j = 0; j < nu; j++) v += Bt[i * nu + j] * u[j];
+            sv[i] = v;
+        }
+        memcpy(xv, sv, sizeof(double) * (size_t)na);
+    }
+    for (int j = 0; j < d->ns; j++) y[m + j] = b[m + j] / (2.0 * L->slack_w[j]);
+}
+
+/* the linearization and the dense QP of it */
+static int build_qp(Level* L, const Step* s, const double* X, const double* U, const double* mu) {
+    if (linearize(L, s, X, U, mu)) return 1;
+    condense(L, s);
     return 0;
 }
 
@@ -559,6 +878,322 @@ static double restore(Level* L, const Step* s, double* U, double* X, const doubl
     return 0.0;
 }
 
+/* DAQP on the whole QP: min 1/2 z^T H z + q^T z, bl <= (u, C z) <= bu, into z and lam (DAQP's exit flag) */
+static int qp_whole(Level* L) {
+    int n = L->n, m = L->d.N * L->d.nu;
+    DAQPProblem qp = {n, m + L->nr, m, L->H, L->q, L->C, L->bu, L->bl, L->sense};
+    DAQPSettings settings;
+    daqp_default_settings(&settings);
+    settings.primal_tol = L->d.primal_tol;
+    memset(L->sense, 0, sizeof(int) * (size_t)(m + L->nr));
+    DAQPResult res;
+    res.x = L->z;
+    res.lam = L->lam;
+    daqp_quadprog(&res, &qp, &settings);
+    L->whole_solves++;
+    return res.exitflag;
+}
+
+/* H = U^T U with U upper triangular, row-major, in L->Uf; right-looking, so that the trailing updates
+   are row-wise axpys. Returns 1 when H is not positive definite. */
+static int cholesky(Level* L) {
+    int n = L->n;
+    double* U = L->Uf;
+    for (int i = 0; i < n; i++) memcpy(U + (size_t)i * n + i, L->H + (size_t)i * n + i, sizeof(double) * (size_t)(n - i));
+    for (int j = 0; j < n; j++) {
+        double* uj = U + (size_t)j * n;
+        if (!(uj[j] > 0.0)) return 1;
+        double r = sqrt(uj[j]);
+        uj[j] = r;
+        for (int i = j + 1; i < n; i++) uj[i] /= r;
+        for (int i = j + 1; i < n; i++) {
+            double a = uj[i];
+            if (a == 0.0) continue;
+            double* ui = U + (size_t)i * n;
+            for (int c = i; c < n; c++) ui[c] -= a * uj[c];
+        }
+    }
+    return 0;
+}
+
+/* t <- U^-T t, where t is zero before index s0 */
+static void solve_Ut(const double* U, int n, double* t, int s0) {
+    for (int j = s0; j < n; j++) {
+        const double* uj = U + (size_t)j * n;
+        double v = t[j] / uj[j];
+        t[j] = v;
+        if (v == 0.0) continue;
+        for (int i = j + 1; i < n; i++) t[i] -= v * uj[i];
+    }
+}
+
+/* x <- U^-1 x */
+static void solve_U(const double* U, int n, double* x) {
+    for (int i = n - 1; i >= 0; i--) {
+        const double* ui = U + (size_t)i * n;
+        double v = x[i];
+        for (int c = i + 1; c < n; c++) v -= ui[c] * x[c];
+        x[i] = v / ui[i];
+    }
+}
+
+/* a_s^T z of the QP's constraint s (s < N nu: the bound on z_s; else the row s - N nu of C) */
+static double row_value(const Level* L, int s, const double* z) {
+    int m = L->d.N * L->d.nu, n = L->n;
+    if (s < m) return z[s];
+    const double* row = L->C + (size_t)(s - m) * n;
+    double v = 0.0;
+    for (int i = 0; i < n; i++) v += row[i] * z[i];
+    return v;
+}
+
+/* The working set's shared steps (qp_on_rows, qp_on_rows_structured). ws_start: the terminal, hard and
+ * soft rows with a finite bound; returns their number. */
+static int ws_start(Level* L) {
+    int m = L->d.N * L->d.nu, always = L->d.nt + L->d.nh + L->d.ns, k = 0;
+    memset(L->ws_in, 0, sizeof(int) * (size_t)(m + L->nr));
+    for (int s = m; s < m + always; s++)
+        if (isfinite(L->bl[s]) || isfinite(L->bu[s])) { L->ws[k++] = s; L->ws_in[s] = 1; }
+    return k;
+}
+
+/* the LDP's bounds less a_s^T z_u, H = I, f = 0 (its rows R^T are the caller's), solved by DAQP into
+ * ld_v and ld_lam; DAQP's exit flag */
+static int ws_solve_ldp(Level* L, int k) {
+    for (int j = 0; j < k; j++) {
+        double* hrow = L->ld_H + (size_t)j * k;
+        for (int i = 0; i < k; i++) hrow[i] = i == j ? 1.0 : 0.0;
+        int s = L->ws[j];
+        double d = row_value(L, s, L->zu);
+        L->ld_f[j] = 0.0;
+        L->ld_bu[j] = L->bu[s] - d;
+        L->ld_bl[j] = L->bl[s] - d;
+        L->ld_sense[j] = 0;
+    }
+    DAQPProblem ldp = {k, k, 0, L->ld_H, L->ld_f, L->ld_A, L->ld_bu, L->ld_bl, L->ld_sense};
+    DAQPSettings settings;
+    daqp_default_settings(&settings);
+    settings.primal_tol = L->d.primal_tol;
+    DAQPResult res;
+    res.x = L->ld_v;
+    res.lam = L->ld_lam;
+    daqp_quadprog(&res, &ldp, &settings);
+    return res.exitflag;
+}
+
+/* the constraints outside the set that L->z breaks by more than DAQP's primal tolerance join it:
+ * returns how many joined (0: z is the whole QP's optimum, and its multipliers are set), or -1 when
+ * the set would pass its cap */
+static int ws_extend(Level* L, int* k) {
+    int n = L->n, m = L->d.N * L->d.nu, total = m + L->nr, always = L->d.nt + L->d.nh + L->d.ns;
+    int cap = always + n / 4 < L->k_max ? always + n / 4 : L->k_max;
+    double tol = L->d.primal_tol;
+    int added = 0;
+    for (int s = 0; s < total; s++) {
+        if (L->ws_in[s]) continue;
+        double v = row_value(L, s, L->z);
+        if (v > L->bu[s] + tol || v < L->bl[s] - tol || isnan(v)) {
+            if (*k >= cap) return -1;
+            L->ws[(*k)++] = s;
+            L->ws_in[s] = 1;
+            added++;
+        }
+    }
+    if (!added) {
+        memset(L->lam, 0, sizeof(double) * (size_t)total);
+        for (int j = 0; j < *k; j++) L->lam[L->ws[j]] = L->ld_lam[j];
+        L->rows_solves++;
+    }
+    return added;
+}
+
+/* The QP of build_qp on a working set of its constraints: with H = U^T U and z_u = -H^-1 q,
+ *
+ *     z = z_u + U^-1 w:   1/2 z^T H z + q^T z = 1/2 |w|^2 + const,   a_s^T z = a_s^T z_u + (U^-T a_s)^T w,
+ *
+ * and with [U^-T a_s]_s = Q R (thin QR) and w = Q v the constraints of the working set are the least-
+ * distance problem min 1/2 |v|^2, bl_s - a_s^T z_u <= (R^T v)_s <= bu_s - a_s^T z_u in as many variables
+ * as rows, which DAQP solves in microseconds (the same constraints as functions of z, so the same
+ * multipliers; lexmpc/qp/least_distance.py does this in numpy). The working set starts with the
+ * terminal, hard and soft rows; an optimum that breaks an input bound or a rate row by more than DAQP's
+ * primal tolerance adds them, and the QP is solved again. An optimum that breaks none is that of the
+ * whole QP (constraints it meets do not move the optimum of a convex QP), exact on its active set as
+ * DAQP's own. Against DAQP on the whole QP it saves the inverse of the Cholesky factor that DAQP's
+ * simple bounds need. Returns DAQP's exit flag, or 0 when the whole QP must go to DAQP instead (H not
+ * positive definite, a working set past its cap, a least-distance problem DAQP does not solve). */
+static int qp_on_rows(Level* L) {
+    int n = L->n, m = L->d.N * L->d.nu;
+    if (cholesky(L)) return 0;
+    const double* U = L->Uf;
+    for (int i = 0; i < n; i++) L->zu[i] = L->q[i];
+    solve_Ut(U, n, L->zu, 0);
+    solve_U(U, n, L->zu);
+    for (int i = 0; i < n; i++) L->zu[i] = -L->zu[i];
+    int k = ws_start(L), formed = 0;
+    double* beta = L->qb;
+    double* diag = L->qb + L->k_max;
+    for (int round = 0; round < 16; round++) {
+        for (; formed < k; formed++) {               /* the new members' columns U^-T a_s */
+            int s = L->ws[formed];
+            double* t = L->Mt + (size_t)formed * n;
+            if (s < m) {
+                memset(t, 0, sizeof(double) * (size_t)n);
+                t[s] = 1.0;
+                solve_Ut(U, n, t, s);
+            } else {
+                memcpy(t, L->C + (size_t)(s - m) * n, sizeof(double) * (size_t)n);
+                solve_Ut(U, n, t, 0);
+            }
+        }
+        memcpy(L->Qw, L->Mt, sizeof(double) * (size_t)k * n);
+        for (int j = 0; j < k; j++) {                /* Householder QR of the columns, in place */
+            double* x = L->Qw + (size_t)j * n;
+            double sq = 0.0;
+            for (int i = j; i < n; i++) sq += x[i] * x[i];
+            double norm = sqrt(sq);
+            if (norm == 0.0) { beta[j] = 0.0; diag[j] = 0.0; continue; }
+            double alpha = x[j] > 0.0 ? -norm : norm;
+            beta[j] = 1.0 / (norm * (norm + fabs(x[j])));
+            x[j] -= alpha;
+            diag[j] = alpha;
+            for (int c = j + 1; c < k; c++) {
+                double* col = L->Qw + (size_t)c * n;
+                double dot = 0.0;
+                for (int i = j; i < n; i++) dot += x[i] * col[i];
+                dot *= beta[j];
+                for (int i = j; i < n; i++) col[i] -= dot * x[i];
+            }
+        }
+        for (int j = 0; j < k; j++) {                /* the LDP's rows R^T */
+            double* row = L->ld_A + (size_t)j * k;
+            for (int i = 0; i < k; i++) row[i] = i < j ? L->Qw[(size_t)j * n + i] : i == j ? diag[j] : 0.0;
+        }
+        double* y = L->wv;
+        memset(y, 0, sizeof(double) * (size_t)n);
+        if (k > 0) {
+            if (ws_solve_ldp(L, k) != EXIT_OPTIMAL) return 0;
+            memcpy(y, L->ld_v, sizeof(double) * (size_t)k);
+            for (int j = k - 1; j >= 0; j--) {       /* w = Q [v; 0] */
+                if (beta[j] == 0.0) continue;
+                const double* x = L->Qw + (size_t)j * n;
+                double dot = 0.0;
+                for (int i = j; i < n; i++) dot += x[i] * y[i];
+                dot *= beta[j];
+                for (int i = j; i < n; i++) y[i] -= dot * x[i];
+            }
+            solve_U(U, n, y);
+        }
+        for (int i = 0; i < n; i++) L->z[i] = L->zu[i] + y[i];
+        int added = ws_extend(L, &k);
+        if (added < 0) return 0;
+        if (!added) return EXIT_OPTIMAL;
+    }
+    return 0;
+}
+
+/* qp_on_rows on structured_qp's factor, H never formed: z_u = -H^-1 q and the columns Y_s = H^-1 a_s
+ * of the working set by riccati_solve, their Gram matrix A_s H^-1 A_s^T = R^T R (Cholesky), and the
+ * same least-distance problem in as many variables as rows (its R is the QR's of qp_on_rows up to the
+ * signs of its rows, which the problem does not see); z = z_u + Y R^-1 v. O(N) per row of the set
+ * instead of qp_on_rows' O((N nu)^3). Returns DAQP's exit flag, or 0 when the whole QP must be formed
+ * and go to DAQP (a Gram matrix not positive definite, a working set past its cap, an LDP DAQP does
+ * not solve). */
+static int qp_on_rows_structured(Level* L) {
+    int n = L->n, m = L->d.N * L->d.nu;
+    riccati_solve(L, L->q, L->zu);
+    for (int i = 0; i < n; i++) L->zu[i] = -L->zu[i];
+    int k = ws_start(L), formed = 0;
+    for (int round = 0; round < 16; round++) {
+        for (; formed < k; formed++) {               /* the new members' columns H^-1 a_s */
+            int s = L->ws[formed];
+            double* a = L->wv;
+            if (s < m) {
+                memset(a, 0, sizeof(double) * (size_t)n);
+                a[s] = 1.0;
+            } else {
+                memcpy(a, L->C + (size_t)(s - m) * n, sizeof(double) * (size_t)n);
+            }
+            riccati_solve(L, a, L->Mt + (size_t)formed * n);
+        }
+        double* G = L->gram;                          /* A_s H^-1 A_s^T (its lower triangle) = G G^T, R = G^T */
+        for (int i = 0; i < k; i++)
+            for (int j = 0; j <= i; j++) G[i * k + j] = row_value(L, L->ws[j], L->Mt + (size_t)i * n);
+        if (small_cholesky(G, k)) return 0;
+        for (int j = 0; j < k; j++)                   /* the LDP's rows R^T = G */
+            memcpy(L->ld_A + (size_t)j * k, G + (size_t)j * k, sizeof(double) * (size_t)k);
+        for (int i = 0; i < n; i++) L->z[i] = L->zu[i];
+        if (k > 0) {
+            if (ws_solve_ldp(L, k) != EXIT_OPTIMAL) return 0;
+            double* c = L->qb;                        /* c = R^-1 v = G^-T v, then z = z_u + Y c */
+            for (int i = k - 1; i >= 0; i--) {
+                double v = L->ld_v[i];
+                for (int j = i + 1; j < k; j++) v -= G[j * k + i] * c[j];
+                c[i] = v / G[i * k + i];
+            }
+            for (int j = 0; j < k; j++) {
+                const double* y = L->Mt + (size_t)j * n;
+                for (int i = 0; i < n; i++) L->z[i] += c[j] * y[i];
+            }
+        }
+        int added = ws_extend(L, &k);
+        if (added < 0) return 0;
+        if (!added) return EXIT_OPTIMAL;
+    }
+    return 0;
+}
+
+/* A QP alone, for tests (tests/test_native_sqp.py): n variables, the first m of them bounded, nr rows of
+ * which the first `always` start the working set; lexmpc_qp_solve solves it on a working set (whole = 0;
+ * returns 0 where that leaves the QP to DAQP on the whole) or with DAQP on the whole (whole = 1). Free
+ * with lexmpc_sqp_free. */
+void* lexmpc_qp_new(int n, int m, int nr, int always, double primal_tol) {
+    Level* L = calloc(1, sizeof(Level));
+    if (!L) return NULL;
+    L->d.N = 1; L->d.nu = m; L->d.nt = always; L->d.primal_tol = primal_tol;
+    L->n = n; L->nr = nr; L->k_max = nr + n / 4 + 1;
+    size_t nn = (size_t)n, tot = (size_t)(m + nr), km = (size_t)L->k_max;
+    L->H = dalloc(nn * nn); L->q = dalloc(nn); L->C = dalloc((size_t)nr * nn); L->bl = dalloc(tot);
+    L->bu = dalloc(tot); L->z = dalloc(nn); L->lam = dalloc(tot + nn); L->sense = ialloc(tot);
+    L->ws = ialloc(km); L->ws_in = ialloc(tot); L->Uf = dalloc(nn * nn); L->zu = dalloc(nn);
+    L->Mt = dalloc(km * nn); L->Qw = dalloc(km * nn); L->qb = dalloc(2 * km); L->ld_A = dalloc(km * km);
+    L->ld_H = dalloc(km * km); L->ld_f = dalloc(km); L->ld_bu = dalloc(km); L->ld_bl = dalloc(km);
+    L->ld_v = dalloc(km); L->ld_lam = dalloc(km); L->wv = dalloc(nn); L->ld_sense = ialloc(km);
+    if (!(L->H && L->q && L->C && L->bl && L->bu && L->z && L->lam && L->sense && L->ws && L->ws_in && L->Uf
+          && L->zu && L->Mt && L->Qw && L->qb && L->ld_A && L->ld_H && L->ld_f && L->ld_bu && L->ld_bl && L->ld_v
+          && L->ld_lam && L->wv && L->ld_sense)) {
+        lexmpc_sqp_free(L);
+        return NULL;
+    }
+    return L;
+}
+
+int lexmpc_qp_solve(void* handle, const double* H, const double* q, const double* C, const double* bl,
+                    const double* bu, int whole, double* z, double* lam) {
+    Level* L = handle;
+    int n = L->n, tot = L->d.nu + L->nr;
+    memcpy(L->H, H, sizeof(double) * (size_t)n * n);
+    memcpy(L->q, q, sizeof(double) * (size_t)n);
+    memcpy(L->C, C, sizeof(double) * (size_t)L->nr * n);
+    memcpy(L->bl, bl, sizeof(double) * (size_t)tot);
+    memcpy(L->bu, bu, sizeof(double) * (size_t)tot);
+    int flag = whole ? qp_whole(L) : qp_on_rows(L);
+    memcpy(z, L->z, sizeof(double) * (size_t)n);
+    memcpy(lam, L->lam, sizeof(double) * (size_t)tot);
+    return flag;
+}
+
+/* structured_qp's data and factor are finite */
+static int finite_structured(const Level* L) {
+    size_t n = (size_t)L->n, nb = (size_t)L->d.N * L->d.nu + L->nr, N = (size_t)L->d.N;
+    size_t nx = (size_t)L->d.nx, nu = (size_t)L->d.nu;
+    for (size_t i = 0; i < n; i++) if (!isfinite(L->q[i])) return 0;
+    for (size_t i = 0; i < (size_t)L->nr * n; i++) if (!isfinite(L->C[i])) return 0;
+    for (size_t i = 0; i < nb; i++) if (isnan(L->bl[i]) || isnan(L->bu[i])) return 0;
+    for (size_t i = 0; i < N * nu * nx; i++) if (!isfinite(L->F[i])) return 0;
+    for (size_t i = 0; i < N * nu * nu; i++) if (!isfinite(L->Lg[i])) return 0;
+    return 1;
+}
+
 static int finite_data(const Level* L) {
     size_t n = (size_t)L->n, nb = (size_t)L->d.N * L->d.nu + L->nr;
     for (size_t i = 0; i < n * n; i++) if (!isfinite(L->H[i])) return 0;
@@ -577,7 +1212,8 @@ static int finite_data(const Level* L) {
  * In and out: U (N, nu), X (N+1, nx). Out: mu (the last QP's terminal multipliers), V (nt) at x_N,
  * steps and merits (max_iter each), info = [status, iterations, DAQP exit flag, why a QP failed],
  * times = [QP time, of which the linearization and condensing, of which DAQP; the line search [s]; the
- * restoration's alpha (-1: none needed)]. tol (nt): the terminal bounds' relaxation; alphas: [count,
+ * restoration's alpha (-1: none needed); the QPs solved on a working set of rows, and on the whole].
+ * tol (nt): the terminal bounds' relaxation; alphas: [count,
  * alpha_1 > alpha_2 > ...] of the restoration. A usable result that breaks a terminal bound is moved
  * back towards the warm start (restore). Returns 0 (the outcome is in info). */
 int lexmpc_sqp_solve(void* handle, const double* x0, const double* YD, const double* DYD, const double* Gh,
@@ -594,6 +1230,7 @@ int lexmpc_sqp_solve(void* handle, const double* x0, const double* YD, const dou
     double start = now(), qp_time = 0.0, last = 0.0, t_build = 0.0, t_daqp = 0.0, t_search = 0.0;
     int status = ST_MAX_ITER, it = 0, exitflag = 0, why = WHY_NONE;
     double cost = 0.0, viol = 0.0;
+    L->rows_solves = L->whole_solves = 0;
     memcpy(L->U0, U, sizeof(double) * (size_t)m);
     memcpy(L->X0, X, sizeof(double) * (size_t)(N + 1) * nx);
     int have = !merit_parts(L, &s, X, U, &cost, &viol);
@@ -605,23 +1242,29 @@ int lexmpc_sqp_solve(void* handle, const double* x0, const double* YD, const dou
             break;
         }
         double t_qp = now();
-        int fail = !have || build_qp(L, &s, X, U, mu);
+        /* the QP: in the horizon's structure (structured levels), or condensed into the dense H */
+        int dense = !L->structured, fail;
+        if (dense) fail = !have || build_qp(L, &s, X, U, mu);
+        else {
+            fail = !have || linearize(L, &s, X, U, mu);
+            if (!fail && (structured_qp(L, &s) || !finite_structured(L))) {
+                dense = 1;
+                condense(L, &s);
+            }
+        }
         if (fail) why = WHY_MODEL;
-        else if (!finite_data(L)) { fail = 1; why = WHY_BAD_DATA; }
+        else if (dense && !finite_data(L)) { fail = 1; why = WHY_BAD_DATA; }
         double t_solve = now();
         t_build += t_solve - t_qp;
         if (!fail) {
-            DAQPProblem qp = {n, m + L->nr, m, L->H, L->q, L->C, L->bu, L->bl, L->sense};
-            DAQPSettings settings;
-            daqp_default_settings(&settings);
-            settings.primal_tol = d->primal_tol;
-            memset(L->sense, 0, sizeof(int) * (size_t)(m + L->nr));
-            DAQPResult res;
-            res.x = L->z;
-            res.lam = L->lam;
-            daqp_quadprog(&res, &qp, &settings);
-            exitflag = res.exitflag;
-            if (exitflag != EXIT_OPTIMAL) { fail = 1; why = WHY_DAQP; }
+            exitflag = dense ? qp_on_rows(L) : qp_on_rows_structured(L);
+            if (exitflag == 0 && !dense) {           /* the whole QP to DAQP: form it */
+                condense(L, &s);
+                if (!finite_data(L)) { fail = 1; why = WHY_BAD_DATA; }
+            }
+            if (!fail && exitflag == 0) exitflag = qp_whole(L);
+            if (fail) {}
+            else if (exitflag != EXIT_OPTIMAL) { fail = 1; why = WHY_DAQP; }
             else {
                 for (int i = 0; i < n && !fail; i++) if (!isfinite(L->z[i])) fail = 1;
                 for (int i = 0; i < m + L->nr && !fail; i++) if (!isfinite(L->lam[i])) fail = 1;
@@ -695,5 +1338,7 @@ int lexmpc_sqp_solve(void* handle, const double* x0, const double* YD, const dou
     times[2] = t_daqp;
     times[3] = t_search;
     times[4] = alpha;
+    times[5] = L->rows_solves;
+    times[6] = L->whole_solves;
     return 0;
 }

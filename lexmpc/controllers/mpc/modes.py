@@ -32,7 +32,7 @@ MODES = {
 #: mode -> one line for the command's help (docs/realtime.md says more)
 SUMMARIES = {
     "default": "SQP to 1e-4 (at most 10 iterations per level)",
-    "realtime": "2 SQP iterations per level on condensed QPs solved by DAQP",
+    "realtime": "2 SQP iterations per level on condensed QPs solved by DAQP, the loop compiled in C where it can run",
     "converged": "SQP to 1e-6 (at most 100 iterations per level)",
     "reference": "SQP to 1e-9: the converged answer the other modes are measured against",
     "codegen": "the realtime SQP compiled whole: each level's loop in C with DAQP (CVXPYgen's OSQP with --solver OSQP)",

@@ -1,23 +1,27 @@
-"""The codegen mode's level SQP compiled whole: level_sqp.c, the model numerics and DAQP in one library.
+"""The level SQP compiled whole (the realtime and codegen modes' default where it can run): level_sqp.c,
+the model numerics and DAQP in one library.
 
-The other modes run the SQP loop of :func:`lexmpc.controllers.mpc.sqp.solve_sqp` in Python around
-compiled model functions and a QP solver: a few dozen calls per iteration. Here the loop itself is C
-(``level_sqp.c``, compiled once per machine and linked to DAQP's C library): the linearization, the
-condensing, the dense QP, the merit and the backtracking line search, calling the horizon's generated
+The Python loop, :func:`lexmpc.controllers.mpc.sqp.solve_sqp`, runs around compiled model functions and
+a QP solver: a few dozen calls per iteration. Here the loop itself is C (``level_sqp.c``, compiled once
+per machine and linked to DAQP's C library): the linearization, the QP (on a working set of its rows
+first, its Hessian factored along the horizon by a Riccati recursion, level_sqp.c's ``structured_qp``;
+condensed into the dense QP for DAQP where the working set does not answer), the merit and the
+backtracking line search, calling the horizon's generated
 model functions (:class:`lexmpc.controllers.mpc.compiled_horizon.CompiledHorizon`) from C through
 their entry points in the horizon's library. One call solves
 a level's SQP and, when its result breaks a terminal bound, moves it back towards the warm start
 (as level_nlp.restore_feasibility). The rows at x(t), the choice of the warm start and the levels in
 turn stay in Python (lexmpc/controllers/mpc/level.py), as in every mode.
 
-It is the same maths as the realtime mode's condensed SQP (condensed_qp.py, sqp.py, level_nlp.py),
-summed in another order, so the two agree to rounding at a step (tests/test_native_sqp.py), not bit
-for bit over a closed loop.
+It is the same maths as the Python loop on the condensed QP with DAQP (condensed_qp.py, sqp.py,
+level_nlp.py), summed in another order, so the two agree to rounding at a step
+(tests/test_native_sqp.py), not bit for bit over a closed loop. ``LexMPC(..., compiled_sqp=False)``
+keeps the Python loop.
 
 What it takes: the compiled numerics in generated C, CasADi's DAQP (the casadi wheel ships the
 library and its headers), the condensed QP's size (N nu <= CONDENSED_MAX_INPUTS) and no joint limits
-(the input rates' cost and bounds are in). :func:`native_reason` says why not, and the codegen mode
-then runs its CVXPYgen-generated OSQP instead (lexmpc/qp/codegen.py).
+(the input rates' cost and bounds are in). :func:`native_reason` says why not; the realtime mode then
+runs the Python loop, and the codegen mode its CVXPYgen-generated OSQP (lexmpc/qp/codegen.py).
 """
 
 from __future__ import annotations
@@ -62,6 +66,15 @@ _double = ctypes.POINTER(ctypes.c_double)
 _int = ctypes.POINTER(ctypes.c_int)
 
 
+#: the names DAQP's shared library has in the casadi wheels (Linux, macOS)
+DAQP_LIBRARIES = ("libdaqp.so", "libdaqp.dylib")
+
+
+def daqp_library(folder: Path) -> Path | None:
+    """DAQP's shared library in ``folder`` (the casadi wheel's), or None."""
+    return next((folder / name for name in DAQP_LIBRARIES if (folder / name).is_file()), None)
+
+
 def daqp_location() -> tuple[Path, Path] | None:
     """(the folder of DAQP's headers, the folder of libdaqp) in the casadi wheel, or None."""
     try:
@@ -69,8 +82,8 @@ def daqp_location() -> tuple[Path, Path] | None:
     except ImportError:
         return None
     root = Path(casadi.__file__).parent
-    include, lib = root / "include" / "daqp", root / "libdaqp.so"
-    return (include, root) if (include / "api.h").is_file() and lib.is_file() else None
+    include = root / "include" / "daqp"
+    return (include, root) if (include / "api.h").is_file() and daqp_library(root) is not None else None
 
 
 def native_reason(compiled: CompiledHorizon | None, inputs: int, rates: Any, barriers: Any) -> str:
@@ -125,8 +138,10 @@ def _library() -> ctypes.CDLL:
         if where is None:
             raise RuntimeError("the casadi wheel has no DAQP library")
         include, libdir = where
+        library = daqp_library(libdir)
+        assert library is not None                 # daqp_location found it
         path = compile_source(SOURCE, "level_sqp", (include,), (f"-L{libdir}", "-ldaqp", f"-Wl,-rpath,{libdir}"),
-                              depends=(*sorted(include.glob("*.h")), libdir / "libdaqp.so"))
+                              depends=(*sorted(include.glob("*.h")), library))
         lib = ctypes.CDLL(str(path))
         lib.lexmpc_sqp_new.restype = ctypes.c_void_p
         lib.lexmpc_sqp_new.argtypes = [_int, _double, _int, _double, _double, _int, _int, _int, _double, _double,
@@ -174,10 +189,17 @@ class NativeLevelSQP:
         phi: the input weight phi of (62).
         h: the interval [s].
         rates: the input rates (their cost and bounds), or None.
+        structured: the QPs factored along the horizon (level_sqp.c's ``structured_qp``, a Riccati
+            recursion; with input rates on the state augmented by the previous input) instead of
+            condensed into the dense Hessian.
+
+    Attributes:
+        structured: the QPs are solved in the horizon's structure.
     """
 
     def __init__(self, compiled: CompiledHorizon, sqp: SQPSettings, cost_tasks: list[Task], tasks: list[Task],
-                 n_hard: int, slack_weights: np.ndarray, phi: float, h: float, rates: InputRates | None = None):
+                 n_hard: int, slack_weights: np.ndarray, phi: float, h: float, rates: InputRates | None = None,
+                 structured: bool = True):
         self._lib = _library()
         if compiled.library is None:
             raise ValueError("NativeLevelSQP: the compiled horizon has no library (CasADi's virtual machine)")
@@ -191,10 +213,12 @@ class NativeLevelSQP:
             if cost_tasks else np.zeros(0)
         names = [t.name for t in compiled.tasks]
         self.nt = len(tasks)
+        self.structured = bool(structured)
         self.n_hard, self.n_soft = n_hard, np.size(slack_weights)
         sizes = np.array([self.N, self.nx, self.nu, sum(2 * t.dim for t in compiled.tasks),
                           sum(t.dim for t in compiled.tasks), cost_rows.size, self.nt, self.n_hard, self.n_soft,
-                          sqp.max_iter, sqp.max_backtracks, rates is not None], np.intc)
+                          sqp.max_iter, sqp.max_backtracks, rates is not None,
+                          self.structured], np.intc)
         scalars = np.array([phi * h, sqp.tol, DENSE_SETTINGS["DAQP"]["primal_tol"], h])
         t_start = np.array([rows[t.name].start for t in tasks], np.intc)
         t_dim = np.array([2 * t.dim for t in tasks], np.intc)
@@ -225,10 +249,12 @@ class NativeLevelSQP:
         self._out: dict[str, np.ndarray] = {
             "U": np.zeros((N, nu)), "X": np.zeros((N + 1, nx)), "mu": np.zeros(self.nt), "V": np.zeros(self.nt),
             "steps": np.zeros(sqp.max_iter), "merits": np.zeros(sqp.max_iter), "info": np.zeros(4, np.intc),
-            "times": np.zeros(5)}
+            "times": np.zeros(7)}
         self._addresses = ([a.ctypes.data for a in self._in.values()], [a.ctypes.data for a in self._out.values()])
         #: the last solve's times [s]: linearization and condensing, DAQP, line search
         self.parts = (0.0, 0.0, 0.0)
+        #: the QPs of the last solve answered on a working set of rows, and by DAQP on the whole QP
+        self.qp_counts = (0, 0)
 
     def solve(self, nlp: LevelNLP, rows: FirstStepRows, U0: np.ndarray, X0: np.ndarray,
               multipliers0: np.ndarray | None = None, deadline: float | None = None) -> LevelSolution:
@@ -270,6 +296,7 @@ class NativeLevelSQP:
         code, it, exitflag, why = (int(v) for v in o["info"])
         times = o["times"]
         self.parts = (float(times[1]), float(times[2]), float(times[3]))
+        self.qp_counts = (int(times[5]), int(times[6]))
         status = _STATUS[code]
         solver_status = reason = ""
         failures = 0
