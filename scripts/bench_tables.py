@@ -24,7 +24,10 @@ def modes_table(b: dict) -> list[str]:
            "| J at 1 s vs converged | row violations (CLF / priority) | fallbacks | deadline hits |",
            "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     conv = b["modes"].get("converged")
-    for mode, r in b["modes"].items():
+    runs = dict(b["modes"])
+    if "python_sqp" in b:                  # runs since the realtime mode compiles its SQP loop
+        runs["realtime, SQP in Python"] = b["python_sqp"]
+    for mode, r in runs.items():
         t, lat, v = r["timing"], r["latency"], r["violations"]
         latency = f"{fmt(lat['median_ms'], 2)} / {fmt(lat['p99_ms'], 2)}" if r["prepared_levels"] else "= step"
         rel = f"{100 * r['J_relative_to_converged']:+.1f}%" if "J_relative_to_converged" in r else ""
@@ -44,20 +47,48 @@ def compiled_sqp_lines(b: dict) -> list[str]:
         parts = r.get("compiled_sqp_ms_per_step")
         if parts:
             out.append("  - the compiled SQP, mean ms per step: " + ", ".join(f"{k} {v:.2f}" for k, v in parts.items()))
+    inter = b.get("python_sqp", {}).get("interleaved")
+    if inter:                              # runs since the two loops are also stepped in turn
+        out.append(f"- realtime, the compiled and the Python loop stepped in turn on the same states: "
+                   f"{inter['compiled']['median_ms']:.2f} and {inter['python']['median_ms']:.2f} ms median "
+                   f"({inter['ratio_of_medians']:.1f}x), p99 {inter['compiled']['p99_ms']:.2f} and "
+                   f"{inter['python']['p99_ms']:.2f} ms; largest input difference {inter['max_abs_u_difference']:.1e}")
     return out
 
 
 def growth_table(b: dict) -> list[str]:
     g = b["growth"]
-    out = ["| N | condensed QP [ms] | sparse QP [ms] | the mode's default [ms] |", "| --- | --- | --- | --- |"]
-    for r in g["intervals"]:
-        out.append(f"| {r['N']} | {fmt(r['condensed']['median_ms'])} | {fmt(r['sparse']['median_ms'])} "
-                   f"| {fmt(r['median_ms'])} |")
+    if "dense" not in g["intervals"][0]:   # runs before the Riccati factorization: four columns
+        out = ["| N | condensed QP [ms] | sparse QP [ms] | the mode's default [ms] |", "| --- | --- | --- | --- |"]
+        for r in g["intervals"]:
+            out.append(f"| {r['N']} | {fmt(r['condensed']['median_ms'])} | {fmt(r['sparse']['median_ms'])} "
+                       f"| {fmt(r['median_ms'])} |")
+        ratios = (f"({g['ratio_N100_over_N25_condensed']:.1f} condensed, "
+                  f"{g['ratio_N100_over_N25_sparse']:.1f} sparse)")
+    else:
+        out = ["| N | the mode's default: compiled loop, Riccati [ms] | compiled loop, dense Cholesky [ms] "
+               "| Python loop, condensed QP [ms] | Python loop, sparse QP [ms] |", "| --- | --- | --- | --- | --- |"]
+        for r in g["intervals"]:
+            out.append(f"| {r['N']} | {fmt(r['median_ms'])} | {fmt(r['dense']['median_ms'])} "
+                       f"| {fmt(r['condensed']['median_ms'])} | {fmt(r['sparse']['median_ms'])} |")
+        ratios = (f"({g['ratio_N100_over_N25_dense']:.1f} dense, {g['ratio_N100_over_N25_condensed']:.1f} and "
+                  f"{g['ratio_N100_over_N25_sparse']:.1f} on the Python loop)")
     out.append("")
-    out.append(f"N = 100 / N = 25: {g['ratio_N100_over_N25']:.1f} for the default choice "
-               f"({g['ratio_N100_over_N25_condensed']:.1f} condensed, {g['ratio_N100_over_N25_sparse']:.1f} sparse). "
+    out.append(f"N = 100 / N = 25: {g['ratio_N100_over_N25']:.1f} for the default choice {ratios}. "
                "Levels: " + ", ".join(f"{r['levels']}" for r in g["levels"]) + " levels: "
                + ", ".join(fmt(r["median_ms"]) for r in g["levels"]) + " ms.")
+    if "interleaved" in g:                 # runs since N = 100 and N = 25 are also stepped in turn
+        gi = g["interleaved"]
+        line = (f"Stepped in turn on the same states: N = 100 {fmt(gi['median_ms'])} ms, N = 25 "
+                f"{fmt(gi['base_median_ms'])} ms median, N = 100 / N = 25: {gi['ratio']:.1f}.")
+        if "ratio_per_qp" in gi:           # runs since the QP iterations are timed and the stalls counted
+            line += (f" Per QP iteration (linearization, factorization, QP; level_sqp.c's timers): "
+                     f"{gi['ms_per_qp']:.3f} and {gi['base_ms_per_qp']:.3f} ms, N = 100 / N = 25: "
+                     f"{gi['ratio_per_qp']:.1f}; QPs per step {gi['qps_per_step']:.1f} and "
+                     f"{gi['base_qps_per_step']:.1f}; "
+                     f"level solves whose line search stalled: {100 * gi['stalled_fraction']:.0f}% and "
+                     f"{100 * gi['base_stalled_fraction']:.0f}%.")
+        out.append(line)
     return out
 
 
@@ -112,7 +143,8 @@ def main() -> None:
         print()
     p = b.get("panda", {})
     if "timing" in p:
-        print(f"Panda: realtime {p['timing']['median_ms']:.1f} ms median, p99 {p['timing']['p99_ms']:.1f}, "
+        loop = f" (SQP loop in {'C' if p['level_sqp'] == 'c' else 'Python'})" if "level_sqp" in p else ""
+        print(f"Panda: realtime{loop} {p['timing']['median_ms']:.1f} ms median, p99 {p['timing']['p99_ms']:.1f}, "
               f"fallbacks {p['fallbacks']}; rti step {p['rti']['timing']['median_ms']:.1f} ms, feedback latency "
               f"{p['rti']['latency']['median_ms']:.1f} ms median, p99 {p['rti']['latency']['p99_ms']:.1f}, fallbacks "
               f"{p['rti']['fallbacks']}")
@@ -120,6 +152,15 @@ def main() -> None:
             sp = p["speed_probe_s"]
             print(f"(the machine's speed just before the Panda's realtime loop {sp['before']:.3f} s, just after "
                   f"{sp['after_realtime']:.3f} s)")
+    if "python_sqp" in p:
+        py = p["python_sqp"]
+        print(f"Panda, the realtime mode's SQP in Python: {py['timing']['median_ms']:.1f} ms median, p99 "
+              f"{py['timing']['p99_ms']:.1f}, fallbacks {py['fallbacks']}")
+        if "interleaved" in py:
+            it = py["interleaved"]
+            print(f"Panda, the two loops stepped in turn on the same states: compiled "
+                  f"{it['compiled']['median_ms']:.1f} ms, Python {it['python']['median_ms']:.1f} ms median "
+                  f"({it['ratio_of_medians']:.1f}x)")
     if "joint_limits" in p:
         jl = p["joint_limits"]
         print(f"Panda with the URDF's joint limits (barrier rows): realtime {jl['timing']['median_ms']:.1f} ms median, "

@@ -4,9 +4,11 @@ A closed loop is driven by the MPC with numpy numerics; at every step the MPC wi
 (its own warm starts and multipliers) is given the same time, state and references, and the largest
 difference of the two inputs is recorded. Prints the largest and median difference and the steps
 above 1e-8; also the time to build the compiled MPC (the first build compiles, later ones load the
-cached library)::
+cached library). Both run the SQP loop in Python, so the model numerics alone are compared; with
+``--compiled-sqp`` the compiled MPC runs its loop compiled too (the realtime mode's default), the whole
+compiled path against numpy::
 
-    python scripts/compiled_agreement.py [--problem cart-arm] [--mode realtime] [--duration 10]
+    python scripts/compiled_agreement.py [--problem cart-arm] [--mode realtime] [--duration 10] [--compiled-sqp]
 """
 
 import argparse
@@ -41,13 +43,16 @@ def main() -> int:
     ap.add_argument("--problem", default="cart-arm")
     ap.add_argument("--mode", default="realtime")
     ap.add_argument("--duration", type=float, default=10.0)
+    ap.add_argument("--compiled-sqp", action="store_true", help="the compiled MPC's SQP loop compiled too")
     args = ap.parse_args()
     problem = lm.load_problem(args.problem, {"duration": args.duration})
     rate = problem.params.get("rate_weight", 0.0)
     numpy_mpc = lm.LexMPC(problem.system, problem.hierarchy, mode=args.mode, compiled=False, rate_weight=rate)
     t0 = time.perf_counter()
-    compiled_mpc = lm.LexMPC(problem.system, problem.hierarchy, mode=args.mode, compiled=True, rate_weight=rate)
-    print(f"compiled MPC built in {time.perf_counter() - t0:.2f} s ({compiled_mpc.numerics})")
+    compiled_mpc = lm.LexMPC(problem.system, problem.hierarchy, mode=args.mode, compiled=True, rate_weight=rate,
+                             compiled_sqp=True if args.compiled_sqp else False)
+    print(f"compiled MPC built in {time.perf_counter() - t0:.2f} s ({compiled_mpc.numerics} numerics, SQP loop in "
+          f"{compiled_mpc.level_sqp})")
     both = Lockstep(numpy_mpc, compiled_mpc)
     problem.simulate(both, progress=False)
     d = np.array(both.diff)

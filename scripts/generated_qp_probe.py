@@ -38,7 +38,8 @@ def capture(duration: float) -> list[tuple]:
     dense.DenseBackend._daqp = spy
     try:
         problem = load_problem("cart-arm", {"duration": duration})
-        problem.simulate(problem.controller("mpc", mode="realtime"), progress=False)
+        # the Python SQP loop, whose DAQP calls the spy sees
+        problem.simulate(problem.controller("mpc", mode="realtime", compiled_sqp=False), progress=False)
     finally:
         dense.DenseBackend._daqp = original
     return [c for c in caught if c[2].shape == caught[0][2].shape]

@@ -1,4 +1,4 @@
-"""The codegen mode's compiled SQP against the realtime mode's Python SQP: the same step, input by input.
+"""The compiled SQP (the codegen mode's) against the realtime mode's Python SQP: the same step, input by input.
 
 Two checks, each printing the largest and median |du| and the count above 1e-8:
 - random states: the scenario's x(0) with q and dq perturbed (uniform, +-``--spread`` rad and rad/s),
@@ -35,7 +35,7 @@ def main() -> int:
 
     def make(mode):
         return lm.LexMPC(problem.system, problem.hierarchy, input_weight=problem.params["phi"], mode=mode,
-                         rate_weight=rate)
+                         rate_weight=rate, compiled_sqp=None if mode == "codegen" else False)
 
     python, native = make("realtime"), make("codegen")
     if native.level_sqp != "c":

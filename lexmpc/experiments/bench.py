@@ -5,22 +5,28 @@ What it measures, in one process (timings exclude the first call, which builds a
   median, p95, p99 and max; J and IAE per task; the largest violation of the first-step CLF rows (level
   1) and of the priority rows (16) (level 2) recomputed from the log; the largest input-bound
   violation; fallbacks and deadline hits; the QP solver and where the SQP loop runs (Python, or C:
-  the codegen mode's compiled SQP, with the mean time per step of its parts and of what is outside it);
+  the compiled SQP, with the mean time per step of its parts and of what is outside it); with the
+  realtime mode compiled, the same mode on its Python loop beside it, as a closed loop of its own and
+  stepped in turn with the compiled loop on the same states (:func:`interleaved`: the ratio a slow
+  period of the machine does not bias);
 - the reference: CasADi + IPOPT solving the same Algorithm 1 level problems (lexmpc/ipopt_reference.py,
   optional extra ``bench``) on states of the converged mode's closed loop, against the converged mode
   on the same states, each step cold (no shifted warm start, like IPOPT) and in the closed loop; the
   speed ratio and the largest difference of the inputs;
 - growth: the realtime mode's per-step median over N in {10, 25, 50, 100} intervals (h = 0.02 s
-  fixed, so T = N h), with the condensed and with the sparse level QP, and over 2, 3 and 4 priority
-  levels (the fourth: theta2);
-- parts: where the realtime mode's step goes (nominal rollout, linearization, QP, line search and
-  restoration rollouts and merits, the rest), per step, with the compiled and with the numpy model
-  numerics in the same run (and their ratio);
+  fixed, so T = N h): the default (the compiled loop, its QPs factored by a Riccati recursion), the
+  compiled loop with the dense factorization, the Python loop on the condensed and on the sparse QP;
+  over 2, 3 and 4 priority levels (the fourth: theta2); N = 100 and N = 25 also stepped in turn on the
+  same states (their ratio unbiased by the machine's slow periods), with the time per QP iteration
+  and the share of level solves whose line search stalled;
+- parts: where the realtime mode's step on its Python loop goes (nominal rollout, linearization, QP,
+  line search and restoration rollouts and merits, the rest), per step, with the compiled and with
+  the numpy model numerics in the same run (and their ratio);
 - the Panda (7 DOF) in the realtime mode: per-step timing and fallbacks over a closed loop (with
   the machine's speed just before and after it), the
   parts of its step with compiled and with numpy numerics, the same with the URDF's joint limits as
-  barrier rows (what ``lexmpc run panda`` runs), in the rti mode its feedback latency, and in the
-  codegen mode (the compiled SQP) its per-step timing;
+  barrier rows (what ``lexmpc run panda`` runs), in the rti mode its feedback latency, in the
+  codegen mode its per-step timing, and the realtime mode's Python loop (alone, and in turn);
 - in the rti mode (any mode that prepares), the feedback latency (state to input) apart from the
   whole step, whose rest is the preparation of the next;
 - with ``scenarios``: the realtime mode against converged over that many closed loops from different
@@ -41,6 +47,7 @@ from typing import Any
 
 import numpy as np
 
+from ..controllers.base import Controller, Status, StepResult
 from ..controllers.mpc.controller import LexMPC
 from ..controllers.rows import first_step_rows
 from ..exceptions import MissingExtraError
@@ -50,7 +57,7 @@ from ..problem.problem import Problem
 from ..simulation import Log
 from ..tasks.hierarchy import Hierarchy
 from ..tasks.kinds import Coordinate
-from ..tasks.references import Constant
+from ..tasks.references import Constant, References
 from ..tasks.task import Task
 from ..tasks.taskspace import TaskSpace
 from . import optimality
@@ -123,9 +130,92 @@ def closed_loop(problem: Problem, mode: str, **options: Any) -> tuple[dict, Log,
     return out, log, mpc
 
 
-def _time_compiled_sqp(mpc: LexMPC) -> dict[str, float]:
-    """With the compiled SQP (the codegen mode), a dict that fills with the time [s] of its calls and of
-    their parts as the closed loop runs (level_sqp.c times them); empty otherwise.
+class Interleaved(Controller):
+    """Steps two controllers on the same states, in turn first, and applies the first's input; keeps
+    each one's step time and the largest input difference (:func:`interleaved`).
+    """
+
+    name = "mpc"
+
+    def __init__(self, applied: Controller, other: Controller):
+        self.applied, self.other = applied, other
+        self.times: tuple[list[float], list[float]] = ([], [])
+        self.difference = 0.0
+        #: each one's level solves, and those whose line search found no decrease (Status.STALLED)
+        self.solves, self.stalled = [0, 0], [0, 0]
+
+    def reset(self) -> None:
+        """Reset both controllers."""
+        self.applied.reset()
+        self.other.reset()
+
+    def step(self, t: float, x: np.ndarray, references: References) -> StepResult:
+        """Both controllers' steps at (t, x), in alternating order; the applied one's result."""
+        order = (0, 1) if len(self.times[0]) % 2 == 0 else (1, 0)
+        results: list[Any] = [None, None]
+        for i in order:
+            t0 = time.perf_counter()
+            results[i] = (self.applied, self.other)[i].step(t, x, references)
+            self.times[i].append(time.perf_counter() - t0)
+            self.solves[i] += len(results[i].levels)
+            self.stalled[i] += sum(lv.status is Status.STALLED for lv in results[i].levels)
+        self.difference = max(self.difference, float(np.max(np.abs(results[0].u - results[1].u))))
+        return results[0]
+
+
+def interleaved(problem: Problem, **options: Any) -> dict:
+    """The realtime mode's compiled SQP loop and its Python loop (``compiled_sqp=False``) stepped in turn
+    on the states of the compiled loop's closed loop, so that a slow period of the machine slows both:
+    each one's step times, the ratio of their medians, the largest input difference.
+    """
+    def mpc(**extra: Any) -> LexMPC:
+        return LexMPC(problem.system, problem.hierarchy, input_weight=problem.params["phi"], mode="realtime",
+                      **options, **extra)
+
+    fast = mpc()
+    both = Interleaved(fast, mpc(compiled_sqp=False))
+    problem.simulate(both, progress=False)
+    compiled, python = (stats(t[1:]) for t in both.times)
+    return {"compiled": compiled, "python": python, "ratio_of_medians": python["median_ms"] / compiled["median_ms"],
+            "max_abs_u_difference": both.difference, "level_sqp": fast.level_sqp}
+
+
+def interleaved_growth(duration: float, N: int = 100, base: int = 25) -> dict:
+    """The realtime mode at N and at ``base`` intervals (h = 0.02 s, the mode's default QP) stepped in
+    turn on the states of the ``base`` loop's closed loop: each one's median step and their ratio, which
+    a slow period of the machine, slowing both, does not bias as it does two loops run one after the other;
+    with the compiled loop also the time of its QP iterations (linearization, condensing or factorization,
+    and the QP: level_sqp.c's own timers) per QP and their ratio, and the share of level solves that
+    stalled (a line search that found no decrease: the level keeps its warm start after one QP).
+    """
+    problem = load_problem("cart-arm", {"duration": duration})
+
+    def mpc(n: int) -> LexMPC:
+        return LexMPC(problem.system, problem.hierarchy, input_weight=problem.params["phi"], mode="realtime",
+                      horizon=0.02 * n, intervals=n)
+
+    small_mpc, large_mpc = mpc(base), mpc(N)
+    counts: list[dict[str, int]] = [{}, {}]
+    times = [_time_compiled_sqp(m, c) for m, c in zip((small_mpc, large_mpc), counts)]
+    both = Interleaved(small_mpc, large_mpc)
+    problem.simulate(both, progress=False)
+    small, large = (stats(t[1:]) for t in both.times)
+    out = {"N": N, "base": base, "median_ms": large["median_ms"], "base_median_ms": small["median_ms"],
+           "ratio": large["median_ms"] / small["median_ms"],
+           "stalled_fraction": both.stalled[1] / max(both.solves[1], 1),
+           "base_stalled_fraction": both.stalled[0] / max(both.solves[0], 1)}
+    if counts[0].get("qps") and counts[1].get("qps"):        # the compiled loop: its QP iterations
+        per_qp = [1e3 * (t["linearization and condensing"] + t["DAQP"]) / c["qps"] for t, c in zip(times, counts)]
+        out.update({"ms_per_qp": per_qp[1], "base_ms_per_qp": per_qp[0], "ratio_per_qp": per_qp[1] / per_qp[0],
+                    "qps_per_step": counts[1]["qps"] / len(both.times[1]),
+                    "base_qps_per_step": counts[0]["qps"] / len(both.times[0])})
+    return out
+
+
+def _time_compiled_sqp(mpc: LexMPC, counts: dict[str, int] | None = None) -> dict[str, float]:
+    """With the compiled SQP, a dict that fills with the time [s] of its calls and of their parts as the
+    closed loop runs (level_sqp.c times them); empty otherwise. ``counts["qps"]``, when given, counts
+    its QPs.
     """
     totals: dict[str, float] = {}
     for level in mpc.levels:
@@ -141,6 +231,8 @@ def _time_compiled_sqp(mpc: LexMPC) -> dict[str, float]:
                 time.perf_counter() - t0
             for name, v in zip(("linearization and condensing", "DAQP", "line search"), _native.parts):
                 totals[name] = totals.get(name, 0.0) + v
+            if counts is not None:
+                counts["qps"] = counts.get("qps", 0) + sum(_native.qp_counts)
             return result
 
         native.solve = timed                 # type: ignore[method-assign]
@@ -188,13 +280,18 @@ def hierarchy_with_levels(problem: Problem, k: int) -> Hierarchy:
 
 
 def growth(duration: float) -> dict:
-    """The realtime mode's median step over N and over the number of levels."""
+    """The realtime mode's median step over N and over the number of levels: its default (the compiled
+    loop, its QPs factored by a Riccati recursion), the compiled loop with the dense factorization
+    (``dense``), and the Python loop on the condensed (DAQP) and on the sparse (OSQP) QP.
+    """
     out: dict[str, Any] = {"intervals": [], "levels": []}
+    variants = (("condensed", {"condensed": True, "compiled_sqp": False}), ("sparse", {"condensed": False}),
+                ("dense", {"qp_factorization": "dense"}))
     for N in (10, 25, 50, 100):
         row: dict[str, Any] = {"N": N}
-        for qp, condensed in (("condensed", True), ("sparse", False)):
+        for qp, options in variants:
             problem = load_problem("cart-arm", {"duration": duration})
-            res, _, _ = closed_loop(problem, "realtime", horizon=0.02 * N, intervals=N, condensed=condensed)
+            res, _, _ = closed_loop(problem, "realtime", horizon=0.02 * N, intervals=N, **options)
             row[qp] = {"median_ms": res["timing"]["median_ms"], "p99_ms": res["timing"]["p99_ms"]}
         problem = load_problem("cart-arm", {"duration": duration})
         res, _, _ = closed_loop(problem, "realtime", horizon=0.02 * N, intervals=N)
@@ -213,7 +310,8 @@ def growth(duration: float) -> dict:
                               "p99_ms": res["timing"]["p99_ms"]})
     base = {r["N"]: r["median_ms"] for r in out["intervals"]}
     out["ratio_N100_over_N25"] = base[100] / base[25]
-    for qp in ("condensed", "sparse"):
+    out["interleaved"] = interleaved_growth(duration)
+    for qp, _ in variants:
         by_n = {r["N"]: r[qp]["median_ms"] for r in out["intervals"]}
         out[f"ratio_N100_over_N25_{qp}"] = by_n[100] / by_n[25]
     return out
@@ -230,14 +328,16 @@ PARTS = (("nominal rollout", "lexmpc.controllers.mpc.controller", "nominal_rollo
 
 
 def parts(duration: float, problem_name: str = "cart-arm", **options: Any) -> dict:
-    """Median time per step [ms] of each part of the realtime mode's step (:data:`PARTS`), and of the
-    whole step, over a closed loop of ``problem_name`` (the case study by default). The parts are
-    timed by wrapping the functions (a few microseconds of overhead per call); nested calls count
+    """Median time per step [ms] of each part of the realtime mode's step on its Python SQP loop
+    (:data:`PARTS`; the compiled loop's parts are its own timers, ``compiled_sqp_ms_per_step``), and
+    of the whole step, over a closed loop of ``problem_name`` (the case study by default). The parts
+    are timed by wrapping the functions (a few microseconds of overhead per call); nested calls count
     once, in the outer part.
     """
     import importlib
     problem = load_problem(problem_name, {"duration": duration})
-    mpc = LexMPC(problem.system, problem.hierarchy, input_weight=problem.params["phi"], mode="realtime", **options)
+    mpc = LexMPC(problem.system, problem.hierarchy, input_weight=problem.params["phi"], mode="realtime",
+                 compiled_sqp=False, **options)
     spent: dict[str, float] = {}
     depth = [0]
     saved = []
@@ -302,10 +402,14 @@ def panda(duration: float) -> dict:
     limited = load_problem("panda", {"duration": duration})
     lim, _, _ = closed_loop(limited, "realtime", rate_weight=rate_weight, barriers=limited.barriers)
     cg, _, _ = closed_loop(load_problem("panda", {"duration": duration}), "codegen", rate_weight=rate_weight)
+    py, _, _ = closed_loop(load_problem("panda", {"duration": duration}), "realtime", rate_weight=rate_weight,
+                           compiled_sqp=False)
+    py["interleaved"] = interleaved(load_problem("panda", {"duration": duration}), rate_weight=rate_weight)
     keys = ("timing", "fallbacks", "failures", "J")
     return {"timing": res["timing"], "fallbacks": res["fallbacks"], "failures": res["failures"], "J": res["J"],
             "speed_probe_s": probes, "numerics": mpc.numerics, "numerics_reason": mpc.numerics_reason,
-            "qp": f"{mpc.solver.name} ({mpc.solver.path})",
+            "qp": res["qp"], "level_sqp": res["level_sqp"],
+            "python_sqp": {k: py[k] for k in (*keys, "interleaved")},
             "rti": {k: rti[k] for k in ("timing", "latency", "prepared_levels", "fallbacks", "failures", "J")},
             "joint_limits": {k: lim[k] for k in keys},
             "codegen": {k: cg[k] for k in (*keys, "level_sqp", "qp", "compiled_sqp_ms_per_step") if k in cg},
@@ -349,6 +453,20 @@ def run(duration: float = 4.0, modes: Sequence[str] = ("realtime", "converged"),
             echo(f"{'':>10}  feedback latency (state to input; the preparation follows the input): median "
                  f"{lat['median_ms']:7.2f} ms, p95 {lat['p95_ms']:7.2f}, p99 {lat['p99_ms']:7.2f}, max "
                  f"{lat['max_ms']:7.2f}; {res['prepared_levels']} prepared level solves")
+    if "realtime" in modes and results["modes"]["realtime"]["level_sqp"] == "c":
+        # the same mode on its Python SQP loop: the reference the compiled loop is measured against
+        res, _, _ = closed_loop(load_problem("cart-arm", {"duration": duration}), "realtime", compiled_sqp=False)
+        results["python_sqp"] = res
+        ratio = res["timing"]["median_ms"] / results["modes"]["realtime"]["timing"]["median_ms"]
+        res["ratio_over_compiled"] = ratio
+        t = res["timing"]
+        echo(f"{'realtime':>10}, SQP in Python: median {t['median_ms']:7.2f} ms, p99 {t['p99_ms']:7.2f} "
+             f"({ratio:.1f}x the compiled loop's median); J {res['J']:.3f}; rows "
+             f"{res['violations']['clf_rows']:.1e}/{res['violations']['priority_rows']:.1e}")
+        res["interleaved"] = inter = interleaved(load_problem("cart-arm", {"duration": duration}))
+        echo(f"{'':>10}  stepped in turn on the same states: compiled {inter['compiled']['median_ms']:.2f} ms, "
+             f"Python {inter['python']['median_ms']:.2f} ms median ({inter['ratio_of_medians']:.1f}x); largest "
+             f"input difference {inter['max_abs_u_difference']:.1e}")
     results["speed_probe_s"]["after_modes"] = speed_probe()
     if "converged" in results["modes"]:
         Jc = results["modes"]["converged"]["J"]
@@ -370,7 +488,14 @@ def run(duration: float = 4.0, modes: Sequence[str] = ("realtime", "converged"),
         results["growth"] = g = growth(growth_duration)
         echo("growth (realtime): " + ", ".join(f"N={r['N']}: {r['median_ms']:.2f} ms" for r in g["intervals"])
              + f"; N=100 / N=25 = {g['ratio_N100_over_N25']:.2f}")
-        for qp in ("condensed", "sparse"):
+        gi = g["interleaved"]
+        echo(f"growth (realtime), N=100 and N=25 stepped in turn on the same states: {gi['median_ms']:.2f} and "
+             f"{gi['base_median_ms']:.2f} ms median, N=100 / N=25 = {gi['ratio']:.2f}; level solves stalled "
+             f"{100 * gi['stalled_fraction']:.0f}% and {100 * gi['base_stalled_fraction']:.0f}%")
+        if "ratio_per_qp" in gi:
+            echo(f"{'':>18}per QP iteration (linearization, factorization, QP): {gi['ms_per_qp']:.3f} and "
+                 f"{gi['base_ms_per_qp']:.3f} ms, N=100 / N=25 = {gi['ratio_per_qp']:.2f}")
+        for qp in ("condensed", "sparse", "dense"):
             echo(f"growth (realtime, {qp} QP): " + ", ".join(f"N={r['N']}: {r[qp]['median_ms']:.2f} ms"
                                                          for r in g["intervals"])
                  + f"; N=100 / N=25 = {g[f'ratio_N100_over_N25_{qp}']:.2f}")
@@ -382,9 +507,15 @@ def run(duration: float = 4.0, modes: Sequence[str] = ("realtime", "converged"),
         else:
             t = pr["timing"]
             sp = pr["speed_probe_s"]
-            echo(f"panda (realtime, {pr['numerics']} numerics, QP {pr['qp']}): median {t['median_ms']:.2f} ms, p99 "
-                 f"{t['p99_ms']:.2f}, max {t['max_ms']:.2f}; fallbacks {pr['fallbacks']} (machine speed before "
-                 f"{sp['before']:.3f} s, after {sp['after_realtime']:.3f} s)")
+            echo(f"panda (realtime, {pr['numerics']} numerics, QP {pr['qp']}, SQP loop in {pr['level_sqp']}): median "
+                 f"{t['median_ms']:.2f} ms, p99 {t['p99_ms']:.2f}, max {t['max_ms']:.2f}; fallbacks {pr['fallbacks']} "
+                 f"(machine speed before {sp['before']:.3f} s, after {sp['after_realtime']:.3f} s)")
+            py = pr["python_sqp"]
+            inter = py["interleaved"]
+            echo(f"panda (realtime, SQP in Python): median {py['timing']['median_ms']:.2f} ms, p99 "
+                 f"{py['timing']['p99_ms']:.2f}; fallbacks {py['fallbacks']}; stepped in turn with the compiled "
+                 f"loop: {inter['python']['median_ms']:.2f} against {inter['compiled']['median_ms']:.2f} ms "
+                 f"({inter['ratio_of_medians']:.1f}x)")
             r, lat = pr["rti"], pr["rti"]["latency"]
             echo(f"panda (rti): step median {r['timing']['median_ms']:.2f} ms; feedback latency median "
                  f"{lat['median_ms']:.2f} ms, p99 {lat['p99_ms']:.2f}; fallbacks {r['fallbacks']}")
