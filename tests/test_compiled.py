@@ -14,6 +14,7 @@ from lexmpc.controllers.mpc import LexMPC  # noqa: E402
 from lexmpc.controllers.mpc.compiled_horizon import CompiledHorizon, build_compiled_horizon  # noqa: E402
 from lexmpc.controllers.mpc.horizon import Grid, nominal_rollout, rollout, task_eta_jacobian  # noqa: E402
 from lexmpc.controllers.nominal import MinNormLaw  # noqa: E402
+from lexmpc.controllers.rows import ClfRowsAt, first_step_rows  # noqa: E402
 from lexmpc.controllers.symbolic_law import (  # noqa: E402
     compilable,
     kappa_expr,
@@ -30,6 +31,8 @@ from lexmpc.model.discretization import rk4_zoh_jacobians  # noqa: E402
 from lexmpc.problem import load_problem  # noqa: E402
 from lexmpc.problems.point_mass import PointMass  # noqa: E402
 from lexmpc.simulation import simulate as lm_simulate  # noqa: E402
+from lexmpc.tasks.references import Trajectory  # noqa: E402
+from lexmpc.tasks.taskspace import TaskSpace  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -139,6 +142,83 @@ def test_horizon_functions_equal_numpy(case, horizon):
     V = horizon.terminal(X[-1], grid)
     V0 = [t.clf.V(task_eta_jacobian(s, t, X[-1], grid.yd[t.name][-1], grid.dyd[t.name][-1])[0]) for t in H.tasks]
     assert np.abs(V - V0).max() < 1e-12
+
+
+@pytest.mark.parametrize("name", ["cart-arm", "planar-arm", "cart-chain"])
+def test_compiled_clf_rows_equal_the_task_spaces_on_1000_random_states(name):
+    """L_g V and L_f V + sigma of every task at x(t) (the first-step rows' terms, one compiled call)
+    against lexmpc.tasks.TaskSpace at 1000 random states and times, to rounding."""
+    problem = load_problem(name)
+    s, H = problem.system, problem.hierarchy
+    ch, why = build_compiled_horizon(s, H, 10, 0.05, 1)
+    assert ch is not None, why
+    refs = problem.references()
+    rng = np.random.default_rng(7)
+    worst = 0.0
+    for _ in range(1000):
+        x = np.concatenate([rng.uniform(-np.pi, np.pi, s.n), rng.uniform(-3.0, 3.0, s.n)])
+        t = float(rng.uniform(0.0, 10.0))
+        grid = Grid.build(t, 0.05, 10, refs, H.names)
+        got, want = ch.clf_rows(x, grid), ClfRowsAt.of(TaskSpace(s, H, t, x, refs.at(t)))
+        for task in H.tasks:
+            (g, c), (g0, c0) = got.take([task]), want.take([task])
+            scale = 1.0 + np.abs(g0).max() + abs(c0[0])
+            worst = max(worst, float(np.abs(g - g0).max() + np.abs(c - c0).max()) / scale)
+    print(f"{name}: compiled CLF rows against the task space, worst {worst:.1e}")
+    assert worst < 1e-12
+
+
+def test_the_mpc_takes_its_first_step_rows_from_the_compiled_horizon(case):
+    """A step of the compiled MPC computes no numpy task space; with joint limits (their rows read M^-1)
+    it does; the rows are the same."""
+    import lexmpc.controllers.mpc.controller as ctl
+    made = []
+
+    class Counted(ctl.TaskSpace):
+        def __init__(self, *args, **kwargs):
+            made.append(1)
+            super().__init__(*args, **kwargs)
+
+    refs = case.references()
+    x = np.concatenate([case.scenario.q0, case.scenario.dq0])
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(ctl, "TaskSpace", Counted)
+        mpc = LexMPC(case.system, case.hierarchy, mode="realtime")
+        res = mpc.step(0.0, x, refs)
+        assert mpc.compiled is not None and not made
+        limits = load_problem("cart-arm", {"q_max": [np.inf, 2.5, np.inf]}).barriers
+        limited = LexMPC(case.system, case.hierarchy, mode="realtime", barriers=limits)
+        limited.step(0.0, x, refs)
+        assert limited.barriers is not None and made
+    rows = first_step_rows(TaskSpace(case.system, case.hierarchy, 0.0, x, refs.at(0.0)), case.hierarchy, 1, None)
+    assert rows.hard_residual(res.u) <= 1e-9 * (1.0 + np.abs(rows.hh).max())
+
+
+def test_a_reference_that_is_not_finite_at_t_is_named_on_the_compiled_rows(case, horizon):
+    s, H = case.system, case.hierarchy
+    bad = case.references()
+    name = H.tasks[1].name
+    bad.schedules[name] = Trajectory(lambda t: np.zeros(H.tasks[1].dim), H.tasks[1].dim,
+                                     ddfn=lambda t: np.full(H.tasks[1].dim, np.nan))
+    bad.unchecked = (name,)
+    grid = Grid.build(0.0, 0.02, 25, bad, H.names)
+    with pytest.raises(SpecError, match=f"setpoints.{name}"):
+        horizon.clf_rows(np.zeros(s.nx), grid)
+
+
+def test_the_compiled_shifted_warm_start_is_the_rollout_of_its_inputs(case, horizon):
+    """shifted(x0, u_1..u_{N-1}): the inputs with kappa(x_{N-1}) appended and their rollout, bit for
+    bit the compiled rollout's and the compiled law's."""
+    s, H = case.system, case.hierarchy
+    refs = case.references()
+    grid = Grid.build(0.3, 0.02, 25, refs, H.names)
+    x0 = np.array([0.1, 0.5, 1.0, 0.2, -0.3, 0.4])
+    _, U_prev = nominal_rollout(s, MinNormLaw(s, H).kappa, x0, grid, refs, 1)
+    out = horizon.shifted(x0, U_prev[1:], grid)
+    assert out is not None
+    U, X = out
+    assert np.array_equal(U[:-1], U_prev[1:]) and np.array_equal(X, horizon.rollout(x0, U))
+    assert np.array_equal(U[-1], horizon.kappa(grid.t[-2], X[-2], grid.setpoint(-2)))
 
 
 def test_near_singular_stages_continue_on_numpy(case, horizon):

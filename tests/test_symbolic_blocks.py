@@ -71,3 +71,34 @@ def test_rk4_blocks_equal_the_numpy_rk4_and_its_jacobians(name):
         assert np.abs(y.ravel() - xn).max() < 1e-12 * (1 + np.abs(xn).max())
         assert np.abs(Ab - A).max() < 1e-9 * (1 + np.abs(A).max())       # numpy: complex step or analytic
         assert np.abs(Bb - B).max() < 1e-9 * (1 + np.abs(B).max())
+
+
+def test_the_pandas_horizon_compiles_in_blocks_and_its_clf_rows_agree_with_the_task_space():
+    """The Panda's whole horizon (its blocks, the nominal law, the CLF rows, the shifted warm start)
+    stays within the instruction bound, so that the MPC runs it compiled; its CLF row terms at x(t)
+    equal the task space's (Pinocchio) at random states: the position and posture rows to rounding,
+    the orientation's to the accuracy of the numpy Jdot dq, whose d/dt Jlog3 is a central difference
+    (the compiled one is differentiated exactly)."""
+    from lexmpc.controllers.mpc.compiled_horizon import MAX_BLOCK_INSTRUCTIONS, build_compiled_horizon
+    from lexmpc.controllers.mpc.horizon import Grid
+    from lexmpc.controllers.rows import ClfRowsAt
+    from lexmpc.tasks.taskspace import TaskSpace
+    problem = _problem("panda")
+    s, H = problem.system, problem.hierarchy
+    ch, why = build_compiled_horizon(s, H, 25, 0.02, 1)
+    assert ch is not None and ch.blocks and ch.has_shift, why
+    assert ch.instructions <= MAX_BLOCK_INSTRUCTIONS
+    refs = problem.references()
+    rng = np.random.default_rng(2)
+    worst = {t.name: 0.0 for t in H.tasks}
+    for _ in range(100):
+        x = np.concatenate([problem.x0[:s.n] + rng.uniform(-0.5, 0.5, s.n), rng.uniform(-1.0, 1.0, s.n)])
+        grid = Grid.build(0.0, 0.02, 25, refs, H.names)
+        got, want = ch.clf_rows(x, grid), ClfRowsAt.of(TaskSpace(s, H, 0.0, x, refs.at(0.0)))
+        for t in H.tasks:
+            (g, c), (g0, c0) = got.take([t]), want.take([t])
+            scale = 1.0 + np.abs(g0).max() + abs(c0[0])
+            worst[t.name] = max(worst[t.name], float(np.abs(g - g0).max() + np.abs(c - c0).max()) / scale)
+    print("panda: compiled CLF rows against the task space (relative):", worst)
+    assert max(v for k, v in worst.items() if k != "orientation") < 1e-12
+    assert worst["orientation"] < 1e-8

@@ -14,12 +14,14 @@ add their barrier rows first among the hard rows, at every level.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..limits.joint_limits import JointLimits
 from ..tasks.hierarchy import Hierarchy
+from ..tasks.task import Task
 from ..tasks.taskspace import TaskSpace
 
 PRIORITY_TOL = 1e-9
@@ -43,7 +45,7 @@ class FirstStepRows:
 
     def hard_residual(self, u: np.ndarray) -> float:
         """max_i (G_h u - h_h)_i: <= 0 when every hard row holds (-inf without hard rows)."""
-        return float(np.max(self.Gh @ u - self.hh, initial=-np.inf))
+        return float((self.Gh @ u - self.hh).max()) if self.hh.size else -np.inf
 
     def soft_residuals(self, u: np.ndarray) -> np.ndarray:
         """G_s u - h_s: the slack each soft row needs (> 0) or its margin (<= 0)."""
@@ -61,12 +63,45 @@ class FirstStepRows:
         return self.Gh * scale[:, None], self.hh * scale
 
 
-def first_step_rows(ts: TaskSpace, hierarchy: Hierarchy, p: int, u_prev: np.ndarray | None,
+@dataclass(frozen=True)
+class ClfRowsAt:
+    """The CLF row terms (58) of every task at one state: L_g V_i and psi0_i = L_f V_i + sigma_i, so
+    that task i's row reads L_g V_i u + psi0_i <= 0.
+
+    Attributes:
+        index: task name -> its row.
+        LgV: L_g V of every task, (n_tasks, nu).
+        psi0: L_f V + sigma of every task, (n_tasks,).
+    """
+
+    index: dict[str, int]
+    LgV: np.ndarray
+    psi0: np.ndarray
+
+    @classmethod
+    def of(cls, ts: TaskSpace) -> ClfRowsAt:
+        """The terms a numpy :class:`TaskSpace` computed (with its CLF rows)."""
+        names = list(ts.rows)
+        R = [ts.rows[n] for n in names]
+        nu = ts.Minv.shape[0]
+        return cls({n: i for i, n in enumerate(names)}, np.array([r.LgV for r in R]).reshape(len(R), nu),
+                   np.array([r.LfV + r.sigma for r in R]))
+
+    def take(self, tasks: Sequence[Task]) -> tuple[np.ndarray, np.ndarray]:
+        """(L_g V, psi0) of ``tasks``, in their order: shapes (len(tasks), nu) and (len(tasks),)."""
+        idx = [self.index[t.name] for t in tasks]
+        if idx and idx == list(range(idx[0], idx[0] + len(idx))):   # consecutive (the hierarchy's order)
+            return self.LgV[idx[0]:idx[0] + len(idx)], self.psi0[idx[0]:idx[0] + len(idx)]
+        return self.LgV[idx], self.psi0[idx]
+
+
+def first_step_rows(ts: TaskSpace | ClfRowsAt, hierarchy: Hierarchy, p: int, u_prev: np.ndarray | None,
                     barriers: JointLimits | None = None) -> FirstStepRows:
     """The rows of level p at the task space ``ts``.
 
     Args:
-        ts: the task space at (t, x(t)), with its CLF rows.
+        ts: the task space at (t, x(t)), with its CLF rows, or those rows' terms alone (compiled,
+            lexmpc/controllers/mpc/compiled_horizon.py; not with joint limits, whose rows read M^-1).
         hierarchy: the tasks.
         p: the level, 1-based.
         u_prev: u*_{p-1}(t), the previous level's first input (p >= 2; ignored for p = 1).
@@ -75,19 +110,19 @@ def first_step_rows(ts: TaskSpace, hierarchy: Hierarchy, p: int, u_prev: np.ndar
     Returns:
         The :class:`FirstStepRows`.
     """
-    hard = hierarchy.hard_tasks(p)
-    R = [ts.rows[t.name] for t in hard]
-    Gh = np.array([r.LgV for r in R]).reshape(len(R), -1)
+    terms = ts if isinstance(ts, ClfRowsAt) else ClfRowsAt.of(ts)
+    Gh, psi0 = terms.take(hierarchy.hard_tasks(p))
     if p == 1:
-        hh = np.array([-(r.LfV + r.sigma) for r in R])
+        hh = -psi0
     else:
         if u_prev is None:
             raise ValueError("first_step_rows: level p >= 2 needs u_prev, the previous level's input")
         hh = Gh @ u_prev + PRIORITY_TOL * (1.0 + np.abs(Gh @ u_prev))
-    S = [ts.rows[t.name] for t in hierarchy.soft_tasks(p)]
-    Gs = np.array([r.LgV for r in S]).reshape(len(S), Gh.shape[1])
-    hs = np.array([-(r.LfV + r.sigma) for r in S])
+    Gs, psi0_s = terms.take(hierarchy.soft_tasks(p))
+    hs = -psi0_s
     if barriers is not None and barriers.count:
+        if not isinstance(ts, TaskSpace):
+            raise ValueError("first_step_rows: joint limits need the task space (their rows read M^-1)")
         Gb, hb = barriers.rows(ts)
         Gh, hh = np.vstack([Gb, Gh]), np.concatenate([hb, hh])
     return FirstStepRows(Gh, hh, Gs, hs)

@@ -29,6 +29,8 @@ class Schedule:
     """
 
     dim: int
+    #: its values are finite at every time by construction (checked when it was made)
+    finite_by_construction: bool = False
 
     def __call__(self, t: float) -> Setpoint:
         """The set-point and its derivatives at time t.
@@ -75,6 +77,8 @@ class Constant(Schedule):
         field: its name in error messages.
     """
 
+    finite_by_construction = True
+
     def __init__(self, value: Any, field: str = "setpoint"):
         self._value = finite_vector(field, value, min_size=1)
         self.dim = self._value.size
@@ -110,6 +114,8 @@ class Steps(Schedule):
         values: one row of set-points per time, shape (len(times), m).
         field: the name in error messages.
     """
+
+    finite_by_construction = True
 
     def __init__(self, times: Any, values: Any, field: str = "setpoint"):
         self.times = finite_vector(f"{field}.times", times)
@@ -232,6 +238,8 @@ class References:
             if s.dim != task.dim:
                 raise SpecError(f"setpoints.{task.name}", f"has dimension {s.dim}, task has dimension {task.dim}")
             self.schedules[task.name] = s
+        #: the tasks whose schedules may give values that are not finite (user functions of time)
+        self.unchecked = tuple(n for n, s in self.schedules.items() if not s.finite_by_construction)
 
     def at(self, t: float) -> dict[str, Setpoint]:
         """Every task's set-point and its derivatives at time t.

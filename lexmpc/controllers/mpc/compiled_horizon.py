@@ -6,6 +6,8 @@ One call each, instead of a Python loop over stages:
     rollout   (x_0, u_0..u_{N-1})   -> x_1..x_N                   (CasADi mapaccum of Phi)
     jacobians (x_k, u_k), k < N     -> Phi, A_k = dPhi/dx, B_k = dPhi/du   (CasADi map, AD of the RK4 steps)
     eta_i     (x_k, y_d, dy_d)      -> eta_i, E_i = d eta_i / dx  for each task, mapped over the N stages
+    clf_rows  (x(t), r_0)           -> L_g V_i, L_f V_i + sigma_i of every task   (the first-step rows (58))
+    shifted   (x_0, u_1..u_{N-1})   -> x_1..x_N with u_N-1 = kappa(x_{N-1})  (the shifted warm start)
 
 Phi is the same ZOH-RK4 (``substeps`` RK4 steps) as :func:`lexmpc.model.rk4_zoh`, kappa the nominal
 law of :mod:`lexmpc.controllers.symbolic_law`; large dynamics (the Panda's) are called blocks with
@@ -24,19 +26,29 @@ from typing import Any
 
 import numpy as np
 
+from ...exceptions import SpecError
 from ...model.compiled import FastCall, compile_library
 from ...model.discretization import rk4_zoh
 from ...model.symbolic import require_casadi, xdot_expr
-from ...model.symbolic_blocks import BLOCKS_ABOVE, dynamics_blocks, inverse_mass_and_drift, rk4_blocks
+from ...model.symbolic_blocks import (
+    BLOCKS_ABOVE,
+    dynamics_blocks,
+    inverse_dynamics_terms,
+    inverse_mass,
+    inverse_mass_and_drift,
+    rk4_blocks,
+)
 from ...model.system import System
 from ...tasks.hierarchy import Hierarchy
 from ...tasks.task import Task
 from ..nominal import MinNormLaw
+from ..rows import ClfRowsAt
 from ..stack import DAMPING_THRESHOLD
 from ..symbolic_law import (
     compilable,
     kappa_blocks,
     kappa_expr,
+    model_terms,
     output_terms,
     reference_size,
     stack_references,
@@ -60,15 +72,16 @@ def _rk4_expr(system: System, x: Any, u: Any, h: float, substeps: int) -> Any:
     return z
 
 
-#: above this many CasADi instructions (in the functions of one horizon, each counted once) compiling
-#: inlined dynamics does not pay off: gcc's time grows faster than linearly in a function's length.
-#: The Panda's forward dynamics inlined through a symbolic 7 x 7 solve gave 60,615 (171,021 with its
-#: nominal law), whose C (10 MB) gcc -O2 had not compiled after 10 minutes and 10 GB; the largest
-#: teaching system, the cart-chain, has 11,009 and compiles in a few seconds. Large dynamics are
-#: compiled as called blocks instead (BLOCKS_ABOVE, lexmpc/model/symbolic_blocks.py)
+#: above this many CasADi instructions (in the functions of one horizon, each function counted once
+#: however many others call it, as the generated C has it once) compiling inlined dynamics does not
+#: pay off: gcc's time grows faster than linearly in a function's length. The Panda's forward dynamics
+#: inlined through a symbolic 7 x 7 solve gave 60,615 (171,021 with its nominal law; counted then with
+#: a function again at each caller), whose C (10 MB) gcc -O2 had not compiled after 10 minutes and
+#: 10 GB; the largest teaching system, the cart-chain, has 7,630 and compiles in a few seconds. Large
+#: dynamics are compiled as called blocks instead (BLOCKS_ABOVE, lexmpc/model/symbolic_blocks.py)
 MAX_INSTRUCTIONS = 20_000
 #: the same bound for dynamics compiled as called blocks, where each block is generated once and
-#: called: the Panda's horizon has 111,113 instructions in all and builds in about 24 s
+#: called: the Panda's horizon has 67,684 instructions in all and builds in about 24 s
 MAX_BLOCK_INSTRUCTIONS = 150_000
 
 
@@ -76,12 +89,19 @@ class TooLarge(ValueError):
     """The symbolic model would compile into functions too large to pay off."""
 
 
-def _instructions(f: Any) -> int:
-    """CasADi instructions of ``f``, with those of the functions it calls (maps, accumulations)."""
+def _instructions(f: Any, seen: set | None = None) -> int:
+    """CasADi instructions of ``f``, with those of the functions it calls (maps, accumulations), each
+    function counted once across the calls that share ``seen`` (the generated C has it once).
+    """
+    seen = set() if seen is None else seen
     try:
-        total = int(f.n_instructions())
+        key = (f.name(), int(f.n_instructions()), int(f.n_in()), int(f.n_out()))
+        if key in seen:
+            return 0
+        seen.add(key)
+        total = key[1]
         if f.is_a("MXFunction") or f.is_a("Map") or f.is_a("Mapaccum"):
-            total += sum(_instructions(f.get_function(name)) for name in f.get_function())
+            total += sum(_instructions(f.get_function(name), seen) for name in f.get_function())
         return total
     except Exception:
         return 0
@@ -114,6 +134,7 @@ class CompiledHorizon:
         reason: why the virtual machine runs ("" with C).
         has_nominal: the nominal rollout is compiled (one call).
         has_law: the nominal law kappa is compiled (with or without the rollout).
+        has_shift: the shifted warm start (previous inputs rolled out, kappa appended) is one call.
         nominal_reason: why it is not ("" when it is).
     """
 
@@ -153,6 +174,7 @@ class CompiledHorizon:
             Vs.append(ca.bilin(ca.DM(t.clf.P_eps), eta, eta))
             offset += m
         eta_all = ca.vertcat(*etas)
+        fns.append(self._clf_rows_function(x))
         # eta of every task (with its Jacobian) at one state, and mapped over the N stages; V_l of
         # every task at one state (the terminal values)
         f = ca.Function("etas", [x, yd, dyd], [eta_all, ca.densify(ca.jacobian(eta_all, x))])
@@ -164,6 +186,8 @@ class CompiledHorizon:
         self.has_law = False
         #: one interval Phi is compiled on its own (:meth:`step`)
         self.has_step = False
+        #: the shifted warm start is compiled (:meth:`shifted`)
+        self.has_shift = False
         #: why the nominal law runs in numpy ("" when it is compiled)
         self.nominal_reason = "" if nominal else "switched off (nominal=False)"
         #: evaluations of the nominal law left to numpy at near-singular states (symbolic_law.py)
@@ -189,11 +213,15 @@ class CompiledHorizon:
                 stage = ca.Function("stage", [xs, r], [step(xs, uk), uk, flag])
                 fns.append(_named("nominal", stage.mapaccum(N)))
                 self.has_nominal = True
+                if N >= 2:
+                    fns.append(self._shift_function(step, law, N))
+                    self.has_shift = True
             self.has_law = True
             self._law = MinNormLaw(system, hierarchy, damping_threshold)
             self._h, self._substeps = h, substeps
         #: the size of the functions (CasADi's instructions of each, its maps and accumulations inside)
-        self.instructions = sum(_instructions(f) for f in fns)
+        seen: set = set()
+        self.instructions = sum(_instructions(f, seen) for f in fns)
         if self.instructions > (MAX_BLOCK_INSTRUCTIONS if self.blocks else MAX_INSTRUCTIONS):
             limit = MAX_BLOCK_INSTRUCTIONS if self.blocks else MAX_INSTRUCTIONS
             raise TooLarge(f"the symbolic model is too large to compile usefully ({self.instructions} "
@@ -206,6 +234,61 @@ class CompiledHorizon:
         self.library = library
         self._f = {name: FastCall(f) for name, f in functions.items()}
         self._task_ids = {t.name: id(t) for t in self.tasks}
+        self._task_index = {t.name: i for i, t in enumerate(self.tasks)}
+        self._names = [t.name for t in self.tasks]
+        #: task name -> its references (y_d, dy_d, ddy_d) in the stacked r
+        self._reference_rows: dict[str, slice] = {}
+        offset = 0
+        for t in self.tasks:
+            self._reference_rows[t.name] = slice(offset, offset + 3 * t.dim)
+            offset += 3 * t.dim
+
+    def _clf_rows_function(self, x: Any) -> Any:
+        """The SX function ``clf_rows`` (x, r) -> (L_g V, psi0) of every task at one state, r the stacked
+        references of :func:`stack_references`: the CLF row terms (58) of lexmpc/tasks/taskspace.py,
+
+            eta = (y - y_d, J dq - dy_d),   b = -J M^-1 (C dq + G) + Jdot dq                (37)
+            psi0 = eta^T (F^T P + P F) eta + 2 eta^T P G (b - ddy_d) + c3 eta^T P eta      (58), (46)
+            L_g V = 2 eta^T P G J M^-1
+
+        with M^-1 and the drift from the state equation on symbols (an LDL^T of M for dynamics in blocks).
+        """
+        ca = require_casadi()
+        system = self.system
+        n = system.n
+        if self.blocks:
+            _, _, M, bias = inverse_dynamics_terms(system, x)
+            Minv, Minv_bias = inverse_mass(M, bias)
+            drift = -Minv_bias
+        else:
+            _, Minv, drift = model_terms(system, x)
+        r = ca.SX.sym("r", reference_size(self.hierarchy))
+        LgV, psi0 = [], []
+        offset = 0
+        for t in self.tasks:
+            m, clf = t.dim, t.clf
+            yd, dyd, ddyd = r[offset:offset + m], r[offset + m:offset + 2 * m], r[offset + 2 * m:offset + 3 * m]
+            offset += 3 * m
+            y, J, jdq = output_terms(system, t, x[:n], x[n:])
+            eta = ca.vertcat(y - yd, ca.mtimes(J, x[n:]) - dyd)
+            pg = ca.mtimes(ca.DM(clf.PG2).T, eta)                          # 2 G^T P eta
+            b = ca.mtimes(J, drift) + jdq
+            psi0.append(ca.bilin(ca.DM(clf.FtP_PF), eta, eta) + ca.dot(pg, b - ddyd)
+                        + clf.c3 * ca.bilin(ca.DM(clf.P_eps), eta, eta))
+            LgV.append(ca.mtimes([pg.T, J, Minv]))
+        return ca.Function("clf_rows", [x, r], [ca.densify(ca.vertcat(*LgV)), ca.densify(ca.vertcat(*psi0))])
+
+    def _shift_function(self, step: Any, law: Any, N: int) -> Any:
+        """The MX function ``shifted`` (x_0, u_1..u_{N-1}, r_{N-1}) -> (x_1..x_N, u_N-1 = kappa(x_{N-1}),
+        flag): the previous solution's inputs shifted by one interval, rolled out, and the nominal input
+        appended at x_{N-1} (the same Phi as ``rollout``, so the same numbers).
+        """
+        ca = require_casadi()
+        nx, nu = self.system.nx, self.system.nu
+        x0, U, r = ca.MX.sym("x0", nx), ca.MX.sym("U", nu, N - 1), ca.MX.sym("r", reference_size(self.hierarchy))
+        X = step.mapaccum(N - 1)(x0, U)
+        u_tail, flag = law(X[:, -1], r)
+        return ca.Function("shifted", [x0, U, r], [ca.horzcat(X, step(X[:, -1], u_tail)), u_tail, flag])
 
     def _call(self, name: str, *args: Any) -> list[np.ndarray]:
         """Flat column-major results of one compiled function (arguments laid out the same way)."""
@@ -258,6 +341,36 @@ class CompiledHorizon:
         n = self.system.n
         return u, bool(flag[0]), Minv.reshape(n, n).T, drift
 
+    def clf_rows(self, x: np.ndarray, grid: Grid) -> ClfRowsAt:
+        """The CLF row terms of every task at x = x(t), the grid's first references (t_0 = t): what
+        :class:`lexmpc.tasks.TaskSpace` gives the first-step rows, in one compiled call.
+
+        Raises:
+            SpecError: a reference of a task (its acceleration, say) is not finite at t.
+        """
+        r = self.references(grid)[2][0]
+        if not np.all(np.isfinite(r)):
+            for t, rows in self._reference_rows.items():
+                if not np.all(np.isfinite(r[rows])):
+                    raise SpecError(f"setpoints.{t}", f"is not finite at t = {grid.t[0]:g} s")
+        LgV, psi0 = self._call("clf_rows", x, r)
+        return ClfRowsAt(self._task_index, LgV.reshape(self.system.nu, -1).T, psi0)
+
+    def shifted(self, x0: np.ndarray, U_rest: np.ndarray, grid: Grid) -> tuple[np.ndarray, np.ndarray] | None:
+        """(U, X) of the shifted warm start in one call (``has_shift``): U = (u_1..u_{N-1}, kappa(x_{N-1}))
+        from the previous solution's U_rest = u_1..u_{N-1} (N-1, nu), X its rollout from x0; None where
+        the compiled law flags x_{N-1} as near-singular (the caller then takes the numpy law there).
+        """
+        r = self.references(grid)[2][self.N - 1]
+        Xs, u_tail, flag = self._call("shifted", x0, U_rest, r)
+        if flag[0]:
+            return None
+        nx = self.system.nx
+        X = np.empty((self.N + 1, nx))
+        X[0] = x0
+        X[1:] = Xs.reshape(-1, nx)
+        return np.vstack([U_rest, u_tail[None, :]]), X
+
     def step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """Phi(x, u): one interval of the model (``filtered`` horizons only)."""
         return self._call("phi", x, u)[0]
@@ -284,15 +397,15 @@ class CompiledHorizon:
         """(Y_d, dY_d of every task stacked, (N+1, sum m); the nominal law's r_k, (N+1, n_r)) of a
         horizon, stacked once and kept in ``grid.cache``.
         """
-        key = ("compiled", id(self))
-        if key not in grid.cache:
-            names = [t.name for t in self.tasks]
-            YD = np.concatenate([grid.yd[n] for n in names], axis=1)
-            DYD = np.concatenate([grid.dyd[n] for n in names], axis=1)
-            R = np.concatenate([np.concatenate([grid.yd[n], grid.dyd[n], grid.ddyd[n]], axis=1) for n in names],
-                               axis=1) if grid.ddyd else None
-            grid.cache[key] = (YD, DYD, R)
-        return grid.cache[key]
+        cached: Any = grid.cache.get(self)
+        if cached is None:
+            names = self._names
+            YD = np.hstack([grid.yd[n] for n in names])
+            DYD = np.hstack([grid.dyd[n] for n in names])
+            R = np.hstack([a for n in names for a in (grid.yd[n], grid.dyd[n], grid.ddyd[n])]) \
+                if grid.ddyd else None
+            cached = grid.cache[self] = (YD, DYD, R)
+        return cached
 
     def etas(self, X: np.ndarray, grid: Grid, k: slice | int, jacobian: bool = True) -> tuple[np.ndarray, ...]:
         """Eta of every task stacked at X (one state, or the N stages ``k`` of the grid): (eta, E)

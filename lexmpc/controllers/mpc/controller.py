@@ -72,6 +72,7 @@ from ..base import (
 )
 from ..nominal import MinNormLaw
 from ..rates import InputMemory, InputRates, StepRates
+from ..rows import ClfRowsAt
 from .compiled_horizon import build_compiled_horizon
 from .horizon import Grid, Law, nominal_rollout
 from .level import MPCLevel, Plan
@@ -459,7 +460,11 @@ class LexMPC(Controller):
         filters = self._filter_failures()
         until = None if self.deadline is None else start + self.deadline
         grid = self._grid(t, references)
-        ts = TaskSpace(self.system, self.hierarchy, t, x, references.at(t))
+        # the first-step rows' terms at x(t): compiled in one call, or numpy's task space (joint limits
+        # read its M^-1 too)
+        ts: TaskSpace | ClfRowsAt = self.compiled.clf_rows(x, grid) \
+            if self.compiled is not None and self.barriers is None and self.compiled.N == self.N \
+            else TaskSpace(self.system, self.hierarchy, t, x, references.at(t))
         X, U = nominal_rollout(self.system, self.rollout_law, x, grid, references, self.substeps, rates,
                                compiled=self.compiled)
         plan = Plan(U, X)                                                   # 1. the nominal plan

@@ -49,8 +49,8 @@ class Grid:
         along = refs.along(times)
         yd = {n: along[n][0] for n in names}
         dyd = {n: along[n][1] for n in names}
-        for n in names:
-            if not (np.all(np.isfinite(yd[n])) and np.all(np.isfinite(dyd[n]))):
+        for n in refs.unchecked:            # the schedules that are not finite by construction
+            if n in yd and not (np.all(np.isfinite(yd[n])) and np.all(np.isfinite(dyd[n]))):
                 k = int(np.nonzero(~(np.isfinite(yd[n]).all(-1) & np.isfinite(dyd[n]).all(-1)))[0][0])
                 raise SpecError(f"setpoints.{n}", f"is not finite at t = {times[k]:g} s (on the prediction horizon)")
         return cls(times, h, yd, dyd, {n: along[n][2] for n in names})

@@ -38,10 +38,10 @@ from ...tasks.hierarchy import Hierarchy
 from ...tasks.taskspace import TaskSpace
 from ..base import Fallback, FallbackKind, LevelReport, Status
 from ..rates import InputRates, StepRates
-from ..rows import FirstStepRows, first_step_rows
+from ..rows import ClfRowsAt, FirstStepRows, first_step_rows
 from .condensed_qp import CondensedLevelQP
 from .horizon import Grid, Law, rollout
-from .level_nlp import LevelNLP, restore_feasibility
+from .level_nlp import LevelNLP, NLPLayout, restore_feasibility
 from .level_qp import LevelQP
 from .modes import SQPSettings
 from .sqp import LevelSolution, solve_sqp
@@ -69,6 +69,8 @@ class LevelData:
         above: the plan of the level above (its terminal values bound this level; feasible here).
         warm: the warm start (feasible for every constraint): ``above`` or the shifted solution.
         shifted: the warm start is the previous step's solution shifted by one interval.
+        alternative: the shifted solution, not yet checked, left to the compiled SQP (it chooses by the
+            same rule as :meth:`MPCLevel._pick_warm_start`, in C; ``warm`` is then ``above``), or None.
     """
 
     rows: FirstStepRows
@@ -76,6 +78,7 @@ class LevelData:
     above: Plan
     warm: Plan
     shifted: bool = False
+    alternative: Plan | None = None
 
 
 @dataclass
@@ -164,6 +167,8 @@ class MPCLevel:
         #: the level's SQP compiled whole (the codegen mode, lexmpc/controllers/mpc/native_sqp.py), or None
         self.native: NativeLevelSQP | None = None
         self.condensed = condensed
+        #: the level's NLP layout (its tasks' weights and compiled places), the same at every step
+        self.layout = NLPLayout.build(self.cost_tasks, self.tasks, N, h, compiled)
         self.qp = self.make_qp(condensed)
         self._memory: _Memory | None = None
         self._prepared: _Prepared | None = None
@@ -182,7 +187,7 @@ class MPCLevel:
         return self._n_hard
 
     # ----- the pieces --------------------------------------------------------------------------
-    def rows(self, ts: TaskSpace, u_above: np.ndarray) -> FirstStepRows:
+    def rows(self, ts: TaskSpace | ClfRowsAt, u_above: np.ndarray) -> FirstStepRows:
         """The level's first-step rows at the task space ``ts``; ``u_above`` = u*_{p-1}(t)."""
         return first_step_rows(ts, self.hierarchy, self.p, u_above, self.barriers)
 
@@ -193,12 +198,13 @@ class MPCLevel:
     def nlp(self, grid: Grid, x0: np.ndarray, above: Plan, rates: StepRates | None = None) -> LevelNLP:
         """The level's NLP, with the terminal bounds of the plan ``above`` (compiled V where available)."""
         nlp = LevelNLP(self.system, self.cost_tasks, self.tasks, grid, x0, self.phi, self.substeps,
-                       V_bound=np.zeros(len(self.tasks)), limits=self.limits, rates=rates, compiled=self.compiled)
+                       V_bound=np.zeros(len(self.tasks)), limits=self.limits, rates=rates, compiled=self.compiled,
+                       layout=self.layout)
         nlp.bound_by(nlp.terminal_values(above.X))
         return nlp
 
     # ----- one step -----------------------------------------------------------------------------
-    def run(self, ts: TaskSpace, grid: Grid, x0: np.ndarray, above: Plan,
+    def run(self, ts: TaskSpace | ClfRowsAt, grid: Grid, x0: np.ndarray, above: Plan,
             solver: QPSolver, sqp: SQPSettings, t: float, deadline: float | None = None,
             rates: StepRates | None = None) -> LevelOutcome:
         """The level at this step: rows, warm start, SQP (the arguments of :meth:`build` and :meth:`solve`).
@@ -216,7 +222,7 @@ class MPCLevel:
             outcome.report.rate_conflict = True
         return outcome
 
-    def _first_rows(self, ts: TaskSpace, above: Plan,
+    def _first_rows(self, ts: TaskSpace | ClfRowsAt, above: Plan,
                     rates: StepRates | None) -> tuple[Plan, FirstStepRows, bool] | LevelOutcome:
         """The rows at x(t) and the plan above, its u_0 projected onto them when the level has a warm
         filter (``_project_warm_start``); whether the rows were relaxed; or the outcome of a conflict.
@@ -256,7 +262,8 @@ class MPCLevel:
         if plan is None:
             return False
         nlp = LevelNLP(self.system, self.cost_tasks, self.tasks, grid, x_pred, self.phi, self.substeps,
-                       V_bound=np.zeros(len(self.tasks)), limits=self.limits, rates=rates, compiled=self.compiled)
+                       V_bound=np.zeros(len(self.tasks)), limits=self.limits, rates=rates, compiled=self.compiled,
+                       layout=self.layout)
         mu = self._memory.multipliers
         lin = nlp.linearize(plan.X, plan.U, np.zeros(len(self.tasks)) if mu is None else mu)
         if not all(np.all(np.isfinite(a)) for a in (lin.A, lin.B, lin.c, lin.E, lin.e, lin.R, lin.Gt, lin.ht)):
@@ -265,7 +272,7 @@ class MPCLevel:
         self._prepared = _Prepared(float(grid.t[0]), grid, nlp.V_bound, lin.ht, plan.U)
         return True
 
-    def feedback(self, ts: TaskSpace, grid: Grid, x0: np.ndarray, above: Plan,
+    def feedback(self, ts: TaskSpace | ClfRowsAt, grid: Grid, x0: np.ndarray, above: Plan,
                  solver: QPSolver, sqp: SQPSettings, t: float, deadline: float | None = None,
                  rates: StepRates | None = None) -> LevelOutcome:
         """The feedback phase of the real-time iteration: the measured x(t), this step's first-step rows
@@ -301,7 +308,7 @@ class MPCLevel:
         outcome.report.rate_conflict = relaxed
         return outcome
 
-    def build(self, ts: TaskSpace, grid: Grid, x0: np.ndarray, above: Plan,
+    def build(self, ts: TaskSpace | ClfRowsAt, grid: Grid, x0: np.ndarray, above: Plan,
               rows: FirstStepRows | None = None, rates: StepRates | None = None) -> LevelData:
         """The level's data at this step: rows, NLP and the warm start.
 
@@ -318,8 +325,14 @@ class MPCLevel:
         """
         rows = self.rows(ts, above.U[0]) if rows is None else rows
         nlp = self.nlp(grid, x0, above, rates)
+        if self._native_for(nlp):                # the compiled SQP picks the warm start itself
+            return LevelData(rows, nlp, above, above, alternative=self._shifted(x0, grid, nlp.rates))
         warm, shifted = self._pick_warm_start(above, nlp, rows, x0, grid)
         return LevelData(rows, nlp, above, warm, shifted)
+
+    def _native_for(self, nlp: LevelNLP) -> bool:
+        """The level's compiled SQP solves this NLP (it is on the SQP's compiled horizon)."""
+        return self.native is not None and nlp.compiled is self.native.compiled
 
     def solve(self, data: LevelData, solver: QPSolver, sqp: SQPSettings, t: float,
               deadline: float | None = None) -> LevelOutcome:
@@ -337,8 +350,12 @@ class MPCLevel:
         """
         rows, nlp, warm = data.rows, data.nlp, data.warm
         mu0 = None if self._memory is None else self._memory.multipliers
-        if self.native is not None and nlp.compiled is self.native.compiled:
-            sol = self.native.solve(nlp, rows, warm.U, warm.X, mu0, deadline)
+        if self.native is not None and self._native_for(nlp):
+            alt = data.alternative
+            sol = self.native.solve(nlp, rows, warm.U, warm.X, mu0, deadline,
+                                    alternative=None if alt is None else (alt.U, alt.X))
+            if alt is not None and self.native.took_alternative:
+                data.warm, data.shifted = alt, True
         else:
             sol = solve_sqp(self.qp, solver, nlp, rows, warm.U, lambda u0: self.slack_cost(rows, u0), sqp.max_iter,
                             sqp.tol, X0=warm.X, multipliers0=mu0, max_backtracks=sqp.max_backtracks,
@@ -435,6 +452,13 @@ class MPCLevel:
         memory = self._memory
         if memory is None or not self.shift_warm_start or abs(grid.t[0] - memory.t - self.h) > 1e-9:
             return None
+        c = self.compiled
+        if c is not None and c.has_shift and c.N == self.N and self.warm_law == c.kappa and \
+                (rates is None or not rates.rates.has_bounds):
+            with np.errstate(over="ignore", invalid="ignore"):
+                shifted = c.shifted(x0, memory.U[1:], grid)        # one call; None near a singularity
+            if shifted is not None:
+                return Plan(*shifted)
         if self.compiled is not None and self.compiled.N == self.N:
             # x_0 .. x_{N-1} do not depend on the last input: roll the whole horizon once
             X = self._rollout(x0, np.vstack([memory.U[1:], memory.U[-1:]]))[:-1]

@@ -89,6 +89,53 @@ class _Recent:
         return value
 
 
+@dataclass(frozen=True)
+class NLPLayout:
+    """What a level's NLP is on every horizon: its tasks' weights and, on compiled numerics, their
+    places among the compiled tasks (built once per level, :meth:`build`).
+
+    Attributes:
+        offered: the compiled horizon it was built with, or None.
+        compiled: the compiled horizon its NLPs use (``offered`` when it takes every task), or None (numpy).
+        N: intervals of the horizon.
+        h: the interval [s].
+        order: the terminal tasks' places among the compiled tasks (the compiled V comes in their order).
+        sqrt_w: sqrt(lambda_i h) on the rows of each cost task's eta, stacked.
+        chol: L_eps of each terminal task's CLF.
+        eta_weights: lambda_i h on the compiled eta's rows of each cost task, 0 on the others (compiled only).
+    """
+
+    offered: CompiledHorizon | None
+    compiled: CompiledHorizon | None
+    N: int
+    h: float
+    order: list[int]
+    sqrt_w: np.ndarray
+    chol: list[np.ndarray]
+    eta_weights: np.ndarray | None
+
+    @classmethod
+    def build(cls, cost_tasks: list[Task], terminal_tasks: list[Task], N: int, h: float,
+              compiled: CompiledHorizon | None) -> NLPLayout:
+        """The layout of a level with these tasks on a horizon of N intervals of h; ``compiled`` is kept
+        when it is that horizon's and compiles every one of the tasks.
+        """
+        c = compiled if compiled is not None and compiled.N == N else None
+        if c is not None and not all(c.supports(t) for t in (*cost_tasks, *terminal_tasks)):
+            c = None
+        sqrt_w = np.concatenate([np.full(2 * t.dim, np.sqrt(t.cost_weight * h)) for t in cost_tasks]) \
+            if cost_tasks else np.zeros(0)
+        order: list[int] = []
+        weights = None
+        if c is not None:
+            names = [t.name for t in c.tasks]
+            order = [names.index(t.name) for t in terminal_tasks]
+            weights = np.zeros(sum(2 * t.dim for t in c.tasks))
+            for t in cost_tasks:
+                weights[c.rows[t.name]] = t.cost_weight * h
+        return cls(compiled, c, N, h, order, sqrt_w, [t.clf.L_eps for t in terminal_tasks], weights)
+
+
 class LevelNLP:
     """The nonlinear level problem (17)/(18) on one horizon: cost, terminal values, linearization.
 
@@ -105,27 +152,30 @@ class LevelNLP:
         rates: the step's input rates, or None.
         compiled: the compiled model numerics of this horizon (lexmpc/controllers/mpc/compiled_horizon.py),
             or None for the numpy path; both give the same numbers to rounding.
+        layout: the level's :class:`NLPLayout` for these tasks and ``compiled``, when the caller keeps
+            it (built here otherwise).
     """
 
     def __init__(self, system: System, cost_tasks: list[Task], terminal_tasks: list[Task], grid: Grid,
                  x0: np.ndarray, phi: float, substeps: int, V_bound: np.ndarray,
                  limits: tuple[np.ndarray, np.ndarray] | None = None, rates: StepRates | None = None,
-                 compiled: CompiledHorizon | None = None):
+                 compiled: CompiledHorizon | None = None, layout: NLPLayout | None = None):
         self.system, self.grid, self.x0, self.substeps = system, grid, x0, substeps
-        c = compiled if compiled is not None and compiled.N == grid.N else None
-        if c is not None and not all(c.supports(t) for t in (*cost_tasks, *terminal_tasks)):
-            c = None
-        self.compiled = c
+        if layout is None or layout.N != grid.N or layout.h != grid.h or layout.offered is not compiled:
+            layout = NLPLayout.build(cost_tasks, terminal_tasks, grid.N, grid.h, compiled)
+        self.compiled = c = layout.compiled
         #: the terminal tasks' places among the compiled tasks (the compiled V comes in their order)
-        self._order = [] if c is None else [[t.name for t in c.tasks].index(t.name) for t in terminal_tasks]
+        self._order = layout.order
         self.rates = rates
         self._costs, self._terminal = _Recent(), _Recent()
         #: (S, b): joint limits S x_k <= b along the horizon (k = 1..N), or None
         self.limits = limits
         self.cost_tasks, self.terminal_tasks = cost_tasks, terminal_tasks
         self.phi_h = phi * grid.h
-        self.sqrt_w = np.concatenate([np.full(2 * t.dim, np.sqrt(t.cost_weight * grid.h)) for t in cost_tasks])
-        self.chol = [t.clf.L_eps for t in terminal_tasks]
+        self.sqrt_w = layout.sqrt_w
+        self.chol = layout.chol
+        #: lambda_i h on the compiled eta's rows of each cost task, 0 on the others (the stage cost)
+        self._eta_weights = layout.eta_weights if c is not None else None
         self.bound_by(V_bound)
 
     def bound_by(self, V_star: np.ndarray) -> None:
@@ -175,17 +225,18 @@ class LevelNLP:
 
     def _stage_cost(self, X: np.ndarray, U: np.ndarray) -> np.ndarray | float:
         g = self.grid
-        c = self.phi_h * np.sum(U**2, axis=(-2, -1))
+        c: Any = self.phi_h * np.sum(U**2, axis=(-2, -1))
         if self.rates is not None:
             c = c + self.rates.cost(U)
         if self.compiled is not None:
             ch = self.compiled
-            Xs = X[None] if X.ndim == 2 else X
-            eta = np.stack([ch.etas(Xk[1:], g, slice(1, None), jacobian=False)[0] for Xk in Xs])
-            cost = sum(t.cost_weight * g.h * np.sum(eta[..., ch.rows[t.name]] ** 2, axis=(-2, -1))
-                       for t in self.cost_tasks)
-            c = c + (cost[0] if X.ndim == 2 else cost)
-            return c if np.ndim(c) else float(c)
+            w = self._eta_weights
+            assert w is not None
+            if X.ndim == 2:
+                eta = ch.etas(X[1:], g, slice(1, None), jacobian=False)[0]
+                return float(c) + float(np.sum((eta * eta) @ w))
+            eta = np.stack([ch.etas(Xk[1:], g, slice(1, None), jacobian=False)[0] for Xk in X])
+            return c + np.sum((eta * eta) @ w, axis=-1)
         for t in self.cost_tasks:
             eta = task_eta(self.system, t, X[..., 1:, :], g.yd[t.name][1:], g.dyd[t.name][1:])
             c = c + t.cost_weight * g.h * np.sum(eta**2, axis=(-2, -1))

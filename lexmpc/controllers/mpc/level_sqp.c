@@ -335,6 +335,31 @@ static int merit_parts(Level* L, const Step* s, const double* X, const double* U
     return 0;
 }
 
+/* The shifted warm start (U, X) meets every constraint the SQP's iterates keep (level.py,
+ * MPCLevel._pick_warm_start): the hard first-step rows and U at u_0, the rate bounds (the box of u_0
+ * and |u_{k+1} - u_k| <= r h), and the terminal bounds V_l(x_N) <= Vbar_l (V from merit_parts, which
+ * the caller has just run on it). */
+static int shift_feasible(const Level* L, const Step* s, const double* U) {
+    const Dims* d = &L->d;
+    int nu = d->nu, N = d->N;
+    for (int j = 0; j < d->nh; j++) {
+        double g = 0.0;
+        for (int i = 0; i < nu; i++) g += s->Gh[j * nu + i] * U[i];
+        if (g > s->hh[j]) return 0;
+    }
+    for (int i = 0; i < nu; i++)
+        if (U[i] < L->u_min[i] || U[i] > L->u_max[i] || U[i] != U[i]) return 0;
+    if (L->n_bounded) {
+        if (s->has_box)
+            for (int i = 0; i < nu; i++) if (U[i] < s->lo0[i] || U[i] > s->hi0[i]) return 0;
+        for (int k = 0; k + 1 < N; k++)
+            for (int i = 0; i < nu; i++)
+                if (L->bounded[i] && !(fabs(U[(k + 1) * nu + i] - U[k * nu + i]) <= L->rate_step[i])) return 0;
+    }
+    for (int l = 0; l < d->nt; l++) if (L->V[l] - s->Vbar[l] > 0.0) return 0;
+    return 1;
+}
+
 /* The QP data at the iterate (X, U) with the terminal multipliers mu: H, q, C and the bounds. */
 /* linearize (level_nlp.py, LevelNLP.linearize): A_k, B_k, c_k; E_k, e_k; the terminal rows' G_t, h_t and
    the curvature rows R, r (L->n_curv of them). Returns 1 when a model function fails. */
@@ -1210,16 +1235,18 @@ static int finite_data(const Level* L) {
  * has_rates), budget [s] (< 0: none; no iteration after the first starts when the last one would not
  * fit), mu (nt: the curvature's start).
  * In and out: U (N, nu), X (N+1, nx). Out: mu (the last QP's terminal multipliers), V (nt) at x_N,
- * steps and merits (max_iter each), info = [status, iterations, DAQP exit flag, why a QP failed],
+ * steps and merits (max_iter each), info = [status, iterations, DAQP exit flag, why a QP failed, the
+ * shifted warm start taken],
  * times = [QP time, of which the linearization and condensing, of which DAQP; the line search [s]; the
  * restoration's alpha (-1: none needed); the QPs solved on a working set of rows, and on the whole].
  * tol (nt): the terminal bounds' relaxation; alphas: [count,
- * alpha_1 > alpha_2 > ...] of the restoration. A usable result that breaks a terminal bound is moved
+ * alpha_1 > alpha_2 > ...] of the restoration; alt: [has_alt, U_alt (N, nu), X_alt (N+1, nx)], the
+ * shifted warm start, taken instead of (U, X) where it meets every constraint and costs less (info[4] = 1). A usable result that breaks a terminal bound is moved
  * back towards the warm start (restore). Returns 0 (the outcome is in info). */
 int lexmpc_sqp_solve(void* handle, const double* x0, const double* YD, const double* DYD, const double* Gh,
                      const double* hh, const double* Gs, const double* hs, const double* Vbar,
-                     const double* rate_step, const double* tol, const double* alphas, double budget,
-                     double* U, double* X, double* mu, double* V, double* steps, double* merits, int* info,
+                     const double* rate_step, const double* tol, const double* alphas, const double* alt,
+                     double budget, double* U, double* X, double* mu, double* V, double* steps, double* merits, int* info,
                      double* times) {
     Level* L = handle;
     const Dims* d = &L->d;
@@ -1231,9 +1258,22 @@ int lexmpc_sqp_solve(void* handle, const double* x0, const double* YD, const dou
     int status = ST_MAX_ITER, it = 0, exitflag = 0, why = WHY_NONE;
     double cost = 0.0, viol = 0.0;
     L->rows_solves = L->whole_solves = 0;
+    int have = !merit_parts(L, &s, X, U, &cost, &viol);
+    /* the shifted warm start instead where it meets every constraint and costs less (alt[0] = 1) */
+    info[4] = 0;
+    if (alt[0] != 0.0) {
+        const double *Ua = alt + 1, *Xa = alt + 1 + m;
+        double c_alt = 0.0, v_alt = 0.0;
+        if (!merit_parts(L, &s, Xa, Ua, &c_alt, &v_alt) && shift_feasible(L, &s, Ua) && have && c_alt < cost) {
+            memcpy(U, Ua, sizeof(double) * (size_t)m);
+            memcpy(X, Xa, sizeof(double) * (size_t)(N + 1) * nx);
+            cost = c_alt;
+            viol = v_alt;
+            info[4] = 1;
+        }
+    }
     memcpy(L->U0, U, sizeof(double) * (size_t)m);
     memcpy(L->X0, X, sizeof(double) * (size_t)(N + 1) * nx);
-    int have = !merit_parts(L, &s, X, U, &cost, &viol);
     for (it = 1; it <= d->max_iter; it++) {
         double t_it = now();
         if (budget >= 0.0 && it > 1 && (t_it - start) + last > budget) {

@@ -149,7 +149,7 @@ def _library() -> ctypes.CDLL:
         lib.lexmpc_sqp_free.argtypes = [ctypes.c_void_p]
         lib.lexmpc_sqp_solve.restype = ctypes.c_int
         # the solve's arrays by address (its buffers are kept, their addresses computed once)
-        lib.lexmpc_sqp_solve.argtypes = [ctypes.c_void_p, *([ctypes.c_void_p] * 11), ctypes.c_double,
+        lib.lexmpc_sqp_solve.argtypes = [ctypes.c_void_p, *([ctypes.c_void_p] * 12), ctypes.c_double,
                                          *([ctypes.c_void_p] * 8)]
         _SQP.append(lib)
     return _SQP[0]
@@ -240,26 +240,34 @@ class NativeLevelSQP:
         self._finalizer = weakref.finalize(self, self._lib.lexmpc_sqp_free, ctypes.c_void_p(handle))
         self.max_iter = sqp.max_iter
         N, nx, nu, m_all = self.N, self.nx, self.nu, int(sizes[4])
-        #: the solve's buffers, in lexmpc_sqp_solve's order (x0 .. rate_step, then U .. times)
+        #: the solve's buffers, in lexmpc_sqp_solve's order (x0 .. alt, then U .. times)
         self._in: dict[str, np.ndarray] = {
             "x0": np.zeros(nx), "YD": np.zeros((N + 1, m_all)), "DYD": np.zeros((N + 1, m_all)),
             "Gh": np.zeros((self.n_hard, nu)), "hh": np.zeros(self.n_hard), "Gs": np.zeros((self.n_soft, nu)),
             "hs": np.zeros(self.n_soft), "Vbar": np.zeros(self.nt), "rate_step": np.zeros(3 + 3 * nu),
-            "tol": np.zeros(self.nt), "alphas": np.array([len(RESTORE_ALPHAS), *RESTORE_ALPHAS], float)}
+            "tol": np.zeros(self.nt), "alphas": np.array([len(RESTORE_ALPHAS), *RESTORE_ALPHAS], float),
+            "alt": np.zeros(1 + N * nu + (N + 1) * nx)}
         self._out: dict[str, np.ndarray] = {
             "U": np.zeros((N, nu)), "X": np.zeros((N + 1, nx)), "mu": np.zeros(self.nt), "V": np.zeros(self.nt),
-            "steps": np.zeros(sqp.max_iter), "merits": np.zeros(sqp.max_iter), "info": np.zeros(4, np.intc),
+            "steps": np.zeros(sqp.max_iter), "merits": np.zeros(sqp.max_iter), "info": np.zeros(5, np.intc),
             "times": np.zeros(7)}
         self._addresses = ([a.ctypes.data for a in self._in.values()], [a.ctypes.data for a in self._out.values()])
         #: the last solve's times [s]: linearization and condensing, DAQP, line search
         self.parts = (0.0, 0.0, 0.0)
         #: the QPs of the last solve answered on a working set of rows, and by DAQP on the whole QP
         self.qp_counts = (0, 0)
+        #: the last solve started from the alternative warm start it was given
+        self.took_alternative = False
 
     def solve(self, nlp: LevelNLP, rows: FirstStepRows, U0: np.ndarray, X0: np.ndarray,
-              multipliers0: np.ndarray | None = None, deadline: float | None = None) -> LevelSolution:
+              multipliers0: np.ndarray | None = None, deadline: float | None = None,
+              alternative: tuple[np.ndarray, np.ndarray] | None = None) -> LevelSolution:
         """The level's SQP from the feasible warm start (U0, X0): :func:`lexmpc.controllers.mpc.sqp.solve_sqp`'s
         loop and result, on the compiled numerics. Never raises on a failed QP (its status says so).
+
+        With an ``alternative`` (U, X), the shifted warm start, the loop starts from it instead where it
+        meets every constraint and costs less (the rule of ``MPCLevel._pick_warm_start``, applied in C);
+        :attr:`took_alternative` says whether it did.
 
         Args:
             nlp: the level's problem on this step's horizon (its references, x(t) and terminal bounds).
@@ -268,6 +276,7 @@ class NativeLevelSQP:
             X0: its rollout (N+1, nx).
             multipliers0: the terminal multipliers the curvature starts from (the previous step's).
             deadline: a ``time.perf_counter()`` instant after which no new iteration starts.
+            alternative: the shifted warm start (U (N, nu), X (N+1, nx)), not yet checked, or None.
         """
         if nlp.compiled is not self.compiled:
             raise ValueError("NativeLevelSQP.solve: the level's problem is not on this compiled horizon")
@@ -289,11 +298,20 @@ class NativeLevelSQP:
             lo, hi = rates.first_box_finite()
             rs[2 + self.nu], rs[3 + self.nu:3 + 2 * self.nu], rs[3 + 2 * self.nu:] = 1.0, lo, hi
         o["U"][:], o["X"][:] = U0, X0
+        alt = b["alt"]
+        if alternative is None:
+            alt[0] = 0.0
+        else:
+            m = self.N * self.nu
+            alt[0] = 1.0
+            alt[1:1 + m] = alternative[0].ravel()
+            alt[1 + m:] = alternative[1].ravel()
         o["mu"][:] = 0.0 if multipliers0 is None else multipliers0
         budget = -1.0 if deadline is None else max(deadline - time.perf_counter(), 0.0)
         ins, outs = self._addresses
         self._lib.lexmpc_sqp_solve(self._handle, *ins, budget, *outs)
-        code, it, exitflag, why = (int(v) for v in o["info"])
+        code, it, exitflag, why, took = o["info"].tolist()
+        self.took_alternative = bool(took)
         times = o["times"]
         self.parts = (float(times[1]), float(times[2]), float(times[3]))
         self.qp_counts = (int(times[5]), int(times[6]))
