@@ -27,6 +27,7 @@ runs the Python loop, and the codegen mode its CVXPYgen-generated OSQP (lexmpc/q
 from __future__ import annotations
 
 import ctypes
+import math
 import time
 import weakref
 from pathlib import Path
@@ -328,7 +329,7 @@ class NativeLevelSQP:
         n_rec = min(it, self.max_iter)          # the iterations whose QP was solved
         alpha = float(times[4])
         X, V = o["X"].copy(), o["V"].copy()
-        if np.all(np.isfinite(V)):
+        if all(map(math.isfinite, V.tolist())):
             nlp.know_terminal_values(X, V)      # the same compiled terminal function, the same x_N
         return LevelSolution(U=o["U"].copy(), X=X, V_terminal=V, status=status,
                              iterations=it, qp_time=float(times[0]), step_norms=[float(v) for v in o["steps"][:n_rec]],
