@@ -4,10 +4,11 @@
     python scripts/record_closed_loops.py --before-rates        # with a checkout older than the rate term
 
 The recording holds x and u at every control step of each case, and the versions of the numerical
-libraries it was made with (a new numpy, OSQP, CLARABEL or Pinocchio changes the last digits, and a
-chaotic closed loop then parts ways). To keep the recording a statement about older code, run this
-file from the current tree with the older checkout installed, e.g. (commit 282d870, the last before
-the input-rate term; its closed loops equal those of eadbe4e, before the regrouping, as CI checked):
+libraries and the BLAS kernel it was made with (a new numpy, OSQP, CLARABEL or Pinocchio, or another
+OpenBLAS kernel, changes the last digits, and a chaotic closed loop then parts ways). To keep the
+recording a statement about older code, run this file from the current tree with the older checkout
+installed, e.g. (commit 282d870, the last before the input-rate term; its closed loops equal those of
+eadbe4e, before the regrouping, as CI checked):
 
     git worktree add /tmp/before 282d870
     python -m venv --system-site-packages /tmp/venv && /tmp/venv/bin/pip install --no-deps -e /tmp/before
@@ -20,6 +21,7 @@ import argparse
 import importlib.util
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -42,13 +44,19 @@ def versions() -> dict[str, str]:
     return out
 
 
-def cases() -> tuple[dict, list[str]]:
-    """The test module's CASES and its paper overrides (read from the file, not imported as a test)."""
+def test_module() -> Any:
+    """tests/test_recorded_closed_loops.py, read from the file (not imported as a test)."""
     spec = importlib.util.spec_from_file_location("recorded", ROOT / "tests" / "test_recorded_closed_loops.py")
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
     sys.modules["recorded"] = module
     spec.loader.exec_module(module)
+    return module
+
+
+def cases() -> tuple[dict, list[str]]:
+    """The test module's CASES and its paper overrides."""
+    module = test_module()
     return module.CASES, module.PAPER
 
 
@@ -76,7 +84,7 @@ def main(argv: list[str] | None = None) -> int:
             raise SystemExit(f"{case}: {log.fallbacks} fallbacks; a recording must have none")
         data[f"{case}/x"], data[f"{case}/u"] = log.x, log.u
         print(f"{case}: {len(log.t)} steps", file=sys.stderr)
-    meta = {**versions(), "commit": args.commit or "working tree"}
+    meta = {**versions(), "blas": test_module().blas_kernel(), "commit": args.commit or "working tree"}
     data["versions"] = np.array([f"{k}={v}" for k, v in meta.items()])
     args.out.parent.mkdir(parents=True, exist_ok=True)
     np.savez_compressed(args.out, **data)

@@ -9,9 +9,11 @@ same command twice gives the same numbers bit for bit). Every run sets the paper
 input-rate term, the pointwise CLF-QP's u_ref = 0), whatever the problem's defaults: ``rate_weight=0``
 must give the closed loops of before the rate term existed.
 
-The last digits depend on the numerical libraries: where the installed numpy, scipy, CVXPY, OSQP,
-CLARABEL or Pinocchio differ from the recording's, the first :data:`EARLY` steps are compared at
-1e-6 instead (a chaotic closed loop parts ways later) and the test says so.
+The last digits depend on the numerical libraries and on the kernels OpenBLAS picks for the CPU
+(Haswell's AVX2 and SkylakeX's AVX-512 round differently): where the installed numpy, scipy, CVXPY,
+OSQP, CLARABEL or Pinocchio, or the BLAS kernel, differ from the recording's, the first :data:`EARLY`
+steps are compared at 1e-6 instead (a chaotic closed loop parts ways later) and the test says so
+(``OPENBLAS_CORETYPE=Haswell`` selects the recording's kernel on a newer CPU).
 """
 
 import warnings
@@ -91,12 +93,27 @@ def test_closed_loop_equals_the_recording(case):
                       f"{MADE_WITH}; re-record with scripts/record_closed_loops.py", stacklevel=1)
 
 
+def blas_kernel() -> str:
+    """The kernel family numpy's OpenBLAS runs on this CPU (e.g. "Haswell", "SkylakeX"; "-" unknown)."""
+    import ctypes
+
+    for lib in Path(np.__file__).parent.parent.joinpath("numpy.libs").glob("*openblas*"):
+        for symbol in ("scipy_openblas_get_corename64_", "openblas_get_corename64_", "openblas_get_corename"):
+            get = getattr(ctypes.CDLL(str(lib)), symbol, None)
+            if get is not None:
+                get.restype = ctypes.c_char_p
+                return get().decode()
+    return "-"
+
+
 def _same_libraries() -> bool:
-    """Whether the installed numerical libraries are those of the recording."""
+    """Whether the installed numerical libraries, and the BLAS kernel, are those of the recording."""
     from importlib.metadata import PackageNotFoundError, version
 
+    if MADE_WITH.get("blas", "-") != blas_kernel():
+        return False
     for name, made in MADE_WITH.items():
-        if name == "commit":
+        if name in ("commit", "blas"):
             continue
         try:
             installed = version(name)
