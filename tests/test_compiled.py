@@ -168,9 +168,10 @@ def test_compiled_clf_rows_equal_the_task_spaces_on_1000_random_states(name):
     assert worst < 1e-12
 
 
-def test_the_mpc_takes_its_first_step_rows_from_the_compiled_horizon(case):
-    """A step of the compiled MPC computes no numpy task space; with joint limits (their rows read M^-1)
-    it does; the rows are the same."""
+def test_the_compiled_level_sqp_takes_its_first_step_rows_from_the_compiled_horizon(case):
+    """A step of the compiled level SQP computes no numpy task space; the Python loop (with joint limits,
+    whose rows read M^-1, or asked for) keeps it, so that its closed loops stay as they were; the rows
+    hold either way."""
     import lexmpc.controllers.mpc.controller as ctl
     made = []
 
@@ -185,11 +186,13 @@ def test_the_mpc_takes_its_first_step_rows_from_the_compiled_horizon(case):
         mp.setattr(ctl, "TaskSpace", Counted)
         mpc = LexMPC(case.system, case.hierarchy, mode="realtime")
         res = mpc.step(0.0, x, refs)
-        assert mpc.compiled is not None and not made
+        assert mpc.level_sqp == "c" and not made
+        LexMPC(case.system, case.hierarchy, mode="realtime", compiled_sqp=False).step(0.0, x, refs)
+        assert len(made) == 1
         limits = load_problem("cart-arm", {"q_max": [np.inf, 2.5, np.inf]}).barriers
         limited = LexMPC(case.system, case.hierarchy, mode="realtime", barriers=limits)
         limited.step(0.0, x, refs)
-        assert limited.barriers is not None and made
+        assert limited.barriers is not None and len(made) == 2
     rows = first_step_rows(TaskSpace(case.system, case.hierarchy, 0.0, x, refs.at(0.0)), case.hierarchy, 1, None)
     assert rows.hard_residual(res.u) <= 1e-9 * (1.0 + np.abs(rows.hh).max())
 

@@ -460,10 +460,10 @@ class LexMPC(Controller):
         filters = self._filter_failures()
         until = None if self.deadline is None else start + self.deadline
         grid = self._grid(t, references)
-        # the first-step rows' terms at x(t): compiled in one call, or numpy's task space (joint limits
-        # read its M^-1 too)
+        # the first-step rows' terms at x(t): on the compiled level SQP's path one compiled call; on the
+        # Python loop numpy's task space (its closed loops as they were, bit for bit)
         ts: TaskSpace | ClfRowsAt = self.compiled.clf_rows(x, grid) \
-            if self.compiled is not None and self.barriers is None and self.compiled.N == self.N \
+            if self.level_sqp == "c" and self.compiled is not None \
             else TaskSpace(self.system, self.hierarchy, t, x, references.at(t))
         X, U = nominal_rollout(self.system, self.rollout_law, x, grid, references, self.substeps, rates,
                                compiled=self.compiled)

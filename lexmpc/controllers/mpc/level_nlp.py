@@ -102,7 +102,6 @@ class NLPLayout:
         order: the terminal tasks' places among the compiled tasks (the compiled V comes in their order).
         sqrt_w: sqrt(lambda_i h) on the rows of each cost task's eta, stacked.
         chol: L_eps of each terminal task's CLF.
-        eta_weights: lambda_i h on the compiled eta's rows of each cost task, 0 on the others (compiled only).
     """
 
     offered: CompiledHorizon | None
@@ -112,7 +111,6 @@ class NLPLayout:
     order: list[int]
     sqrt_w: np.ndarray
     chol: list[np.ndarray]
-    eta_weights: np.ndarray | None
 
     @classmethod
     def build(cls, cost_tasks: list[Task], terminal_tasks: list[Task], N: int, h: float,
@@ -126,14 +124,10 @@ class NLPLayout:
         sqrt_w = np.concatenate([np.full(2 * t.dim, np.sqrt(t.cost_weight * h)) for t in cost_tasks]) \
             if cost_tasks else np.zeros(0)
         order: list[int] = []
-        weights = None
         if c is not None:
             names = [t.name for t in c.tasks]
             order = [names.index(t.name) for t in terminal_tasks]
-            weights = np.zeros(sum(2 * t.dim for t in c.tasks))
-            for t in cost_tasks:
-                weights[c.rows[t.name]] = t.cost_weight * h
-        return cls(compiled, c, N, h, order, sqrt_w, [t.clf.L_eps for t in terminal_tasks], weights)
+        return cls(compiled, c, N, h, order, sqrt_w, [t.clf.L_eps for t in terminal_tasks])
 
 
 class LevelNLP:
@@ -163,7 +157,7 @@ class LevelNLP:
         self.system, self.grid, self.x0, self.substeps = system, grid, x0, substeps
         if layout is None or layout.N != grid.N or layout.h != grid.h or layout.offered is not compiled:
             layout = NLPLayout.build(cost_tasks, terminal_tasks, grid.N, grid.h, compiled)
-        self.compiled = c = layout.compiled
+        self.compiled = layout.compiled
         #: the terminal tasks' places among the compiled tasks (the compiled V comes in their order)
         self._order = layout.order
         self.rates = rates
@@ -174,8 +168,6 @@ class LevelNLP:
         self.phi_h = phi * grid.h
         self.sqrt_w = layout.sqrt_w
         self.chol = layout.chol
-        #: lambda_i h on the compiled eta's rows of each cost task, 0 on the others (the stage cost)
-        self._eta_weights = layout.eta_weights if c is not None else None
         self.bound_by(V_bound)
 
     def bound_by(self, V_star: np.ndarray) -> None:
@@ -225,18 +217,17 @@ class LevelNLP:
 
     def _stage_cost(self, X: np.ndarray, U: np.ndarray) -> np.ndarray | float:
         g = self.grid
-        c: Any = self.phi_h * np.sum(U**2, axis=(-2, -1))
+        c = self.phi_h * np.sum(U**2, axis=(-2, -1))
         if self.rates is not None:
             c = c + self.rates.cost(U)
         if self.compiled is not None:
             ch = self.compiled
-            w = self._eta_weights
-            assert w is not None
-            if X.ndim == 2:
-                eta = ch.etas(X[1:], g, slice(1, None), jacobian=False)[0]
-                return float(c) + float(np.sum((eta * eta) @ w))
-            eta = np.stack([ch.etas(Xk[1:], g, slice(1, None), jacobian=False)[0] for Xk in X])
-            return c + np.sum((eta * eta) @ w, axis=-1)
+            Xs = X[None] if X.ndim == 2 else X
+            eta = np.stack([ch.etas(Xk[1:], g, slice(1, None), jacobian=False)[0] for Xk in Xs])
+            cost = sum(t.cost_weight * g.h * np.sum(eta[..., ch.rows[t.name]] ** 2, axis=(-2, -1))
+                       for t in self.cost_tasks)
+            c = c + (cost[0] if X.ndim == 2 else cost)
+            return c if np.ndim(c) else float(c)
         for t in self.cost_tasks:
             eta = task_eta(self.system, t, X[..., 1:, :], g.yd[t.name][1:], g.dyd[t.name][1:])
             c = c + t.cost_weight * g.h * np.sum(eta**2, axis=(-2, -1))

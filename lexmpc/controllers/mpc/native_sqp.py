@@ -10,7 +10,9 @@ backtracking line search, calling the horizon's generated
 model functions (:class:`lexmpc.controllers.mpc.compiled_horizon.CompiledHorizon`) from C through
 their entry points in the horizon's library. One call solves
 a level's SQP and, when its result breaks a terminal bound, moves it back towards the warm start
-(as level_nlp.restore_feasibility). The rows at x(t), the choice of the warm start and the levels in
+(as level_nlp.restore_feasibility), and it chooses its warm start: the plan of the level above, or
+the shifted previous solution where that one meets every constraint and costs less (the rule of
+``MPCLevel._pick_warm_start``, on the merit it evaluates anyway). The rows at x(t) and the levels in
 turn stay in Python (lexmpc/controllers/mpc/level.py), as in every mode.
 
 It is the same maths as the Python loop on the condensed QP with DAQP (condensed_qp.py, sqp.py,
