@@ -470,10 +470,33 @@ static void other_rows(Level* L, const Step* s) {
 }
 
 /* condense the linearization (condensed_qp.py): the dense H, q and rows of the level QP */
+/* Q = E_k^T E_k and Ee = E_k^T e_k of stage k's cost rows, with R^T R and R^T r added at k = N-1 (the
+   terminal curvature rows); Q (nx x nx) and Ee (nx) are overwritten. */
+static void stage_gram(const Level* L, int k, double* Q, double* Ee) {
+    const int N = L->d.N, nx = L->d.nx, ne_c = L->d.n_eta;
+    memset(Q, 0, sizeof(double) * (size_t)nx * nx);
+    memset(Ee, 0, sizeof(double) * (size_t)nx);
+    for (int pass = 0; pass < 2; pass++) {
+        if (pass == 1 && k != N - 1) break;
+        const double* M = pass == 0 ? L->Ec + (size_t)k * ne_c * nx : L->R;
+        const double* mv = pass == 0 ? L->e + k * ne_c : L->r;
+        int rows = pass == 0 ? ne_c : L->n_curv;
+        for (int a = 0; a < rows; a++) {
+            const double* ma = M + (size_t)a * nx;
+            for (int i = 0; i < nx; i++) {
+                double mi = ma[i];
+                if (mi == 0.0) continue;
+                for (int j = 0; j < nx; j++) Q[i * nx + j] += mi * ma[j];
+                Ee[i] += mi * mv[a];
+            }
+        }
+    }
+}
+
 static void condense(Level* L, const Step* s) {
     const Dims* d = &L->d;
-    int N = d->N, nx = d->nx, nu = d->nu, ne_c = d->n_eta, nt = d->nt, m = N * nu;
-    int cols = L->cols, n = L->n, n_curv = L->n_curv;
+    int N = d->N, nx = d->nx, nu = d->nu, nt = d->nt, m = N * nu;
+    int cols = L->cols, n = L->n;
     /* condense: P_k = [g_k Gamma_k] (condensed_qp.py, Condensing.prediction) */
     memset(L->P, 0, sizeof(double) * (size_t)N * nx * cols);
     for (int i = 0; i < nx; i++) {
@@ -503,23 +526,7 @@ static void condense(Level* L, const Step* s) {
     double* Ee = L->QEe + (size_t)nx * nx;            /* E_k^T e_k (+ R^T r), nx */
     for (int k = N - 1; k >= 0; k--) {
         const int wk = 1 + (k + 1) * nu;
-        const double* Ek = L->Ec + (size_t)k * ne_c * nx;
-        memset(Q, 0, sizeof(double) * (size_t)(nx * nx + nx));
-        for (int pass = 0; pass < 2; pass++) {
-            const double* M = pass == 0 ? Ek : L->R;
-            const double* mv = pass == 0 ? L->e + k * ne_c : L->r;
-            int rows = pass == 0 ? ne_c : n_curv;
-            if (pass == 1 && k != N - 1) break;
-            for (int a = 0; a < rows; a++) {
-                const double* ma = M + (size_t)a * nx;
-                for (int i = 0; i < nx; i++) {
-                    double mi = ma[i];
-                    if (mi == 0.0) continue;
-                    for (int j = 0; j < nx; j++) Q[i * nx + j] += mi * ma[j];
-                    Ee[i] += mi * mv[a];
-                }
-            }
-        }
+        stage_gram(L, k, Q, Ee);
         double* Kk = L->K;                            /* K_k = Q_k P_k - (E_k^T e_k) e_0^T */
         for (int i = 0; i < nx; i++) {
             double* kr = Kk + (size_t)i * cols;
@@ -669,29 +676,13 @@ static void stage_matrices(const Level* L, int k, double* At, double* Bt) {
  * not positive definite (the caller then condenses). */
 static int structured_qp(Level* L, const Step* s) {
     const Dims* d = &L->d;
-    int N = d->N, nx = d->nx, nu = d->nu, ne_c = d->n_eta, nt = d->nt, m = N * nu, n = L->n;
+    int N = d->N, nx = d->nx, nu = d->nu, nt = d->nt, m = N * nu, n = L->n;
     for (int j = 0; j < d->ns; j++)
         if (!(L->slack_w[j] > 0.0)) return 1;         /* the slacks' block of H must be definite */
     for (int k = 0; k < N; k++) {                     /* Q_k, E_k^T e_k */
         double* Q = L->Qs + (size_t)k * nx * nx;
         double* Ee = L->Ees + (size_t)k * nx;
-        memset(Q, 0, sizeof(double) * (size_t)nx * nx);
-        memset(Ee, 0, sizeof(double) * (size_t)nx);
-        for (int pass = 0; pass < 2; pass++) {
-            if (pass == 1 && k != N - 1) break;
-            const double* M = pass == 0 ? L->Ec + (size_t)k * ne_c * nx : L->R;
-            const double* mv = pass == 0 ? L->e + k * ne_c : L->r;
-            int rows = pass == 0 ? ne_c : L->n_curv;
-            for (int a = 0; a < rows; a++) {
-                const double* ma = M + (size_t)a * nx;
-                for (int i = 0; i < nx; i++) {
-                    double mi = ma[i];
-                    if (mi == 0.0) continue;
-                    for (int j = 0; j < nx; j++) Q[i * nx + j] += mi * ma[j];
-                    Ee[i] += mi * mv[a];
-                }
-            }
-        }
+        stage_gram(L, k, Q, Ee);
     }
     for (int k = 0; k < N; k++)                        /* the free response */
         for (int i = 0; i < nx; i++) {
