@@ -46,7 +46,9 @@ def test_a_diverging_run_exits_3_with_the_partial_run(tmp_path):
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_a_signal_ends_the_run_with_exit_130_and_the_partial_run(tmp_path, sig):
     out = tmp_path / "run"
-    args = ["run", "cart-arm", "--controller", "mpc", "--mode", "realtime", "--duration", "60", "--out", str(out),
+    # 600 s (30000 steps): the realtime mode's compiled loop takes about 1 ms a step, so that the run is
+    # still going when the signal comes
+    args = ["run", "cart-arm", "--controller", "mpc", "--mode", "realtime", "--duration", "600", "--out", str(out),
             "--progress", "none"]
     proc = subprocess.Popen(LEXMPC + args,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -57,7 +59,7 @@ def test_a_signal_ends_the_run_with_exit_130_and_the_partial_run(tmp_path, sig):
     assert "Traceback" not in stderr and "interrupted" in stdout
     s = _summary(out)
     assert s["interrupted"] is True and not s["diverged"] and signal.Signals(sig).name in s["stop_reason"]
-    assert 0 < s["steps"] < 3000 and _rows(out) == s["steps"]
+    assert 0 < s["steps"] < 30000 and _rows(out) == s["steps"]
     assert s["failures"] == 0                  # an interrupted solve is not counted as a failure
 
 

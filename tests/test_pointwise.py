@@ -93,8 +93,14 @@ def test_the_dense_path_solves_the_same_qp_as_cvxpy(overrides):
             continue
         compared += 1
         assert np.max(np.abs(a.u - b.u)) <= 1e-5 * (1.0 + np.max(np.abs(b.u)))
-        for report in a.levels:
-            assert report.hard_residual <= 1e-9
+        ts = TaskSpace(problem.system, problem.hierarchy, 0.02, x, refs.at(0.02))
+        for p, report in enumerate(a.levels, start=1):
+            # relative to the rows' scale, as elsewhere: where level 1 sits in a corner of the rate box,
+            # the clip of DAQP's input into the box (out by up to 1e-9) moves level 2's priority row
+            # by |G_h| times that (7.8e-9 on a row of norm 9.8, with one BLAS kernel)
+            rows = first_step_rows(ts, problem.hierarchy, p, None if p == 1 else a.levels[p - 2].u0,
+                                   problem.barriers)
+            assert report.hard_residual <= 1e-9 * (1.0 + np.abs(rows.hh).max())
     assert compared >= 30
 
 
