@@ -478,12 +478,15 @@ class CondensedLevelQP:
                 raise ValueError("CondensedLevelQP.solve: no data set")
             lin, rows, rates = self._data
             backend = self.backend(solver)
-            P = self._condensing.prediction(lin.A, lin.B, lin.c)
-            if solver.path == "dense":
-                self._fill_dense(lin, rows, rates, P)
-            else:
-                for param, value in self._values(lin, rows, rates, P):
-                    backend.set(param, value)
+            # data that are not finite (a linearization near a singular state) propagate quietly: the
+            # solve then fails or its solution is not finite, and either is a counted failure below
+            with np.errstate(invalid="ignore", over="ignore"):
+                P = self._condensing.prediction(lin.A, lin.B, lin.c)
+                if solver.path == "dense":
+                    self._fill_dense(lin, rows, rates, P)
+                else:
+                    for param, value in self._values(lin, rows, rates, P):
+                        backend.set(param, value)
         except (MissingExtraError, KeyboardInterrupt, SystemExit):
             raise
         except Exception as exc:
