@@ -17,25 +17,7 @@ import time
 import numpy as np
 
 import lexmpc as lm
-from lexmpc.controllers.base import Controller
-
-
-class Lockstep(Controller):
-    """Applies the first controller's input; steps the second on the same states and records |du|."""
-
-    name = "mpc"
-
-    def __init__(self, first, second):
-        self.first, self.second, self.diff = first, second, []
-
-    def reset(self):
-        self.first.reset()
-        self.second.reset()
-
-    def step(self, t, x, references):
-        a, b = self.first.step(t, x, references), self.second.step(t, x, references)
-        self.diff.append(float(np.max(np.abs(a.u - b.u))))
-        return a
+from lexmpc.experiments.bench import Interleaved
 
 
 def main() -> int:
@@ -53,9 +35,9 @@ def main() -> int:
                              compiled_sqp=True if args.compiled_sqp else False)
     print(f"compiled MPC built in {time.perf_counter() - t0:.2f} s ({compiled_mpc.numerics} numerics, SQP loop in "
           f"{compiled_mpc.level_sqp})")
-    both = Lockstep(numpy_mpc, compiled_mpc)
+    both = Interleaved(numpy_mpc, compiled_mpc)
     problem.simulate(both, progress=False)
-    d = np.array(both.diff)
+    d = np.array(both.differences)
     print(f"{args.problem}, {args.mode}: largest per-step |du| {d.max():.1e}, median {np.median(d):.1e}, "
           f"steps above 1e-8: {int(np.sum(d > 1e-8))} of {d.size}")
     return 0

@@ -12,9 +12,9 @@ Two checks, each printing the largest and median |du| and the count above 1e-8:
 import argparse
 
 import numpy as np
-from compiled_agreement import Lockstep  # the same lockstep, from the script next to this one
 
 import lexmpc as lm
+from lexmpc.experiments.bench import Interleaved
 
 
 def summary(name: str, d: np.ndarray) -> str:
@@ -57,9 +57,9 @@ def main() -> int:
     print(summary(f"{args.problem}, {len(diffs)} random states (cold)", np.array(diffs)))
     print(f"  left out, a fallback (a level's QP failed) in both: {fell['both']}, in the Python SQP only: "
           f"{fell['python']}, in the compiled SQP only: {fell['compiled']}")
-    both = Lockstep(make("realtime"), make("codegen"))
+    both = Interleaved(make("realtime"), make("codegen"))
     problem.simulate(both, progress=False)
-    print(summary(f"{args.problem}, the Python SQP's {args.duration:g} s closed loop", np.array(both.diff)))
+    print(summary(f"{args.problem}, the Python SQP's {args.duration:g} s closed loop", np.array(both.differences)))
     return 0
 
 

@@ -72,6 +72,24 @@ def reference_size(hierarchy: Hierarchy) -> int:
     return sum(3 * t.dim for t in hierarchy.tasks)
 
 
+def reference_rows(hierarchy: Hierarchy) -> dict[str, slice]:
+    """Each task's rows (its y_d, dy_d, ddy_d) in the stacked references r."""
+    rows, offset = {}, 0
+    for t in hierarchy.tasks:
+        rows[t.name] = slice(offset, offset + 3 * t.dim)
+        offset += 3 * t.dim
+    return rows
+
+
+def split_references(hierarchy: Hierarchy, r: Any) -> dict[str, tuple[Any, Any, Any]]:
+    """{task: (y_d, dy_d, ddy_d)} of the stacked references r (numbers or CasADi symbols)."""
+    out, rows = {}, reference_rows(hierarchy)
+    for t in hierarchy.tasks:
+        start, m = rows[t.name].start, t.dim
+        out[t.name] = (r[start:start + m], r[start + m:start + 2 * m], r[start + 2 * m:start + 3 * m])
+    return out
+
+
 def stack_references(hierarchy: Hierarchy, setpoints: dict) -> np.ndarray:
     """The stacked reference vector of one instant from {task: (y_d, dy_d, ddy_d)}."""
     return np.concatenate([np.concatenate([np.ravel(v) for v in setpoints[t.name]]) for t in hierarchy.tasks])
@@ -148,12 +166,7 @@ def level_terms(system: System, hierarchy: Hierarchy, x: Any, r: Any,
     q, dq = x[:n], x[n:]
     if drift is None:
         _, _, drift = model_terms(system, x)
-    refs: dict[str, tuple[Any, Any, Any]] = {}
-    offset = 0
-    for t in hierarchy.tasks:
-        m = t.dim
-        refs[t.name] = (r[offset:offset + m], r[offset + m:offset + 2 * m], r[offset + 2 * m:offset + 3 * m])
-        offset += 3 * m
+    refs = split_references(hierarchy, r)
     Js, accels, bs = [], [], []
     for level in hierarchy.levels:
         Jl, al, bl = [], [], []

@@ -132,7 +132,7 @@ def closed_loop(problem: Problem, mode: str, **options: Any) -> tuple[dict, Log,
 
 class Interleaved(Controller):
     """Steps two controllers on the same states, in turn first, and applies the first's input; keeps
-    each one's step time and the largest input difference (:func:`interleaved`).
+    each one's step time and the input difference at every step (:func:`interleaved`).
     """
 
     name = "mpc"
@@ -140,7 +140,8 @@ class Interleaved(Controller):
     def __init__(self, applied: Controller, other: Controller):
         self.applied, self.other = applied, other
         self.times: tuple[list[float], list[float]] = ([], [])
-        self.difference = 0.0
+        #: max |u_applied - u_other| at each step
+        self.differences: list[float] = []
         #: each one's level solves, and those whose line search found no decrease (Status.STALLED)
         self.solves, self.stalled = [0, 0], [0, 0]
 
@@ -159,8 +160,13 @@ class Interleaved(Controller):
             self.times[i].append(time.perf_counter() - t0)
             self.solves[i] += len(results[i].levels)
             self.stalled[i] += sum(lv.status is Status.STALLED for lv in results[i].levels)
-        self.difference = max(self.difference, float(np.max(np.abs(results[0].u - results[1].u))))
+        self.differences.append(float(np.max(np.abs(results[0].u - results[1].u))))
         return results[0]
+
+    @property
+    def difference(self) -> float:
+        """The largest input difference over the steps so far."""
+        return max(self.differences, default=0.0)
 
 
 def interleaved(problem: Problem, **options: Any) -> dict:

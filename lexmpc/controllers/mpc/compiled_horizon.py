@@ -50,7 +50,9 @@ from ..symbolic_law import (
     kappa_expr,
     model_terms,
     output_terms,
+    reference_rows,
     reference_size,
+    split_references,
     stack_references,
     structural_zeros,
     symbolic_reason,
@@ -237,11 +239,7 @@ class CompiledHorizon:
         self._task_index = {t.name: i for i, t in enumerate(self.tasks)}
         self._names = [t.name for t in self.tasks]
         #: task name -> its references (y_d, dy_d, ddy_d) in the stacked r
-        self._reference_rows: dict[str, slice] = {}
-        offset = 0
-        for t in self.tasks:
-            self._reference_rows[t.name] = slice(offset, offset + 3 * t.dim)
-            offset += 3 * t.dim
+        self._reference_rows = reference_rows(hierarchy)
 
     def _clf_rows_function(self, x: Any) -> Any:
         """The SX function ``clf_rows`` (x, r) -> (L_g V, psi0) of every task at one state, r the stacked
@@ -263,12 +261,11 @@ class CompiledHorizon:
         else:
             _, Minv, drift = model_terms(system, x)
         r = ca.SX.sym("r", reference_size(self.hierarchy))
+        refs = split_references(self.hierarchy, r)
         LgV, psi0 = [], []
-        offset = 0
         for t in self.tasks:
-            m, clf = t.dim, t.clf
-            yd, dyd, ddyd = r[offset:offset + m], r[offset + m:offset + 2 * m], r[offset + 2 * m:offset + 3 * m]
-            offset += 3 * m
+            clf = t.clf
+            yd, dyd, ddyd = refs[t.name]
             y, J, jdq = output_terms(system, t, x[:n], x[n:])
             eta = ca.vertcat(y - yd, ca.mtimes(J, x[n:]) - dyd)
             pg = ca.mtimes(ca.DM(clf.PG2).T, eta)                          # 2 G^T P eta

@@ -320,13 +320,8 @@ class LexMPC(Controller):
                 "qp_fallbacks": [] if native else list(self.solver.fallbacks),
                 "condensed": native or bool(self.condensed),
                 "level_sqp": self.level_sqp, "level_sqp_reason": self.level_sqp_reason,
-                "qp_factorization": self._factorization() if native else "",
+                "qp_factorization": self.qp_factorization if native else "",
                 "sqp_iterations": int(self.sqp.max_iter), "sqp_tol": float(self.sqp.tol)}
-
-    def _factorization(self) -> str:
-        """How the compiled level SQP factors its QPs: "riccati" or "dense"."""
-        native = self.levels[0].native if self.levels else None
-        return "riccati" if native is not None and native.structured else "dense"
 
     def reset(self) -> None:
         """Forget the shifted warm starts, multipliers and previous input of earlier steps."""
