@@ -9,6 +9,9 @@ cached library). Both run the SQP loop in Python, so the model numerics alone ar
 compiled path against numpy::
 
     python scripts/compiled_agreement.py [--problem cart-arm] [--mode realtime] [--duration 10] [--compiled-sqp]
+                                         [--states 1000]
+
+With ``--states K`` both are also stepped cold on K random states around the scenario's x(0).
 """
 
 import argparse
@@ -20,12 +23,35 @@ import lexmpc as lm
 from lexmpc.experiments.bench import Interleaved
 
 
+def random_state_differences(first, second, problem, states: int, spread: float = 0.3,
+                             seed: int = 0) -> tuple[np.ndarray, dict[str, int]]:
+    """Both controllers stepped cold (reset: no shifted warm start, no multipliers) at t = 0 on ``states``
+    states around the scenario's x(0) (q and dq perturbed uniformly within +-``spread``): max |du| at each
+    state where neither falls back, and how many fell back in both, in the first only, in the second only.
+    """
+    rng = np.random.default_rng(seed)
+    refs, x0 = problem.references(), problem.x0
+    diffs, fell = [], {"both": 0, "first": 0, "second": 0}
+    for _ in range(states):
+        x = x0 + rng.uniform(-spread, spread, x0.size)
+        first.reset()
+        second.reset()
+        a, b = first.step(0.0, x, refs), second.step(0.0, x, refs)
+        if a.fallback is not None or b.fallback is not None:      # not a comparison of the two: counted
+            fell["both" if a.fallback is not None and b.fallback is not None
+                 else "first" if a.fallback is not None else "second"] += 1
+            continue
+        diffs.append(float(np.max(np.abs(a.u - b.u))))
+    return np.array(diffs), fell
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--problem", default="cart-arm")
     ap.add_argument("--mode", default="realtime")
     ap.add_argument("--duration", type=float, default=10.0)
     ap.add_argument("--compiled-sqp", action="store_true", help="the compiled MPC's SQP loop compiled too")
+    ap.add_argument("--states", type=int, default=0, help="also step both cold on this many random states")
     args = ap.parse_args()
     problem = lm.load_problem(args.problem, {"duration": args.duration})
     rate = problem.params.get("rate_weight", 0.0)
@@ -40,6 +66,11 @@ def main() -> int:
     d = np.array(both.differences)
     print(f"{args.problem}, {args.mode}: largest per-step |du| {d.max():.1e}, median {np.median(d):.1e}, "
           f"steps above 1e-8: {int(np.sum(d > 1e-8))} of {d.size}")
+    if args.states:
+        d, fell = random_state_differences(numpy_mpc, compiled_mpc, problem, args.states)
+        print(f"{args.problem}, {d.size} random states (cold): largest |du| {d.max():.1e}, median "
+              f"{np.median(d):.1e}, above 1e-8: {int(np.sum(d > 1e-8))} of {d.size}; left out, a fallback in "
+              f"both: {fell['both']}, numpy only: {fell['first']}, compiled only: {fell['second']}")
     return 0
 
 

@@ -12,6 +12,7 @@ Two checks, each printing the largest and median |du| and the count above 1e-8:
 import argparse
 
 import numpy as np
+from compiled_agreement import random_state_differences  # the script next to this one
 
 import lexmpc as lm
 from lexmpc.experiments.bench import Interleaved
@@ -41,22 +42,10 @@ def main() -> int:
     if native.level_sqp != "c":
         print(f"the compiled SQP is unavailable: {native.level_sqp_reason}")
         return 1
-    rng = np.random.default_rng(args.seed)
-    refs, x0 = problem.references(), problem.x0
-    diffs, fell = [], {"python": 0, "compiled": 0, "both": 0}
-    for _ in range(args.states):
-        x = x0 + rng.uniform(-args.spread, args.spread, x0.size)
-        python.reset()
-        native.reset()
-        a, b = python.step(0.0, x, refs), native.step(0.0, x, refs)
-        if a.fallback is not None or b.fallback is not None:      # not a comparison of the SQPs: counted
-            fell["both" if a.fallback is not None and b.fallback is not None
-                 else "python" if a.fallback is not None else "compiled"] += 1
-            continue
-        diffs.append(float(np.max(np.abs(a.u - b.u))))
-    print(summary(f"{args.problem}, {len(diffs)} random states (cold)", np.array(diffs)))
+    diffs, fell = random_state_differences(python, native, problem, args.states, args.spread, args.seed)
+    print(summary(f"{args.problem}, {diffs.size} random states (cold)", diffs))
     print(f"  left out, a fallback (a level's QP failed) in both: {fell['both']}, in the Python SQP only: "
-          f"{fell['python']}, in the compiled SQP only: {fell['compiled']}")
+          f"{fell['first']}, in the compiled SQP only: {fell['second']}")
     both = Interleaved(make("realtime"), make("codegen"))
     problem.simulate(both, progress=False)
     print(summary(f"{args.problem}, the Python SQP's {args.duration:g} s closed loop", np.array(both.differences)))
