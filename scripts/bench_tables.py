@@ -163,8 +163,14 @@ def main() -> None:
                   f"({it['ratio_of_medians']:.1f}x)")
     if "joint_limits" in p:
         jl = p["joint_limits"]
-        print(f"Panda with the URDF's joint limits (barrier rows): realtime {jl['timing']['median_ms']:.1f} ms median, "
-              f"p99 {jl['timing']['p99_ms']:.1f}, fallbacks {jl['fallbacks']}")
+        loop = {"c": " (SQP loop in C)", "python": " (SQP loop in Python)"}.get(jl.get("level_sqp", ""), "")
+        print(f"Panda with the URDF's joint limits (barrier rows): realtime{loop} {jl['timing']['median_ms']:.1f} ms "
+              f"median, p99 {jl['timing']['p99_ms']:.1f}, fallbacks {jl['fallbacks']}")
+        if "interleaved" in jl:
+            it = jl["interleaved"]
+            print(f"Panda with joint limits, the two loops stepped in turn on the same states: compiled "
+                  f"{it['compiled']['median_ms']:.1f} ms, Python {it['python']['median_ms']:.1f} ms median "
+                  f"({it['ratio_of_medians']:.1f}x), largest input difference {it['max_abs_u_difference']:.1e}")
     if "codegen" in p:
         cg = p["codegen"]
         print(f"Panda in the codegen mode (SQP loop in {'C' if cg['level_sqp'] == 'c' else 'Python'}, QP {cg['qp']}): "

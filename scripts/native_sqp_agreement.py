@@ -6,7 +6,10 @@ Two checks, each printing the largest and median |du| and the count above 1e-8:
 - a closed loop driven by the Python SQP, the compiled one stepped on the same states with its own
   warm starts and multipliers (as scripts/compiled_agreement.py does for the model numerics)::
 
-    python scripts/native_sqp_agreement.py [--problem cart-arm] [--states 1000] [--duration 10]
+    python scripts/native_sqp_agreement.py [--problem cart-arm] [--states 1000] [--duration 10] [--joint-limits]
+
+With ``--joint-limits`` both controllers keep the scenario's joint limits (the Panda's URDF limits,
+as ``lexmpc run panda`` does) and run the realtime mode, one with its SQP compiled, one in Python.
 """
 
 import argparse
@@ -30,13 +33,22 @@ def main() -> int:
     ap.add_argument("--spread", type=float, default=0.3)
     ap.add_argument("--duration", type=float, default=10.0)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--joint-limits", action="store_true", help="the scenario's joint limits in both")
     args = ap.parse_args()
     problem = lm.load_problem(args.problem, {"duration": args.duration})
     rate = problem.params.get("rate_weight", 0.0)
 
+    barriers = problem.barriers if args.joint_limits else None
+    if args.joint_limits and barriers is None:
+        ap.error(f"--joint-limits: the {args.problem} scenario has no joint limits")
+
     def make(mode):
+        if barriers is not None:         # the codegen mode takes no joint limits: the realtime mode's two loops
+            mode, compiled = "realtime", mode == "codegen"
+        else:
+            compiled = None if mode == "codegen" else False
         return lm.LexMPC(problem.system, problem.hierarchy, input_weight=problem.params["phi"], mode=mode,
-                         rate_weight=rate, compiled_sqp=None if mode == "codegen" else False)
+                         rate_weight=rate, compiled_sqp=compiled, barriers=barriers)
 
     python, native = make("realtime"), make("codegen")
     if native.level_sqp != "c":

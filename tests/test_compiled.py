@@ -169,9 +169,9 @@ def test_compiled_clf_rows_equal_the_task_spaces_on_1000_random_states(name):
 
 
 def test_the_compiled_level_sqp_takes_its_first_step_rows_from_the_compiled_horizon(case):
-    """A step of the compiled level SQP computes no numpy task space; the Python loop (with joint limits,
-    whose rows read M^-1, or asked for) keeps it, so that its closed loops stay as they were; the rows
-    hold either way."""
+    """A step of the compiled level SQP computes no numpy task space, with joint limits too (their
+    barrier rows from the compiled M^-1, equal to numpy's); the Python loop, when asked for, keeps it,
+    so that its closed loops stay as they were; the rows hold either way."""
     import lexmpc.controllers.mpc.controller as ctl
     made = []
 
@@ -192,9 +192,16 @@ def test_the_compiled_level_sqp_takes_its_first_step_rows_from_the_compiled_hori
         limits = load_problem("cart-arm", {"q_max": [np.inf, 2.5, np.inf]}).barriers
         limited = LexMPC(case.system, case.hierarchy, mode="realtime", barriers=limits)
         limited.step(0.0, x, refs)
-        assert limited.barriers is not None and len(made) == 2
-    rows = first_step_rows(TaskSpace(case.system, case.hierarchy, 0.0, x, refs.at(0.0)), case.hierarchy, 1, None)
+        assert limited.barriers is not None and limited.level_sqp == "c" and len(made) == 1
+    ts = TaskSpace(case.system, case.hierarchy, 0.0, x, refs.at(0.0))
+    rows = first_step_rows(ts, case.hierarchy, 1, None)
     assert rows.hard_residual(res.u) <= 1e-9 * (1.0 + np.abs(rows.hh).max())
+    assert limited.compiled is not None
+    compiled = first_step_rows(limited.compiled.clf_rows(x, limited._grid(0.0, refs), limits), case.hierarchy, 1,
+                               None, limits)
+    numpy_rows = first_step_rows(ts, case.hierarchy, 1, None, limits)
+    np.testing.assert_allclose(compiled.Gh, numpy_rows.Gh, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(compiled.hh, numpy_rows.hh, rtol=1e-12, atol=1e-12)
 
 
 def test_a_reference_that_is_not_finite_at_t_is_named_on_the_compiled_rows(case, horizon):

@@ -161,6 +161,39 @@ def test_with_rate_bounds_it_gives_the_python_sqps_closed_loop_within_the_bounds
     assert rows["clf_rows"] <= 1e-9 and rows["priority_rows"] <= 1e-9
 
 
+
+@pytest.mark.parametrize("factorization", ["riccati", "dense"])
+def test_with_joint_limits_it_gives_the_python_sqps_inputs_and_keeps_the_limits(factorization):
+    """Velocity limits that bind along the horizon (S x_k <= b in the QP, the barrier rows at x(t)
+    among the hard rows): on every state of the Python SQP's closed loop the compiled SQP gives its
+    input, and the limits hold. Some QPs are answered on a working set of rows (the barrier rows, whose
+    normals are +-e_i^T M^-1, would make its Gram matrix singular from the start: they join it only
+    when broken); where the limits bind at many stages the set passes its cap and DAQP takes the whole
+    QP, as on the Python loop."""
+    problem = load_problem("point-mass", {"dq_max": [0.3, 0.3], "duration": 1.0})
+
+    def mpc(compiled_sqp):
+        return LexMPC(problem.system, problem.hierarchy, input_weight=problem.params["phi"], mode="realtime",
+                      rate_weight=problem.params.get("rate_weight", 0.0), barriers=problem.barriers,
+                      compiled_sqp=compiled_sqp, qp_factorization=factorization)
+
+    native, python = mpc(None), mpc(False)
+    if native.level_sqp != "c":
+        pytest.skip(f"the compiled SQP is unavailable here: {native.level_sqp_reason}")
+    log = problem.simulate(python, progress=False)
+    assert log.fallbacks == 0 and np.max(np.abs(log.x[:, 2:])) > 0.29        # the limits bind
+    worst, on_rows, whole = 0.0, 0, 0
+    for t, x, u in zip(log.t, log.x, log.u):
+        res = native.step(float(t), x, problem.references())
+        worst = max(worst, float(np.max(np.abs(res.u - u))))
+        for level in native.levels:
+            assert level.native is not None
+            on_rows, whole = on_rows + level.native.qp_counts[0], whole + level.native.qp_counts[1]
+    assert worst <= 1e-9
+    assert on_rows > 0 and whole > 0
+    run = problem.simulate(native, progress=False)
+    assert run.fallbacks == 0 and np.max(np.abs(run.x[:, 2:])) <= 0.3 + 1e-6
+
 @pytest.mark.parametrize(("kw", "why"), [
     ({"compiled": False}, "the model numerics are not compiled"),
 ])
@@ -326,20 +359,20 @@ def test_the_reasons_it_gives_for_what_it_cannot_take(cart_arm, monkeypatch):
     native, _ = controllers(cart_arm)
     compiled = native.compiled
     inputs = native.N * cart_arm.system.nu
-    assert native_sqp.native_reason(compiled, inputs, None, None) == ""
-    assert "above the condensed QP" in native_sqp.native_reason(compiled, 10_000, None, None)
-    assert "not compiled" in native_sqp.native_reason(None, inputs, None, None)
+    assert native_sqp.native_reason(compiled, inputs) == ""
+    assert "above the condensed QP" in native_sqp.native_reason(compiled, 10_000)
+    assert "not compiled" in native_sqp.native_reason(None, inputs)
     sizes = dict(compiled.function_sizes)
     monkeypatch.setitem(compiled.function_sizes, "rollout", ((1,), (1,)))
-    assert "other sizes" in native_sqp.native_reason(compiled, inputs, None, None)
+    assert "other sizes" in native_sqp.native_reason(compiled, inputs)
     monkeypatch.setattr(compiled, "function_sizes", sizes)
     monkeypatch.setattr(compiled, "backend", "vm")
-    assert "virtual machine" in native_sqp.native_reason(compiled, inputs, None, None)
+    assert "virtual machine" in native_sqp.native_reason(compiled, inputs)
     monkeypatch.setattr(compiled, "backend", "c")
     monkeypatch.setattr(native_sqp, "daqp_location", lambda: None)
-    assert "no DAQP" in native_sqp.native_reason(compiled, inputs, None, None)
+    assert "no DAQP" in native_sqp.native_reason(compiled, inputs)
     monkeypatch.setattr(native_sqp, "compiler", lambda: None)
-    assert "no C compiler" in native_sqp.native_reason(compiled, inputs, None, None)
+    assert "no C compiler" in native_sqp.native_reason(compiled, inputs)
 
 
 def test_the_compiled_sqp_is_built_once_and_then_loaded_from_the_cache(tmp_path, monkeypatch):

@@ -72,11 +72,14 @@ class ClfRowsAt:
         index: task name -> its row.
         LgV: L_g V of every task, (n_tasks, nu).
         psi0: L_f V + sigma of every task, (n_tasks,).
+        barrier_rows: the joint limits' barrier rows (G, h) at the same state
+            (:meth:`lexmpc.limits.JointLimits.rows_at` on the compiled M^-1 and drift), or None.
     """
 
     index: dict[str, int]
     LgV: np.ndarray
     psi0: np.ndarray
+    barrier_rows: tuple[np.ndarray, np.ndarray] | None = None
 
     @classmethod
     def of(cls, ts: TaskSpace) -> ClfRowsAt:
@@ -101,7 +104,7 @@ def first_step_rows(ts: TaskSpace | ClfRowsAt, hierarchy: Hierarchy, p: int, u_p
 
     Args:
         ts: the task space at (t, x(t)), with its CLF rows, or those rows' terms alone (compiled,
-            lexmpc/controllers/mpc/compiled_horizon.py; not with joint limits, whose rows read M^-1).
+            lexmpc/controllers/mpc/compiled_horizon.py; with joint limits, with their barrier rows).
         hierarchy: the tasks.
         p: the level, 1-based.
         u_prev: u*_{p-1}(t), the previous level's first input (p >= 2; ignored for p = 1).
@@ -121,8 +124,12 @@ def first_step_rows(ts: TaskSpace | ClfRowsAt, hierarchy: Hierarchy, p: int, u_p
     Gs, psi0_s = terms.take(hierarchy.soft_tasks(p))
     hs = -psi0_s
     if barriers is not None and barriers.count:
-        if not isinstance(ts, TaskSpace):
-            raise ValueError("first_step_rows: joint limits need the task space (their rows read M^-1)")
-        Gb, hb = barriers.rows(ts)
+        if isinstance(ts, TaskSpace):
+            Gb, hb = barriers.rows(ts)
+        elif ts.barrier_rows is not None:
+            Gb, hb = ts.barrier_rows
+        else:
+            raise ValueError("first_step_rows: joint limits need the task space or the barrier rows at x(t) "
+                             "(ClfRowsAt.barrier_rows; their rows read M^-1)")
         Gh, hh = np.vstack([Gb, Gh]), np.concatenate([hb, hh])
     return FirstStepRows(Gh, hh, Gs, hs)

@@ -407,6 +407,8 @@ def panda(duration: float) -> dict:
     rti, _, _ = closed_loop(load_problem("panda", {"duration": duration}), "rti", rate_weight=rate_weight)
     limited = load_problem("panda", {"duration": duration})
     lim, _, _ = closed_loop(limited, "realtime", rate_weight=rate_weight, barriers=limited.barriers)
+    limited = load_problem("panda", {"duration": duration})
+    lim["interleaved"] = interleaved(limited, rate_weight=rate_weight, barriers=limited.barriers)
     cg, _, _ = closed_loop(load_problem("panda", {"duration": duration}), "codegen", rate_weight=rate_weight)
     py, _, _ = closed_loop(load_problem("panda", {"duration": duration}), "realtime", rate_weight=rate_weight,
                            compiled_sqp=False)
@@ -417,7 +419,7 @@ def panda(duration: float) -> dict:
             "qp": res["qp"], "level_sqp": res["level_sqp"],
             "python_sqp": {k: py[k] for k in (*keys, "interleaved")},
             "rti": {k: rti[k] for k in ("timing", "latency", "prepared_levels", "fallbacks", "failures", "J")},
-            "joint_limits": {k: lim[k] for k in keys},
+            "joint_limits": {k: lim[k] for k in (*keys, "level_sqp", "interleaved")},
             "codegen": {k: cg[k] for k in (*keys, "level_sqp", "qp", "compiled_sqp_ms_per_step") if k in cg},
             "parts": {"compiled": parts(duration, "panda", rate_weight=rate_weight),
                       "numpy": parts(duration, "panda", rate_weight=rate_weight, compiled=False)}}
@@ -526,8 +528,12 @@ def run(duration: float = 4.0, modes: Sequence[str] = ("realtime", "converged"),
             echo(f"panda (rti): step median {r['timing']['median_ms']:.2f} ms; feedback latency median "
                  f"{lat['median_ms']:.2f} ms, p99 {lat['p99_ms']:.2f}; fallbacks {r['fallbacks']}")
             jl = pr["joint_limits"]
-            echo(f"panda (realtime, the URDF's joint limits as barrier rows): median {jl['timing']['median_ms']:.2f} "
-                 f"ms, p99 {jl['timing']['p99_ms']:.2f}; fallbacks {jl['fallbacks']}")
+            inter = jl["interleaved"]
+            echo(f"panda (realtime, the URDF's joint limits as barrier rows, SQP loop in {jl['level_sqp']}): median "
+                 f"{jl['timing']['median_ms']:.2f} ms, p99 {jl['timing']['p99_ms']:.2f}; fallbacks {jl['fallbacks']}; "
+                 f"stepped in turn with the Python loop: {inter['compiled']['median_ms']:.2f} against "
+                 f"{inter['python']['median_ms']:.2f} ms ({inter['ratio_of_medians']:.1f}x), largest input "
+                 f"difference {inter['max_abs_u_difference']:.1e}")
             cg = pr["codegen"]
             echo(f"panda (codegen, SQP loop in {cg['level_sqp']}, QP {cg['qp']}): median "
                  f"{cg['timing']['median_ms']:.2f} ms, p99 {cg['timing']['p99_ms']:.2f}; fallbacks {cg['fallbacks']}")

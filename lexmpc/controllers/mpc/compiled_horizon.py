@@ -22,7 +22,7 @@ C file per configuration and cached on disk (keyed by the functions' structure a
 from __future__ import annotations
 
 import logging
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -58,6 +58,9 @@ from ..symbolic_law import (
     symbolic_reason,
 )
 from .horizon import Grid
+
+if TYPE_CHECKING:
+    from ...limits.joint_limits import JointLimits
 
 log = logging.getLogger("lexmpc")
 
@@ -188,6 +191,9 @@ class CompiledHorizon:
         self.has_law = False
         #: one interval Phi is compiled on its own (:meth:`step`)
         self.has_step = False
+        #: M^-1 and the drift are compiled (``filtered`` horizons with a compiled law): the joint
+        #: limits' barrier rows at a state (:meth:`law_terms`, :meth:`clf_rows` with ``barriers``)
+        self.has_model_terms = False
         #: the shifted warm start is compiled (:meth:`shifted`)
         self.has_shift = False
         #: why the nominal law runs in numpy ("" when it is compiled)
@@ -210,7 +216,7 @@ class CompiledHorizon:
             if filtered:
                 # what the safety filter's barrier rows need (JointLimits.rows_at), and one interval
                 fns += [inverse_mass_and_drift(system), _named("phi", step)]
-                self.has_step = True
+                self.has_step = self.has_model_terms = True
             else:
                 stage = ca.Function("stage", [xs, r], [step(xs, uk), uk, flag])
                 fns.append(_named("nominal", stage.mapaccum(N)))
@@ -338,9 +344,10 @@ class CompiledHorizon:
         n = self.system.n
         return u, bool(flag[0]), Minv.reshape(n, n).T, drift
 
-    def clf_rows(self, x: np.ndarray, grid: Grid) -> ClfRowsAt:
+    def clf_rows(self, x: np.ndarray, grid: Grid, barriers: JointLimits | None = None) -> ClfRowsAt:
         """The CLF row terms of every task at x = x(t), the grid's first references (t_0 = t): what
-        :class:`lexmpc.tasks.TaskSpace` gives the first-step rows, in one compiled call.
+        :class:`lexmpc.tasks.TaskSpace` gives the first-step rows, in one compiled call; with joint
+        limits (``filtered`` horizons) their barrier rows too, from the compiled M^-1 and drift.
 
         Raises:
             SpecError: a reference of a task (its acceleration, say) is not finite at t.
@@ -351,7 +358,12 @@ class CompiledHorizon:
                 if not np.all(np.isfinite(r[rows])):
                     raise SpecError(f"setpoints.{t}", f"is not finite at t = {grid.t[0]:g} s")
         LgV, psi0 = self._call("clf_rows", x, r)
-        return ClfRowsAt(self._task_index, LgV.reshape(self.system.nu, -1).T, psi0)
+        barrier_rows = None
+        if barriers is not None and barriers.count:
+            n = self.system.n
+            Minv, drift = self._call("model_terms", x)
+            barrier_rows = barriers.rows_at(x[:n], x[n:], Minv.reshape(n, n).T, drift)
+        return ClfRowsAt(self._task_index, LgV.reshape(self.system.nu, -1).T, psi0, barrier_rows)
 
     def shifted(self, x0: np.ndarray, U_rest: np.ndarray, grid: Grid) -> tuple[np.ndarray, np.ndarray] | None:
         """(U, X) of the shifted warm start in one call (``has_shift``): U = (u_1..u_{N-1}, kappa(x_{N-1}))

@@ -110,7 +110,7 @@ class LexMPC(Controller):
             The direct and CVXPYgen paths take the sparse QP only (refused with ``condensed=True``).
         deadline: a per-step time budget [s]; when it runs out the best feasible input so far is used.
         barriers: joint limits, hard at the first step of every level and along the horizon (not in
-            the ``codegen`` mode).
+            the ``codegen`` mode; in the compiled level SQP of the realtime mode).
         rate_weight: w of the rate cost |u_0 - u_prev|_W^2 / dt + sum_k |u_{k+1} - u_k|_W^2 / h in
             every level (a number or one per input; 0: the paper's formulation).
         rate_max: rate bounds [units of u per second], a number or one per input (inf or None: none),
@@ -276,13 +276,17 @@ class LexMPC(Controller):
 
     def _compile_levels(self, inputs: int) -> str:
         """Give every level its SQP compiled whole (:class:`NativeLevelSQP`); why not ("" when done)."""
-        why = native_reason(self.compiled, inputs, self.rates, self.barriers)
+        why = native_reason(self.compiled, inputs)
         if why or self.compiled is None:
             return why
+        if self.barriers is not None and not self.compiled.has_model_terms:
+            return f"the joint limits' barrier rows need the compiled law and M^-1 ({self.nominal_reason})"
         try:
             natives = [NativeLevelSQP(self.compiled, self.sqp, level.cost_tasks, level.tasks, level.n_hard_rows,
                                       level.slack_weights, self.phi, self.h, self.rates,
-                                      structured=self.qp_factorization == "riccati") for level in self.levels]
+                                      structured=self.qp_factorization == "riccati", limits=level.limits,
+                                      n_barrier=0 if self.barriers is None else self.barriers.count)
+                       for level in self.levels]
         except Exception as exc:             # a compiler or linker that fails: the Python SQP stays
             return f"building it failed ({type(exc).__name__}: {str(exc)[:200]})"
         for level, native in zip(self.levels, natives):
@@ -457,7 +461,7 @@ class LexMPC(Controller):
         grid = self._grid(t, references)
         # the first-step rows' terms at x(t): on the compiled level SQP's path one compiled call; on the
         # Python loop numpy's task space (its closed loops as they were, bit for bit)
-        ts: TaskSpace | ClfRowsAt = self.compiled.clf_rows(x, grid) \
+        ts: TaskSpace | ClfRowsAt = self.compiled.clf_rows(x, grid, self.barriers) \
             if self.level_sqp == "c" and self.compiled is not None \
             else TaskSpace(self.system, self.hierarchy, t, x, references.at(t))
         X, U = nominal_rollout(self.system, self.rollout_law, x, grid, references, self.substeps, rates,

@@ -13,12 +13,15 @@
  *               backward recursion Lambda_k = K_k + A_{k+1}^T Lambda_{k+1}, [w W]_k = B_k^T Lambda_k
  *   QP          min 1/2 z^T H z + q^T z, H = 2 (W + phi h I) (+ 2 diag(nu) on the slacks), over
  *               z = (u, delta): the terminal rows, G_h u_0 <= h_h, G_s u_0 - delta <= h_s,
- *               u_min <= u_k <= u_max, with input rates their cost and bounds; solved by DAQP on a
+ *               u_min <= u_k <= u_max, with joint limits S x_{k+1} <= max(b, S xbar_{k+1}) along the
+ *               horizon (k = 0..N-1), with input rates their cost and bounds; solved by DAQP on a
  *               working set of the rows (qp_on_rows), by DAQP on the whole QP where that does not answer
  *   structured  by default H is not formed: a Riccati recursion along the horizon factors it
  *               (structured_qp, O(N)), and the working set's problem needs only H^-1 q and H^-1 a_s
  *               (riccati_solve, qp_on_rows_structured); the condensing above runs only for the whole QP
- *   globalize   the l1 merit cost + slack + rho sum_l max(0, V_l(x_N) - Vbar_l), rho = 2 max(1, mu):
+ *               (its prediction P_k also for the joint limits' rows)
+ *   globalize   the l1 merit cost + slack + rho sum_l max(0, V_l(x_N) - Vbar_l) (+ rho sum_k
+ *               1^T max(0, S x_k - b) with joint limits), rho = 2 max(1, mu):
  *               the full step, then 1/2, 1/4, ... in order, the first that lowers the merit
  *
  * Every array is row-major: U (N, nu), X (N+1, nx), the references (N+1, m_all). CasADi returns
@@ -73,6 +76,15 @@ typedef struct {
     double *sqrt_w, *cw, *t_P, *t_L, *u_min, *u_max, *slack_w, *rate_w, *rate_step;
     int has_rates;                   /* the rate cost (lexmpc/controllers/rates.py) is in the level's cost */
     int *bounded, n_bounded, n_rate_rows;   /* rate bounds |u_{k+1,i} - u_{k,i}| <= r_i h on the inputs bounded */
+    /* joint limits along the horizon (lexmpc/limits/joint_limits.py, state_rows): nl rows S x <= b per
+       stage, their bounds around the iterate max(b, S xbar_{k+1}) (N nl), and the limits' violation
+       sum_k 1^T max(0, S x_k - b) of the warm start and of the last trajectory merit_parts saw */
+    int nl;
+    double *lim_S, *lim_b, *lim_bx, lv_warm, lv_last;
+    /* the first n_bar hard rows are the joint limits' barrier rows at x(t): many share a normal (the
+       position and velocity rows of a joint: e_i^T M^-1), so they join the working set only when
+       broken (ws_extend), not from its start, which a singular Gram matrix would end */
+    int n_bar;
     Call f_rollout, f_jac, f_etas, f_etas_N, f_values, f_terminal;
     /* work */
     double *Phi, *A, *B, *c, *eta, *E, *Ec, *e, *etaN, *EN, *R, *r, *Gt, *ht;
@@ -143,18 +155,19 @@ static int* ialloc(size_t n) { return calloc(n ? n : 1, sizeof(int)); }
 
 void lexmpc_sqp_free(void* handle);
 
-/* A level: its sizes (ints: N nx nu ne m_all n_eta nt nh ns max_iter max_backtracks has_rates; doubles:
- * structured; doubles: phi_h tol primal_tol h), the cost rows among the stacked etas with sqrt(lambda h) and lambda h, the
+/* A level: its sizes (ints: N nx nu ne m_all n_eta nt nh ns max_iter max_backtracks has_rates
+ * structured nl n_bar; doubles: phi_h tol primal_tol h), the cost rows among the stacked etas with sqrt(lambda h) and lambda h, the
  * terminal tasks' rows (start, dim, place among the compiled V), P_eps and L_eps (row-major,
  * concatenated), the input bounds (nu each), the slack weights (ns), the rate weights W and the rate
- * steps r h (nu each, read with has_rates; an infinite step: no rate bound), and the entry points of the model functions (f, f_work, f_checkout, f_release for
+ * steps r h (nu each, read with has_rates; an infinite step: no rate bound), the joint limits' rows S
+ * (nl x nx, row-major) and b (nl) of S x_k <= b, and the entry points of the model functions (f, f_work, f_checkout, f_release for
  * rollout, jacobians, etas, etas_N, eta_values_N, terminal in turn). NULL when memory runs out or an
  * entry point is missing. */
 void* lexmpc_sqp_new(const int* sizes, const double* scalars, const int* cost_rows, const double* sqrt_w,
                      const double* cw, const int* t_start, const int* t_dim, const int* t_order,
                      const double* t_P, const double* t_L, const double* u_min, const double* u_max,
                      const double* slack_w, const double* rate_w, const double* rate_step,
-                     void* const* model) {
+                     const double* lim_S, const double* lim_b, void* const* model) {
     Level* L = calloc(1, sizeof(Level));
     if (!L) return NULL;
     Dims* d = &L->d;
@@ -163,6 +176,8 @@ void* lexmpc_sqp_new(const int* sizes, const double* scalars, const int* cost_ro
     d->max_backtracks = sizes[10];
     L->has_rates = sizes[11];
     L->structured = sizes[12];
+    L->nl = sizes[13];
+    L->n_bar = sizes[14];
     d->phi_h = scalars[0]; d->tol = scalars[1]; d->primal_tol = scalars[2]; d->h = scalars[3];
     int N = d->N, nx = d->nx, nu = d->nu, ne = d->ne, m = N * nu, nt = d->nt;
     L->n = m + d->ns;
@@ -173,7 +188,7 @@ void* lexmpc_sqp_new(const int* sizes, const double* scalars, const int* cost_ro
         for (int i = 0; i < nu; i++)
             if (isfinite(rate_step[i])) { L->bounded[i] = 1; L->rate_step[i] = rate_step[i]; L->n_bounded++; }
     L->n_rate_rows = (N - 1) * L->n_bounded;
-    L->nr = nt + d->nh + d->ns + L->n_rate_rows;
+    L->nr = nt + d->nh + d->ns + N * L->nl + L->n_rate_rows;
     L->cols = 1 + m;
     size_t tp = 0;
     for (int l = 0; l < nt; l++) tp += (size_t)t_dim[l] * (size_t)t_dim[l];
@@ -183,6 +198,12 @@ void* lexmpc_sqp_new(const int* sizes, const double* scalars, const int* cost_ro
     L->t_P = dalloc(tp); L->t_L = dalloc(tp);
     L->u_min = dalloc((size_t)nu); L->u_max = dalloc((size_t)nu); L->slack_w = dalloc((size_t)d->ns);
     L->rate_w = dalloc((size_t)nu);
+    L->lim_S = dalloc((size_t)L->nl * nx); L->lim_b = dalloc((size_t)L->nl); L->lim_bx = dalloc((size_t)N * L->nl);
+    if (!(L->lim_S && L->lim_b && L->lim_bx)) { lexmpc_sqp_free(L); return NULL; }
+    if (L->nl) {
+        memcpy(L->lim_S, lim_S, sizeof(double) * (size_t)L->nl * nx);
+        memcpy(L->lim_b, lim_b, sizeof(double) * (size_t)L->nl);
+    }
     if (!(L->cost_rows && L->t_start && L->t_dim && L->t_order && L->sqrt_w && L->cw && L->t_P && L->t_L
           && L->u_min && L->u_max && L->slack_w && L->rate_w)) { lexmpc_sqp_free(L); return NULL; }
     if (L->has_rates) memcpy(L->rate_w, rate_w, sizeof(double) * (size_t)nu);
@@ -256,7 +277,7 @@ void lexmpc_sqp_free(void* handle) {
                       L->muq, L->U0, L->X0, L->sense, L->bounded, L->rate_step, L->ws, L->ws_in, L->Uf,
                       L->zu, L->Mt, L->Qw, L->qb, L->ld_A, L->ld_H, L->ld_f, L->ld_bu, L->ld_bl, L->ld_v, L->ld_lam, L->wv,
                       L->ld_sense, L->Qs, L->Ees, L->g, L->Lg, L->F, L->Gx, L->S, L->S2, L->SA, L->SB, L->At, L->Bt, L->tk,
-                      L->sv, L->xv, L->gram};
+                      L->sv, L->xv, L->gram, L->lim_S, L->lim_b, L->lim_bx};
     for (size_t i = 0; i < sizeof(arrays) / sizeof(arrays[0]); i++) free(arrays[i]);
     free(L);
 }
@@ -287,7 +308,22 @@ static int terminal_values(Level* L, const Step* s, const double* X) {
     return 0;
 }
 
-/* the merit's parts: cost (stage cost plus the slack price at u_0) and the terminal violation */
+/* sum_k 1^T max(0, S x_k - b) over k = 1..N (LevelNLP.limit_violation); 0 without joint limits */
+static double limit_violation(const Level* L, const double* X) {
+    int N = L->d.N, nx = L->d.nx, nl = L->nl;
+    double v = 0.0;
+    for (int k = 1; k <= N; k++)
+        for (int r = 0; r < nl; r++) {
+            const double* Sr = L->lim_S + (size_t)r * nx;
+            double g = -L->lim_b[r];
+            for (int j = 0; j < nx; j++) g += Sr[j] * X[(size_t)k * nx + j];
+            if (g > 0.0 || g != g) v += g;       /* NaN propagates: never a lower merit */
+        }
+    return v;
+}
+
+/* the merit's parts: cost (stage cost plus the slack price at u_0) and the violation (of the terminal
+   bounds, plus the joint limits' along the horizon, kept in L->lv_last) */
 static int merit_parts(Level* L, const Step* s, const double* X, const double* U, double* cost, double* viol) {
     const Dims* d = &L->d;
     int N = d->N, nu = d->nu, ne = d->ne, m = N * nu;
@@ -330,15 +366,17 @@ static int merit_parts(Level* L, const Step* s, const double* X, const double* U
         double over = L->V[l] - s->Vbar[l];
         if (over > 0.0) v += over;
     }
+    L->lv_last = L->nl ? limit_violation(L, X) : 0.0;
     *cost = c;
-    *viol = v;
+    *viol = v + L->lv_last;
     return 0;
 }
 
 /* The shifted warm start (U, X) meets every constraint the SQP's iterates keep (level.py,
  * MPCLevel._pick_warm_start): the hard first-step rows and U at u_0, the rate bounds (the box of u_0
- * and |u_{k+1} - u_k| <= r h), and the terminal bounds V_l(x_N) <= Vbar_l (V from merit_parts, which
- * the caller has just run on it). */
+ * and |u_{k+1} - u_k| <= r h), the terminal bounds V_l(x_N) <= Vbar_l (V from merit_parts, which
+ * the caller has just run on it), and the joint limits no worse than the warm start's (lv_last against
+ * lv_warm). */
 static int shift_feasible(const Level* L, const Step* s, const double* U) {
     const Dims* d = &L->d;
     int nu = d->nu, N = d->N;
@@ -357,12 +395,14 @@ static int shift_feasible(const Level* L, const Step* s, const double* U) {
                 if (L->bounded[i] && !(fabs(U[(k + 1) * nu + i] - U[k * nu + i]) <= L->rate_step[i])) return 0;
     }
     for (int l = 0; l < d->nt; l++) if (L->V[l] - s->Vbar[l] > 0.0) return 0;
+    if (L->nl && !(L->lv_last <= L->lv_warm + 1e-12)) return 0;
     return 1;
 }
 
-/* The QP data at the iterate (X, U) with the terminal multipliers mu: H, q, C and the bounds. */
-/* linearize (level_nlp.py, LevelNLP.linearize): A_k, B_k, c_k; E_k, e_k; the terminal rows' G_t, h_t and
-   the curvature rows R, r (L->n_curv of them). Returns 1 when a model function fails. */
+/* linearize (level_nlp.py, LevelNLP.linearize): A_k, B_k, c_k; E_k, e_k; the terminal rows' G_t, h_t,
+   the curvature rows R, r (L->n_curv of them), and the joint limits' bounds max(b, S xbar_{k+1})
+   (LevelNLP.limit_bounds: an iterate beyond a limit keeps a feasible QP). Returns 1 when a model
+   function fails. */
 static int linearize(Level* L, const Step* s, const double* X, const double* U, const double* mu) {
     const Dims* d = &L->d;
     int N = d->N, nx = d->nx, nu = d->nu, ne = d->ne, ne_c = d->n_eta, nt = d->nt;
@@ -424,11 +464,18 @@ static int linearize(Level* L, const Step* s, const double* X, const double* U, 
         }
     }
     L->n_curv = rrow;
+    for (int k = 0; k < N; k++)
+        for (int r = 0; r < L->nl; r++) {
+            const double* Sr = L->lim_S + (size_t)r * nx;
+            double g = 0.0;
+            for (int j = 0; j < nx; j++) g += Sr[j] * X[(size_t)(k + 1) * nx + j];
+            L->lim_bx[k * L->nl + r] = g > L->lim_b[r] ? g : L->lim_b[r];
+        }
     return 0;
 }
 
-/* the rows of the QP but the terminal ones (_fill_rows): the simple bounds on u, the hard and soft
-   first-step rows, the rate rows, u_0's box from the rate bounds; C zeroed first */
+/* the rows of the QP but the terminal ones and the joint limits' (_fill_rows): the simple bounds on u,
+   the hard and soft first-step rows, the rate rows, u_0's box from the rate bounds; C zeroed first */
 static void other_rows(Level* L, const Step* s) {
     const Dims* d = &L->d;
     int N = d->N, nu = d->nu, nt = d->nt, m = N * nu, n = L->n;
@@ -450,7 +497,7 @@ static void other_rows(Level* L, const Step* s) {
         L->bu[m + nt + d->nh + i] = s->hs[i];
         L->bl[m + nt + d->nh + i] = -INFINITY;
     }
-    int rr = nt + d->nh + d->ns;                  /* rate rows -r h <= u_{k+1,i} - u_{k,i} <= r h */
+    int rr = nt + d->nh + d->ns + N * L->nl;      /* rate rows -r h <= u_{k+1,i} - u_{k,i} <= r h */
     for (int k = 0; k + 1 < N; k++)
         for (int i = 0; i < nu; i++) {
             if (!L->bounded[i]) continue;
@@ -493,11 +540,10 @@ static void stage_gram(const Level* L, int k, double* Q, double* Ee) {
     }
 }
 
-static void condense(Level* L, const Step* s) {
+/* the prediction x_{k+1} = P_k [1; u], P_k = [g_k Gamma_k] (condensed_qp.py, Condensing.prediction) */
+static void predict(Level* L) {
     const Dims* d = &L->d;
-    int N = d->N, nx = d->nx, nu = d->nu, nt = d->nt, m = N * nu;
-    int cols = L->cols, n = L->n;
-    /* condense: P_k = [g_k Gamma_k] (condensed_qp.py, Condensing.prediction) */
+    int N = d->N, nx = d->nx, nu = d->nu, cols = L->cols;
     memset(L->P, 0, sizeof(double) * (size_t)N * nx * cols);
     for (int i = 0; i < nx; i++) {
         P_(0, i, 0) = L->c[i];
@@ -516,6 +562,39 @@ static void condense(Level* L, const Step* s) {
             for (int j = 0; j < nu; j++) out[w + j] = B_(k, i, j);
         }
     }
+}
+
+/* the joint limits' rows along the horizon from the prediction P (after other_rows, which zeroes C):
+   S Gamma_k u <= max(b, S xbar_{k+1}) - S g_k, k = 0..N-1 (condensed_qp.py, _fill_dense) */
+static void limit_rows(Level* L) {
+    const Dims* d = &L->d;
+    int N = d->N, nx = d->nx, nu = d->nu, m = N * nu, cols = L->cols, n = L->n, nl = L->nl;
+    int first = d->nt + d->nh + d->ns;
+    for (int k = 0; k < N; k++) {
+        int w = (k + 1) * nu;                       /* Gamma_k is zero right of its own block */
+        for (int r = 0; r < nl; r++) {
+            int row_i = first + k * nl + r;
+            double* row = L->C + (size_t)row_i * n;
+            const double* Sr = L->lim_S + (size_t)r * nx;
+            double g0 = 0.0;
+            for (int i = 0; i < nx; i++) {
+                double a = Sr[i];
+                if (a == 0.0) continue;
+                const double* pr = &P_(k, i, 0);
+                g0 += a * pr[0];
+                for (int col = 0; col < w; col++) row[col] += a * pr[1 + col];
+            }
+            L->bu[m + row_i] = L->lim_bx[k * nl + r] - g0;
+            L->bl[m + row_i] = -INFINITY;
+        }
+    }
+}
+
+static void condense(Level* L, const Step* s) {
+    const Dims* d = &L->d;
+    int N = d->N, nx = d->nx, nu = d->nu, nt = d->nt, m = N * nu;
+    int cols = L->cols, n = L->n;
+    predict(L);
     /* the quadratic, backwards (Condensing.quadratic): Lambda_k = K_k + A_{k+1}^T Lambda_{k+1} with
        K_k = E_k^T (E_k P_k - e_k e_0^T) (+ R^T (R P_{N-1} - r e_0^T) at k = N-1). P_k is zero right of
        column w_k = 1 + (k+1) nu, so at stage k only the columns left of w_k are formed: those of
@@ -596,8 +675,9 @@ static void condense(Level* L, const Step* s) {
                 L->q[i] -= w * s->u_prev[i];
             }
     }
-    /* rows (_fill_rows): the terminal ones from P_{N-1}, the others */
+    /* rows (_fill_rows): the terminal ones from P_{N-1}, the joint limits' from P_k, the others */
     other_rows(L, s);
+    if (L->nl) limit_rows(L);
     const double* PN = &P_(N - 1, 0, 0);
     for (int l = 0; l < nt; l++) {
         double* row = L->C + (size_t)l * n;
@@ -711,6 +791,10 @@ static int structured_qp(Level* L, const Step* s) {
     }
     for (int j = m; j < n; j++) L->q[j] = 0.0;
     other_rows(L, s);
+    if (L->nl) {                                      /* the joint limits' rows need the prediction */
+        predict(L);
+        limit_rows(L);
+    }
     for (int l = 0; l < nt; l++) {                     /* the terminal rows, by the adjoint of x_N */
         double* row = L->C + (size_t)l * n;
         double g0 = 0.0;
@@ -964,12 +1048,13 @@ static double row_value(const Level* L, int s, const double* z) {
 }
 
 /* The working set's shared steps (qp_on_rows, qp_on_rows_structured). ws_start: the terminal, hard and
- * soft rows with a finite bound; returns their number. */
+ * soft rows with a finite bound but the barrier rows; returns their number. */
 static int ws_start(Level* L) {
     int m = L->d.N * L->d.nu, always = L->d.nt + L->d.nh + L->d.ns, k = 0;
+    int bar0 = m + L->d.nt, bar1 = bar0 + L->n_bar;
     memset(L->ws_in, 0, sizeof(int) * (size_t)(m + L->nr));
     for (int s = m; s < m + always; s++)
-        if (isfinite(L->bl[s]) || isfinite(L->bu[s])) { L->ws[k++] = s; L->ws_in[s] = 1; }
+        if ((s < bar0 || s >= bar1) && (isfinite(L->bl[s]) || isfinite(L->bu[s]))) { L->ws[k++] = s; L->ws_in[s] = 1; }
     return k;
 }
 
@@ -1250,6 +1335,7 @@ int lexmpc_sqp_solve(void* handle, const double* x0, const double* YD, const dou
     double cost = 0.0, viol = 0.0;
     L->rows_solves = L->whole_solves = 0;
     int have = !merit_parts(L, &s, X, U, &cost, &viol);
+    L->lv_warm = L->lv_last;
     /* the shifted warm start instead where it meets every constraint and costs less (alt[0] = 1) */
     info[4] = 0;
     if (alt[0] != 0.0) {

@@ -21,8 +21,9 @@ level_nlp.py), summed in another order, so the two agree to rounding at a step
 keeps the Python loop.
 
 What it takes: the compiled numerics in generated C, CasADi's DAQP (the casadi wheel ships the
-library and its headers), the condensed QP's size (N nu <= CONDENSED_MAX_INPUTS) and no joint limits
-(the input rates' cost and bounds are in). :func:`native_reason` says why not; the realtime mode then
+library and its headers) and the condensed QP's size (N nu <= CONDENSED_MAX_INPUTS); the input rates'
+cost and bounds and the joint limits along the horizon are in (their first-step barrier rows come with
+the hard rows, as in every mode). :func:`native_reason` says why not; the realtime mode then
 runs the Python loop, and the codegen mode its CVXPYgen-generated OSQP (lexmpc/qp/codegen.py).
 """
 
@@ -89,14 +90,12 @@ def daqp_location() -> tuple[Path, Path] | None:
     return (include, root) if (include / "api.h").is_file() and daqp_library(root) is not None else None
 
 
-def native_reason(compiled: CompiledHorizon | None, inputs: int, rates: Any, barriers: Any) -> str:
+def native_reason(compiled: CompiledHorizon | None, inputs: int) -> str:
     """Why the level SQP cannot be compiled whole for this configuration ("" when it can)."""
     if compiled is None:
         return "the model numerics are not compiled"
     if compiled.backend != "c":
         return f"the model numerics run in CasADi's virtual machine ({compiled.reason})"
-    if barriers is not None:
-        return "joint limits are not in the compiled SQP"
     if inputs > CONDENSED_MAX_INPUTS:
         return f"N nu = {inputs} inputs is above the condensed QP's {CONDENSED_MAX_INPUTS}"
     if compiler() is None:
@@ -148,7 +147,8 @@ def _library() -> ctypes.CDLL:
         lib = ctypes.CDLL(str(path))
         lib.lexmpc_sqp_new.restype = ctypes.c_void_p
         lib.lexmpc_sqp_new.argtypes = [_int, _double, _int, _double, _double, _int, _int, _int, _double, _double,
-                                       _double, _double, _double, _double, _double, ctypes.c_void_p]
+                                       _double, _double, _double, _double, _double, _double, _double,
+                                       ctypes.c_void_p]
         lib.lexmpc_sqp_free.argtypes = [ctypes.c_void_p]
         lib.lexmpc_sqp_solve.restype = ctypes.c_int
         # the solve's arrays by address (its buffers are kept, their addresses computed once)
@@ -195,6 +195,9 @@ class NativeLevelSQP:
         structured: the QPs factored along the horizon (level_sqp.c's ``structured_qp``, a Riccati
             recursion; with input rates on the state augmented by the previous input) instead of
             condensed into the dense Hessian.
+        limits: the joint limits along the horizon, (S, b) of S x_k <= b, k = 1..N
+            (:meth:`lexmpc.limits.JointLimits.state_rows`), or None.
+        n_barrier: the first hard rows that are the joint limits' barrier rows at x(t).
 
     Attributes:
         structured: the QPs are solved in the horizon's structure.
@@ -202,7 +205,8 @@ class NativeLevelSQP:
 
     def __init__(self, compiled: CompiledHorizon, sqp: SQPSettings, cost_tasks: list[Task], tasks: list[Task],
                  n_hard: int, slack_weights: np.ndarray, phi: float, h: float, rates: InputRates | None = None,
-                 structured: bool = True):
+                 structured: bool = True, limits: tuple[np.ndarray, np.ndarray] | None = None,
+                 n_barrier: int = 0):
         self._lib = _library()
         if compiled.library is None:
             raise ValueError("NativeLevelSQP: the compiled horizon has no library (CasADi's virtual machine)")
@@ -221,7 +225,7 @@ class NativeLevelSQP:
         sizes = np.array([self.N, self.nx, self.nu, sum(2 * t.dim for t in compiled.tasks),
                           sum(t.dim for t in compiled.tasks), cost_rows.size, self.nt, self.n_hard, self.n_soft,
                           sqp.max_iter, sqp.max_backtracks, rates is not None,
-                          self.structured], np.intc)
+                          self.structured, 0 if limits is None else len(limits[1]), n_barrier], np.intc)
         scalars = np.array([phi * h, sqp.tol, DENSE_SETTINGS["DAQP"]["primal_tol"], h])
         t_start = np.array([rows[t.name].start for t in tasks], np.intc)
         t_dim = np.array([2 * t.dim for t in tasks], np.intc)
@@ -233,10 +237,15 @@ class NativeLevelSQP:
         rate_w = np.zeros(self.nu) if rates is None else np.ascontiguousarray(rates.weight, float)
         # the rate bounds' step r h per input (inf: not bounded)
         rate_h = np.full(self.nu, np.inf) if rates is None else np.where(rates.bounded, rates.max * h, np.inf)
+        S, b_lim = (np.zeros((0, self.nx)), np.zeros(0)) if limits is None else limits
+        S, b_lim = np.ascontiguousarray(S, float), np.ascontiguousarray(b_lim, float)
+        if S.shape != (b_lim.size, self.nx):
+            raise ValueError(f"NativeLevelSQP: limits S of shape {S.shape}, expected ({b_lim.size}, {self.nx})")
         handle = self._lib.lexmpc_sqp_new(_iptr(sizes), _ptr(scalars), _iptr(cost_rows), _ptr(np.sqrt(weights)),
                                           _ptr(weights), _iptr(t_start), _iptr(t_dim), _iptr(t_order), _ptr(t_P),
                                           _ptr(t_L), _ptr(u_min), _ptr(u_max), _ptr(slack), _ptr(rate_w),
-                                          _ptr(np.ascontiguousarray(rate_h, float)), self._model.ctypes.data)
+                                          _ptr(np.ascontiguousarray(rate_h, float)), _ptr(S), _ptr(b_lim),
+                                          self._model.ctypes.data)
         if not handle:
             raise MemoryError("level_sqp.c could not allocate its work arrays")
         self._handle = handle
