@@ -9,9 +9,10 @@ cached library). Both run the SQP loop in Python, so the model numerics alone ar
 compiled path against numpy::
 
     python scripts/compiled_agreement.py [--problem cart-arm] [--mode realtime] [--duration 10] [--compiled-sqp]
-                                         [--states 1000]
+                                         [--states 1000] [--joint-limits]
 
-With ``--states K`` both are also stepped cold on K random states around the scenario's x(0).
+With ``--states K`` both are also stepped cold on K random states around the scenario's x(0); with
+``--joint-limits`` both keep the scenario's joint limits (the Panda's URDF limits).
 """
 
 import argparse
@@ -52,13 +53,18 @@ def main() -> int:
     ap.add_argument("--duration", type=float, default=10.0)
     ap.add_argument("--compiled-sqp", action="store_true", help="the compiled MPC's SQP loop compiled too")
     ap.add_argument("--states", type=int, default=0, help="also step both cold on this many random states")
+    ap.add_argument("--joint-limits", action="store_true", help="the scenario's joint limits in both")
     args = ap.parse_args()
     problem = lm.load_problem(args.problem, {"duration": args.duration})
     rate = problem.params.get("rate_weight", 0.0)
-    numpy_mpc = lm.LexMPC(problem.system, problem.hierarchy, mode=args.mode, compiled=False, rate_weight=rate)
+    barriers = problem.barriers if args.joint_limits else None
+    if args.joint_limits and barriers is None:
+        ap.error(f"--joint-limits: the {args.problem} scenario has no joint limits")
+    numpy_mpc = lm.LexMPC(problem.system, problem.hierarchy, mode=args.mode, compiled=False, rate_weight=rate,
+                          barriers=barriers)
     t0 = time.perf_counter()
     compiled_mpc = lm.LexMPC(problem.system, problem.hierarchy, mode=args.mode, compiled=True, rate_weight=rate,
-                             compiled_sqp=True if args.compiled_sqp else False)
+                             compiled_sqp=True if args.compiled_sqp else False, barriers=barriers)
     print(f"compiled MPC built in {time.perf_counter() - t0:.2f} s ({compiled_mpc.numerics} numerics, SQP loop in "
           f"{compiled_mpc.level_sqp})")
     both = Interleaved(numpy_mpc, compiled_mpc)
