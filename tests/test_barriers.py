@@ -142,7 +142,19 @@ def test_mpc_without_limits_is_unchanged():
     assert mpc.barriers is None and all(level.qp.bl is None for level in mpc.levels)
 
 
-def test_the_codegen_mode_refuses_limits():
-    problem = load_problem("point-mass", {"q_max": [0.5, np.inf]})
-    with pytest.raises(SpecError, match="barriers"):
-        problem.controller("mpc", mode="codegen")
+def test_the_codegen_mode_takes_limits_in_its_compiled_sqp_and_refuses_them_elsewhere():
+    """Its compiled level SQP keeps the limits as the realtime mode's does (the same loop, the same
+    inputs); where that SQP does not run (CVXPYgen's solvers named, or the loop asked for in Python),
+    the limits are refused naming ``barriers``, before any step."""
+    pytest.importorskip("casadi", reason="the compiled SQP needs the optional extra lexmpc[fast]")
+    problem = load_problem("point-mass", {"dq_max": [0.3, 0.3], "duration": 0.4})
+    codegen = problem.controller("mpc", mode="codegen", **FAST)
+    if codegen.level_sqp != "c":
+        pytest.skip(f"the compiled SQP is unavailable here: {codegen.level_sqp_reason}")
+    realtime = problem.controller("mpc", mode="realtime", **FAST)
+    assert realtime.level_sqp == "c"
+    a, b = problem.simulate(codegen, progress=False), problem.simulate(realtime, progress=False)
+    assert np.array_equal(a.u, b.u) and np.max(np.abs(a.x[:, 2:])) <= 0.3 + 1e-6
+    for options in ({"solver": "OSQP"}, {"compiled_sqp": False}):
+        with pytest.raises(SpecError, match="barriers"):
+            problem.controller("mpc", mode="codegen", **options)

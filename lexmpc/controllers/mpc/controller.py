@@ -109,8 +109,9 @@ class LexMPC(Controller):
             the dense path, unless the direct path or a solver without a dense path is asked for).
             The direct and CVXPYgen paths take the sparse QP only (refused with ``condensed=True``).
         deadline: a per-step time budget [s]; when it runs out the best feasible input so far is used.
-        barriers: joint limits, hard at the first step of every level and along the horizon (not in
-            the ``codegen`` mode; in the compiled level SQP of the realtime mode).
+        barriers: joint limits, hard at the first step of every level and along the horizon (in the
+            ``codegen`` mode only where its compiled level SQP runs: its CVXPYgen solvers have no
+            barrier rows).
         rate_weight: w of the rate cost |u_0 - u_prev|_W^2 / dt + sum_k |u_{k+1} - u_k|_W^2 / h in
             every level (a number or one per input; 0: the paper's formulation).
         rate_max: rate bounds [units of u per second], a number or one per input (inf or None: none),
@@ -146,10 +147,6 @@ class LexMPC(Controller):
             raise SpecError("mode", f"unknown {mode!r}{did_you_mean(mode, MODES)}; valid modes: {', '.join(MODES)}")
         #: joint limits, or None
         self.barriers = barriers if barriers is not None and barriers.count else None
-        if self.barriers is not None and mode == "codegen":
-            raise SpecError("barriers", "the codegen mode does not take joint limits (its generated solvers "
-                                        "have no barrier rows); use mode 'realtime', the same SQP on the "
-                                        "direct OSQP path")
         self.system, self.hierarchy = system, hierarchy
         self.N = whole_number("intervals", intervals)
         self.substeps = whole_number("model_substeps", model_substeps)
@@ -249,11 +246,16 @@ class LexMPC(Controller):
                 raise SpecError("solver", f"DAQP in the codegen mode is its compiled SQP, unavailable here ({why}); "
                                           f"name OSQP for CVXPYgen's solvers, or use mode 'realtime' (DAQP on the "
                                           f"Python SQP where the compiled one cannot run)")
-            if why and mode == "codegen":
+            if why and mode == "codegen" and self.barriers is None:
                 log.warning("lexmpc: the codegen mode's compiled SQP is unavailable (%s); its levels run the "
                             "SQP in Python on CVXPYgen-generated OSQP solvers", why)
-            elif why:
+            elif why and mode != "codegen":
                 log.info("lexmpc: the MPC's level SQP runs in Python: %s", why)
+        if self.barriers is not None and mode == "codegen" and self.level_sqp != "c":
+            why = self.level_sqp_reason or "not asked for (compiled_sqp=False, or a solver or QP settings named)"
+            raise SpecError("barriers", f"the codegen mode takes joint limits in its compiled level SQP only, "
+                                        f"which does not run here ({why}); its CVXPYgen solvers have no barrier "
+                                        f"rows: use mode 'realtime'")
         if self.solver.codegen and self.level_sqp != "c":
             from ...qp.codegen import require_cvxpygen
             require_cvxpygen()               # refused here, not at the first step

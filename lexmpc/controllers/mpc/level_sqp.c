@@ -236,7 +236,9 @@ void* lexmpc_sqp_new(const int* sizes, const double* scalars, const int* cost_ro
     L->dU = dalloc((size_t)m); L->Ut = dalloc((size_t)m); L->Xt = dalloc((Nn + 1) * nx);
     L->vals = dalloc(Nn * ne); L->V = dalloc((size_t)nt); L->muq = dalloc((size_t)nt);
     L->U0 = dalloc((size_t)m); L->X0 = dalloc((Nn + 1) * nx); L->sense = ialloc(m + nr);
-    L->k_max = L->nr + (int)(n / 4) + 1;
+    /* the working set's cap (ws_extend): the rows it starts with and n / 4 more (not every row: with
+       joint limits the rows along the horizon are hundreds) */
+    L->k_max = d->nt + d->nh + d->ns + (int)(n / 4) + 1;
     size_t km = (size_t)L->k_max;
     L->ws = ialloc(km); L->ws_in = ialloc(m + nr); L->Uf = dalloc(n * n); L->zu = dalloc(n);
     L->Mt = dalloc(km * n); L->Qw = dalloc(km * n); L->qb = dalloc(2 * km); L->ld_A = dalloc(km * km); L->ld_H = dalloc(km * km); L->ld_f = dalloc(km);
