@@ -12,7 +12,10 @@ compiled path against numpy::
                                          [--states 1000] [--joint-limits]
 
 With ``--states K`` both are also stepped cold on K random states around the scenario's x(0); with
-``--joint-limits`` both keep the scenario's joint limits (the Panda's URDF limits).
+``--joint-limits`` both keep the scenario's joint limits (the Panda's URDF limits). ``--explain I``
+steps the I-th of those random states (0-based, the same seed) cold on three loops, numpy numerics,
+compiled numerics with the Python SQP and with the compiled SQP, and prints each one's input and, per
+level, its status, iterations, restoration and SQP step sizes (where an outlier comes from).
 """
 
 import argparse
@@ -46,6 +49,31 @@ def random_state_differences(first, second, problem, states: int, spread: float 
     return np.array(diffs), fell
 
 
+def explain(problem, numpy_mpc, index: int, mode: str, rate, barriers, spread: float = 0.3, seed: int = 0) -> int:
+    """The ``index``-th random state of :func:`random_state_differences` stepped cold on three loops."""
+    rng = np.random.default_rng(seed)
+    for _ in range(index + 1):
+        x = problem.x0 + rng.uniform(-spread, spread, problem.x0.size)
+    loops = {"numpy numerics, Python SQP": numpy_mpc}
+    for name, compiled_sqp in (("compiled numerics, Python SQP", False), ("compiled numerics, compiled SQP", True)):
+        loops[name] = lm.LexMPC(problem.system, problem.hierarchy, mode=mode, compiled=True, rate_weight=rate,
+                                compiled_sqp=compiled_sqp, barriers=barriers)
+    print(f"random state {index} (seed {seed}, spread {spread}): x = {np.array2string(x, precision=6)}")
+    inputs = []
+    for name, mpc in loops.items():
+        mpc.reset()
+        res = mpc.step(0.0, x, problem.references())
+        inputs.append(res.u)
+        print(f"{name}: u = {np.array2string(res.u, precision=10)}")
+        for lv in res.levels:
+            print(f"  level {lv.level}: {lv.status.value}, {lv.iterations} iterations, restored alpha "
+                  f"{lv.restored_alpha}, steps {', '.join(f'{s:.10g}' for s in lv.step_norms)}")
+    print(f"max |du|: numpy against compiled numerics (Python SQP) {np.max(np.abs(inputs[0] - inputs[1])):.1e}, "
+          f"against the compiled SQP {np.max(np.abs(inputs[0] - inputs[2])):.1e}; the two loops on compiled "
+          f"numerics {np.max(np.abs(inputs[1] - inputs[2])):.1e}")
+    return 0
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--problem", default="cart-arm")
@@ -54,6 +82,7 @@ def main() -> int:
     ap.add_argument("--compiled-sqp", action="store_true", help="the compiled MPC's SQP loop compiled too")
     ap.add_argument("--states", type=int, default=0, help="also step both cold on this many random states")
     ap.add_argument("--joint-limits", action="store_true", help="the scenario's joint limits in both")
+    ap.add_argument("--explain", type=int, default=None, help="step the I-th random state on three loops")
     args = ap.parse_args()
     problem = lm.load_problem(args.problem, {"duration": args.duration})
     rate = problem.params.get("rate_weight", 0.0)
@@ -62,6 +91,8 @@ def main() -> int:
         ap.error(f"--joint-limits: the {args.problem} scenario has no joint limits")
     numpy_mpc = lm.LexMPC(problem.system, problem.hierarchy, mode=args.mode, compiled=False, rate_weight=rate,
                           barriers=barriers)
+    if args.explain is not None:
+        return explain(problem, numpy_mpc, args.explain, args.mode, rate, barriers)
     t0 = time.perf_counter()
     compiled_mpc = lm.LexMPC(problem.system, problem.hierarchy, mode=args.mode, compiled=True, rate_weight=rate,
                              compiled_sqp=True if args.compiled_sqp else False, barriers=barriers)
