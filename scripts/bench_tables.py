@@ -15,6 +15,18 @@ def fmt(v: float, digits: int = 1) -> str:
     return f"{v:.{digits}f}"
 
 
+def timing_line(what: str, r: dict) -> str:
+    """``what`` and a closed loop's median and p99 step time and its fallbacks."""
+    t = r["timing"]
+    return f"{what} {t['median_ms']:.1f} ms median, p99 {t['p99_ms']:.1f}, fallbacks {r['fallbacks']}"
+
+
+def in_turn(what: str, it: dict) -> str:
+    """The line of an ``interleaved`` result: the compiled and the Python loop stepped in turn."""
+    return (f"{what}, the two loops stepped in turn on the same states: compiled {it['compiled']['median_ms']:.1f} "
+            f"ms, Python {it['python']['median_ms']:.1f} ms median ({it['ratio_of_medians']:.1f}x)")
+
+
 def rows(v: float) -> str:
     return "0" if v == 0 else f"{v:.1g}"
 
@@ -154,23 +166,17 @@ def main() -> None:
                   f"{sp['after_realtime']:.3f} s)")
     if "python_sqp" in p:
         py = p["python_sqp"]
-        print(f"Panda, the realtime mode's SQP in Python: {py['timing']['median_ms']:.1f} ms median, p99 "
-              f"{py['timing']['p99_ms']:.1f}, fallbacks {py['fallbacks']}")
+        print(timing_line("Panda, the realtime mode's SQP in Python:", py))
         if "interleaved" in py:
-            it = py["interleaved"]
-            print(f"Panda, the two loops stepped in turn on the same states: compiled "
-                  f"{it['compiled']['median_ms']:.1f} ms, Python {it['python']['median_ms']:.1f} ms median "
-                  f"({it['ratio_of_medians']:.1f}x)")
+            print(in_turn("Panda", py["interleaved"]))
     if "joint_limits" in p:
         jl = p["joint_limits"]
         loop = {"c": " (SQP loop in C)", "python": " (SQP loop in Python)"}.get(jl.get("level_sqp", ""), "")
-        print(f"Panda with the URDF's joint limits (barrier rows): realtime{loop} {jl['timing']['median_ms']:.1f} ms "
-              f"median, p99 {jl['timing']['p99_ms']:.1f}, fallbacks {jl['fallbacks']}")
+        print(timing_line(f"Panda with the URDF's joint limits (barrier rows): realtime{loop}", jl))
         if "interleaved" in jl:
             it = jl["interleaved"]
-            print(f"Panda with joint limits, the two loops stepped in turn on the same states: compiled "
-                  f"{it['compiled']['median_ms']:.1f} ms, Python {it['python']['median_ms']:.1f} ms median "
-                  f"({it['ratio_of_medians']:.1f}x), largest input difference {it['max_abs_u_difference']:.1e}")
+            print(f"{in_turn('Panda with joint limits', it)}, largest input difference "
+                  f"{it['max_abs_u_difference']:.1e}")
     if "codegen" in p:
         cg = p["codegen"]
         print(f"Panda in the codegen mode (SQP loop in {'C' if cg['level_sqp'] == 'c' else 'Python'}, QP {cg['qp']}): "
