@@ -66,6 +66,13 @@ class JointLimits:
         self._lo = np.nonzero(np.isfinite(self.q_min))[0]
         self._hi = np.nonzero(np.isfinite(self.q_max))[0]
         self._v = np.nonzero(np.isfinite(self.dq_max))[0]
+        # the rows' joints and signs in rows_at's order (hi, lo, then each velocity limit's + and - row)
+        v2 = np.repeat(self._v, 2)
+        self._joint = np.concatenate([self._hi, self._lo, v2]).astype(int)
+        self._sign = np.concatenate([np.ones(len(self._hi)), -np.ones(len(self._lo)),
+                                     np.tile([1.0, -1.0], len(self._v))])
+        self._qmax_m = self.q_max[self._hi] - self.margin       # q_max - margin, per upper row
+        self._dqmax_v = self.dq_max[v2]
 
     @property
     def count(self) -> int:
@@ -96,17 +103,17 @@ class JointLimits:
         Returns:
             ``(G, h)`` of shapes (count, n) and (count,).
         """
-        G, h = [], []
-        for i in self._hi:
-            G.append(Minv[i])
-            h.append(drift[i] - self.k1 * dq[i] + self.k0 * (self.q_max[i] - self.margin - q[i]))
-        for i in self._lo:
-            G.append(-Minv[i])
-            h.append(-drift[i] + self.k1 * dq[i] + self.k0 * (q[i] - self.q_min[i] - self.margin))
-        for i in self._v:
-            G += [Minv[i], -Minv[i]]
-            h += [drift[i] + self.kv * (self.dq_max[i] - dq[i]), -drift[i] + self.kv * (self.dq_max[i] + dq[i])]
-        return np.array(G).reshape(len(G), len(q)), np.array(h)
+        hi, lo, nh, nl = self._hi, self._lo, len(self._hi), len(self._lo)
+        G = Minv[self._joint] * self._sign[:, None]
+        h = np.empty(len(self._joint))
+        # each entry in the order of the scalar formulas of the module docstring (the same rounding)
+        h[:nh] = drift[hi] - self.k1 * dq[hi] + self.k0 * (self._qmax_m - q[hi])
+        h[nh:nh + nl] = -drift[lo] + self.k1 * dq[lo] + self.k0 * (q[lo] - self.q_min[lo] - self.margin)
+        v = self._joint[nh + nl:]
+        dv, dqv, cap = drift[v], dq[v], self._dqmax_v
+        h[nh + nl::2] = dv[::2] + self.kv * (cap[::2] - dqv[::2])
+        h[nh + nl + 1::2] = -dv[1::2] + self.kv * (cap[1::2] + dqv[1::2])
+        return G, h
 
     def state_rows(self, nx: int) -> tuple[np.ndarray, np.ndarray]:
         """The same limits as rows S x <= b on a state x = (q, dq) of size ``nx``, one per barrier row:
