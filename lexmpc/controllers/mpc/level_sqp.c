@@ -81,6 +81,10 @@ typedef struct {
        sum_k 1^T max(0, S x_k - b) of the warm start and of the last trajectory merit_parts saw */
     int nl;
     double *lim_S, *lim_b, *lim_bx, lv_warm, lv_last;
+    /* on the Riccati path the limits' rows of C are formed only when they join the working set
+       (lim_lazy; lim_formed per row): their values at z come from the linearized rollout (lim_dx) */
+    int lim_lazy, *lim_formed;
+    double *lim_dx;
     /* the first n_bar hard rows are the joint limits' barrier rows at x(t): many share a normal (the
        position and velocity rows of a joint: e_i^T M^-1), so they join the working set only when
        broken (ws_extend), not from its start, which a singular Gram matrix would end */
@@ -199,7 +203,8 @@ void* lexmpc_sqp_new(const int* sizes, const double* scalars, const int* cost_ro
     L->u_min = dalloc((size_t)nu); L->u_max = dalloc((size_t)nu); L->slack_w = dalloc((size_t)d->ns);
     L->rate_w = dalloc((size_t)nu);
     L->lim_S = dalloc((size_t)L->nl * nx); L->lim_b = dalloc((size_t)L->nl); L->lim_bx = dalloc((size_t)N * L->nl);
-    if (!(L->lim_S && L->lim_b && L->lim_bx)) { lexmpc_sqp_free(L); return NULL; }
+    L->lim_formed = ialloc((size_t)N * L->nl); L->lim_dx = dalloc((size_t)N * nx);
+    if (!(L->lim_S && L->lim_b && L->lim_bx && L->lim_formed && L->lim_dx)) { lexmpc_sqp_free(L); return NULL; }
     if (L->nl) {
         memcpy(L->lim_S, lim_S, sizeof(double) * (size_t)L->nl * nx);
         memcpy(L->lim_b, lim_b, sizeof(double) * (size_t)L->nl);
@@ -279,7 +284,7 @@ void lexmpc_sqp_free(void* handle) {
                       L->muq, L->U0, L->X0, L->sense, L->bounded, L->rate_step, L->ws, L->ws_in, L->Uf,
                       L->zu, L->Mt, L->Qw, L->qb, L->ld_A, L->ld_H, L->ld_f, L->ld_bu, L->ld_bl, L->ld_v, L->ld_lam, L->wv,
                       L->ld_sense, L->Qs, L->Ees, L->g, L->Lg, L->F, L->Gx, L->S, L->S2, L->SA, L->SB, L->At, L->Bt, L->tk,
-                      L->sv, L->xv, L->gram, L->lim_S, L->lim_b, L->lim_bx};
+                      L->sv, L->xv, L->gram, L->lim_S, L->lim_b, L->lim_bx, L->lim_formed, L->lim_dx};
     for (size_t i = 0; i < sizeof(arrays) / sizeof(arrays[0]); i++) free(arrays[i]);
     free(L);
 }
@@ -592,6 +597,73 @@ static void limit_rows(Level* L) {
     }
 }
 
+/* The Riccati path's joint-limit rows, formed lazily (structured_qp): their bounds max(b, S xbar_{k+1})
+   - S g_k from the free response g now, each row S Gamma_k by the adjoint recursion only when it joins
+   the working set (limit_row_form), its value at z from the linearized rollout meanwhile
+   (limit_values): the prediction P, O(N^2) work, is not formed. */
+static void limit_bounds_lazy(Level* L) {
+    const Dims* d = &L->d;
+    int N = d->N, nx = d->nx, m = N * d->nu, nl = L->nl, first = d->nt + d->nh + d->ns;
+    for (int k = 0; k < N; k++)
+        for (int r = 0; r < nl; r++) {
+            const double* Sr = L->lim_S + (size_t)r * nx;
+            double g0 = 0.0;
+            for (int i = 0; i < nx; i++) g0 += Sr[i] * L->g[k * nx + i];
+            int row_i = first + k * nl + r;
+            L->bu[m + row_i] = L->lim_bx[k * nl + r] - g0;
+            L->bl[m + row_i] = -INFINITY;
+        }
+    memset(L->lim_formed, 0, sizeof(int) * (size_t)N * nl);
+    L->lim_lazy = 1;
+}
+
+/* the C row of limit row j = k nl + r: S_r Gamma_k, block j' of it B_j'^T (A_k .. A_{j'+1})^T S_r^T */
+static void limit_row_form(Level* L, int j) {
+    const Dims* d = &L->d;
+    int nx = d->nx, nu = d->nu, n = L->n, nl = L->nl, k = j / nl, r = j % nl;
+    double* row = L->C + (size_t)(d->nt + d->nh + d->ns + j) * n;
+    double *lam = L->sv, *nxt = L->xv;               /* free between riccati_solve calls */
+    memcpy(lam, L->lim_S + (size_t)r * nx, sizeof(double) * (size_t)nx);
+    for (int b = k; b >= 0; b--) {
+        for (int c = 0; c < nu; c++) {
+            double v = 0.0;
+            for (int i = 0; i < nx; i++) v += B_(b, i, c) * lam[i];
+            row[b * nu + c] = v;
+        }
+        if (b == 0) break;
+        for (int i = 0; i < nx; i++) {
+            double v = 0.0;
+            for (int a = 0; a < nx; a++) v += A_(b, a, i) * lam[a];
+            nxt[i] = v;
+        }
+        memcpy(lam, nxt, sizeof(double) * (size_t)nx);
+    }
+    L->lim_formed[j] = 1;
+}
+
+/* S Gamma_k u of every limit row at z (the linearized rollout dx_{k+1} = A_k dx_k + B_k u_k, dx_0 = 0)
+   into L->lim_dx's rows: value of limit row k nl + r is S_r dx_{k+1} */
+static void limit_rollout(Level* L, const double* z) {
+    const Dims* d = &L->d;
+    int N = d->N, nx = d->nx, nu = d->nu;
+    for (int k = 0; k < N; k++)
+        for (int i = 0; i < nx; i++) {
+            double v = 0.0;
+            if (k > 0)
+                for (int a = 0; a < nx; a++) v += A_(k, i, a) * L->lim_dx[(k - 1) * nx + a];
+            for (int c = 0; c < nu; c++) v += B_(k, i, c) * z[k * nu + c];
+            L->lim_dx[k * nx + i] = v;
+        }
+}
+
+static double limit_value(const Level* L, int j) {
+    int nx = L->d.nx, nl = L->nl, k = j / nl, r = j % nl;
+    const double* Sr = L->lim_S + (size_t)r * nx;
+    double v = 0.0;
+    for (int i = 0; i < nx; i++) v += Sr[i] * L->lim_dx[k * nx + i];
+    return v;
+}
+
 static void condense(Level* L, const Step* s) {
     const Dims* d = &L->d;
     int N = d->N, nx = d->nx, nu = d->nu, nt = d->nt, m = N * nu;
@@ -679,6 +751,7 @@ static void condense(Level* L, const Step* s) {
     }
     /* rows (_fill_rows): the terminal ones from P_{N-1}, the joint limits' from P_k, the others */
     other_rows(L, s);
+    L->lim_lazy = 0;
     if (L->nl) limit_rows(L);
     const double* PN = &P_(N - 1, 0, 0);
     for (int l = 0; l < nt; l++) {
@@ -793,10 +866,7 @@ static int structured_qp(Level* L, const Step* s) {
     }
     for (int j = m; j < n; j++) L->q[j] = 0.0;
     other_rows(L, s);
-    if (L->nl) {                                      /* the joint limits' rows need the prediction */
-        predict(L);
-        limit_rows(L);
-    }
+    if (L->nl) limit_bounds_lazy(L);
     for (int l = 0; l < nt; l++) {                     /* the terminal rows, by the adjoint of x_N */
         double* row = L->C + (size_t)l * n;
         double g0 = 0.0;
@@ -1092,11 +1162,15 @@ static int ws_extend(Level* L, int* k) {
     int cap = always + n / 4 < L->k_max ? always + n / 4 : L->k_max;
     double tol = L->d.primal_tol;
     int added = 0;
+    int lim0 = m + L->d.nt + L->d.nh + L->d.ns, lim1 = lim0 + L->d.N * L->nl;
+    if (L->lim_lazy) limit_rollout(L, L->z);
     for (int s = 0; s < total; s++) {
         if (L->ws_in[s]) continue;
-        double v = row_value(L, s, L->z);
+        int lazy = L->lim_lazy && s >= lim0 && s < lim1 && !L->lim_formed[s - lim0];
+        double v = lazy ? limit_value(L, s - lim0) : row_value(L, s, L->z);
         if (v > L->bu[s] + tol || v < L->bl[s] - tol || isnan(v)) {
             if (*k >= cap) return -1;
+            if (lazy) limit_row_form(L, s - lim0);
             L->ws[(*k)++] = s;
             L->ws_in[s] = 1;
             added++;
