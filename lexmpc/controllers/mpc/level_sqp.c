@@ -19,7 +19,7 @@
  *   structured  by default H is not formed: a Riccati recursion along the horizon factors it
  *               (structured_qp, O(N)), and the working set's problem needs only H^-1 q and H^-1 a_s
  *               (riccati_solve, qp_on_rows_structured); the condensing above runs only for the whole QP
- *               (its prediction P_k also for the joint limits' rows)
+ *               (a joint limit's row is formed by an adjoint recursion when it joins the working set)
  *   globalize   the l1 merit cost + slack + rho sum_l max(0, V_l(x_N) - Vbar_l) (+ rho sum_k
  *               1^T max(0, S x_k - b) with joint limits), rho = 2 max(1, mu):
  *               the full step, then 1/2, 1/4, ... in order, the first that lowers the merit
