@@ -177,6 +177,9 @@ def main() -> None:
             it = jl["interleaved"]
             print(f"{in_turn('Panda with joint limits', it)}, largest input difference "
                   f"{it['max_abs_u_difference']:.1e}")
+        if jl.get("compiled_sqp_ms_per_step"):
+            print("  the compiled SQP, mean ms per step: "
+                  + ", ".join(f"{k} {v:.2f}" for k, v in jl["compiled_sqp_ms_per_step"].items()))
     if "codegen" in p:
         cg = p["codegen"]
         print(f"Panda in the codegen mode (SQP loop in {'C' if cg['level_sqp'] == 'c' else 'Python'}, QP {cg['qp']}): "

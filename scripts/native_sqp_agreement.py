@@ -9,7 +9,7 @@ Two checks, each printing the largest and median |du| and the count above 1e-8:
     python scripts/native_sqp_agreement.py [--problem cart-arm] [--states 1000] [--duration 10] [--joint-limits]
 
 With ``--joint-limits`` both controllers keep the scenario's joint limits (the Panda's URDF limits,
-as ``lexmpc run panda`` does) and run the realtime mode, one with its SQP compiled, one in Python.
+as ``lexmpc run panda`` does).
 """
 
 import argparse
@@ -43,12 +43,8 @@ def main() -> int:
         ap.error(f"--joint-limits: the {args.problem} scenario has no joint limits")
 
     def make(mode):
-        if barriers is not None:         # the codegen mode takes no joint limits: the realtime mode's two loops
-            mode, compiled = "realtime", mode == "codegen"
-        else:
-            compiled = None if mode == "codegen" else False
         return lm.LexMPC(problem.system, problem.hierarchy, input_weight=problem.params["phi"], mode=mode,
-                         rate_weight=rate, compiled_sqp=compiled, barriers=barriers)
+                         rate_weight=rate, compiled_sqp=None if mode == "codegen" else False, barriers=barriers)
 
     python, native = make("realtime"), make("codegen")
     if native.level_sqp != "c":

@@ -419,7 +419,8 @@ def panda(duration: float) -> dict:
             "qp": res["qp"], "level_sqp": res["level_sqp"],
             "python_sqp": {k: py[k] for k in (*keys, "interleaved")},
             "rti": {k: rti[k] for k in ("timing", "latency", "prepared_levels", "fallbacks", "failures", "J")},
-            "joint_limits": {k: lim[k] for k in (*keys, "level_sqp", "interleaved")},
+            "joint_limits": {k: lim[k] for k in (*keys, "level_sqp", "interleaved", "compiled_sqp_ms_per_step")
+                             if k in lim},
             "codegen": {k: cg[k] for k in (*keys, "level_sqp", "qp", "compiled_sqp_ms_per_step") if k in cg},
             "parts": {"compiled": parts(duration, "panda", rate_weight=rate_weight),
                       "numpy": parts(duration, "panda", rate_weight=rate_weight, compiled=False)}}

@@ -191,9 +191,6 @@ class CompiledHorizon:
         self.has_law = False
         #: one interval Phi is compiled on its own (:meth:`step`)
         self.has_step = False
-        #: M^-1 and the drift are compiled (``filtered`` horizons with a compiled law): the joint
-        #: limits' barrier rows at a state (:meth:`law_terms`, :meth:`clf_rows` with ``barriers``)
-        self.has_model_terms = False
         #: the shifted warm start is compiled (:meth:`shifted`)
         self.has_shift = False
         #: why the nominal law runs in numpy ("" when it is compiled)
@@ -216,7 +213,7 @@ class CompiledHorizon:
             if filtered:
                 # what the safety filter's barrier rows need (JointLimits.rows_at), and one interval
                 fns += [inverse_mass_and_drift(system), _named("phi", step)]
-                self.has_step = self.has_model_terms = True
+                self.has_step = True
             else:
                 stage = ca.Function("stage", [xs, r], [step(xs, uk), uk, flag])
                 fns.append(_named("nominal", stage.mapaccum(N)))
@@ -246,6 +243,13 @@ class CompiledHorizon:
         self._names = [t.name for t in self.tasks]
         #: task name -> its references (y_d, dy_d, ddy_d) in the stacked r
         self._reference_rows = reference_rows(hierarchy)
+
+    @property
+    def has_model_terms(self) -> bool:
+        """M^-1 and the drift are compiled (``filtered`` horizons with a compiled law): the joint limits'
+        barrier rows at a state (:meth:`law_terms`, :meth:`clf_rows` with ``barriers``).
+        """
+        return "model_terms" in self._f
 
     def _clf_rows_function(self, x: Any) -> Any:
         """The SX function ``clf_rows`` (x, r) -> (L_g V, psi0) of every task at one state, r the stacked

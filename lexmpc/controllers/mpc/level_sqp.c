@@ -617,13 +617,11 @@ static void limit_bounds_lazy(Level* L) {
     L->lim_lazy = 1;
 }
 
-/* the C row of limit row j = k nl + r: S_r Gamma_k, block j' of it B_j'^T (A_k .. A_{j'+1})^T S_r^T */
-static void limit_row_form(Level* L, int j) {
-    const Dims* d = &L->d;
-    int nx = d->nx, nu = d->nu, n = L->n, nl = L->nl, k = j / nl, r = j % nl;
-    double* row = L->C + (size_t)(d->nt + d->nh + d->ns + j) * n;
-    double *lam = L->sv, *nxt = L->xv;               /* free between riccati_solve calls */
-    memcpy(lam, L->lim_S + (size_t)r * nx, sizeof(double) * (size_t)nx);
+/* The row of a linear function c^T x_{k+1} of the predicted state over the inputs, c^T Gamma_k, by the
+   adjoint recursion: block b of it is B_b^T (A_k .. A_{b+1})^T c, b = k..0 (the blocks right of k are
+   left as they are). lam holds c on entry and is overwritten; nxt is scratch (nx each). */
+static void adjoint_row(const Level* L, int k, double* lam, double* nxt, double* row) {
+    int nx = L->d.nx, nu = L->d.nu;
     for (int b = k; b >= 0; b--) {
         for (int c = 0; c < nu; c++) {
             double v = 0.0;
@@ -638,6 +636,15 @@ static void limit_row_form(Level* L, int j) {
         }
         memcpy(lam, nxt, sizeof(double) * (size_t)nx);
     }
+}
+
+/* the C row of limit row j = k nl + r: S_r Gamma_k (adjoint_row) */
+static void limit_row_form(Level* L, int j) {
+    const Dims* d = &L->d;
+    int nx = d->nx, n = L->n, nl = L->nl, k = j / nl, r = j % nl;
+    double* lam = L->sv;                              /* sv and xv are free between riccati_solve calls */
+    memcpy(lam, L->lim_S + (size_t)r * nx, sizeof(double) * (size_t)nx);
+    adjoint_row(L, k, lam, L->xv, L->C + (size_t)(d->nt + d->nh + d->ns + j) * n);
     L->lim_formed[j] = 1;
 }
 
@@ -874,20 +881,7 @@ static int structured_qp(Level* L, const Step* s) {
             lam[i] = L->Gt[l * nx + i];
             g0 += lam[i] * L->g[(N - 1) * nx + i];
         }
-        for (int k = N - 1; k >= 0; k--) {
-            for (int j = 0; j < nu; j++) {
-                double v = 0.0;
-                for (int i = 0; i < nx; i++) v += B_(k, i, j) * lam[i];
-                row[k * nu + j] = v;
-            }
-            if (k == 0) break;
-            for (int i = 0; i < nx; i++) {
-                double v = 0.0;
-                for (int j = 0; j < nx; j++) v += A_(k, j, i) * lam[j];
-                nxt[i] = v;
-            }
-            memcpy(lam, nxt, sizeof(double) * (size_t)nx);
-        }
+        adjoint_row(L, N - 1, lam, nxt, row);
         L->bu[m + l] = L->ht[l] - g0;
         L->bl[m + l] = -INFINITY;
     }
