@@ -158,3 +158,45 @@ def test_the_codegen_mode_takes_limits_in_its_compiled_sqp_and_refuses_them_else
     for options in ({"solver": "OSQP"}, {"compiled_sqp": False}):
         with pytest.raises(SpecError, match="barriers"):
             problem.controller("mpc", mode="codegen", **options)
+
+
+def test_the_barrier_rows_of_many_states_at_once_are_those_of_one_state_at_a_time():
+    """:meth:`JointLimits.rows_at` with leading dimensions gives every state's rows bit for bit."""
+    rng = np.random.default_rng(3)
+    limits = JointLimits(3, q_min=[-1.0, -np.inf, -0.5], q_max=[1.0, 2.0, np.inf], dq_max=[np.inf, 0.7, 1.5])
+    K = 20
+    q, dq = rng.normal(size=(K, 3)), rng.normal(size=(K, 3))
+    Minv, drift = rng.normal(size=(K, 3, 3)), rng.normal(size=(K, 3))
+    G, h = limits.rows_at(q, dq, Minv, drift)
+    assert G.shape == (K, limits.count, 3) and h.shape == (K, limits.count)
+    for k in range(K):
+        Gk, hk = limits.rows_at(q[k], dq[k], Minv[k], drift[k])
+        assert np.array_equal(G[k], Gk) and np.array_equal(h[k], hk)
+
+
+def test_the_compiled_filtered_nominal_rollout_is_the_stage_by_stage_loop():
+    """With joint limits the nominal rollout is one compiled call up to the first stage the safety
+    filter changes, then stage by stage (LexMPC._filtered_nominal): on states far from the velocity
+    limits (no stage filtered), near them (the filter changes a stage) and beyond them (the first), it
+    gives the plan of the stage-by-stage loop over the filtered law (horizon.nominal_rollout)."""
+    pytest.importorskip("casadi", reason="the compiled numerics need the optional extra lexmpc[fast]")
+    from lexmpc.controllers.mpc.horizon import Grid, nominal_rollout
+    problem = load_problem("point-mass", {"dq_max": [0.3, 0.3], "duration": 0.4})
+    mpc = problem.controller("mpc", mode="realtime", **FAST)
+    if mpc.compiled is None or not mpc.compiled.has_filtered_nominal:
+        pytest.skip("the compiled nominal law is unavailable here")
+    refs = problem.references()
+    rng = np.random.default_rng(0)
+    firsts = []
+    for _ in range(60):
+        x = np.concatenate([rng.uniform(-1.0, 1.0, 2), rng.uniform(-0.4, 0.4, 2)])
+        grid = Grid.build(0.0, mpc.h, mpc.N, refs, mpc.hierarchy.names)
+        plan = mpc.nominal_plan(x, grid, refs, None)
+        X, U = nominal_rollout(mpc.system, mpc._filtered_kappa, x, grid, refs, mpc.substeps,
+                               compiled=mpc.compiled)
+        assert np.max(np.abs(plan.U - U)) <= 1e-12 and np.max(np.abs(plan.X - X)) <= 1e-12
+        terms = mpc.compiled.nominal_terms(x, grid, mpc.u_min, mpc.u_max)
+        G, h = mpc.barriers.rows_at(terms[0][:-1, :2], terms[0][:-1, 2:], terms[3], terms[4])
+        kept = SafetyFilter.meets_each(G, h, terms[1])
+        firsts.append(mpc.N if kept.all() else int(np.argmin(kept)))
+    assert mpc.N in firsts and 0 in firsts and any(0 < f < mpc.N for f in firsts)

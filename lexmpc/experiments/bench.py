@@ -324,7 +324,7 @@ def growth(duration: float) -> dict:
 
 
 #: the parts of a step :func:`parts` times: (name, module path, attribute) of the functions wrapped
-PARTS = (("nominal rollout", "lexmpc.controllers.mpc.controller", "nominal_rollout"),
+PARTS = (("nominal rollout", "lexmpc.controllers.mpc.controller", "LexMPC.nominal_plan"),
          ("linearization", "lexmpc.controllers.mpc.level_nlp", "LevelNLP.linearize"),
          ("QP (sparse)", "lexmpc.controllers.mpc.level_qp", "LevelQP.solve"),
          ("QP (condensed)", "lexmpc.controllers.mpc.condensed_qp", "CondensedLevelQP.solve"),

@@ -31,8 +31,7 @@ from typing import Any
 import numpy as np
 
 from ..controllers.mpc.controller import LexMPC
-from ..controllers.mpc.horizon import Grid, nominal_rollout
-from ..controllers.mpc.level import Plan
+from ..controllers.mpc.horizon import Grid
 from ..controllers.rates import StepRates
 from ..problem.discovery import load_problem
 from ..problem.problem import Problem
@@ -107,12 +106,11 @@ def level1_costs(mpc: LexMPC, t: float, x: np.ndarray, refs: Any, plans: list[np
         dt = 0.0 if u_prev is None or t_prev is None else t - t_prev
         rates = StepRates(mpc.rates, None if dt <= 0.0 else u_prev, dt, mpc.h, mpc.u_min, mpc.u_max)
     grid = Grid.build(t, mpc.h, mpc.N, refs, mpc.hierarchy.names)
-    X_nom, U_nom = nominal_rollout(mpc.system, mpc.rollout_law, x, grid, refs, mpc.substeps, rates,
-                                   compiled=mpc.compiled)
+    nominal = mpc.nominal_plan(x, grid, refs, rates)
     level = mpc.levels[0]
     ts = TaskSpace(mpc.system, mpc.hierarchy, t, x, refs.at(t))
-    rows = level.rows(ts, U_nom[0])
-    nlp = level.nlp(grid, x, Plan(U_nom, X_nom), rates)
+    rows = level.rows(ts, nominal.U[0])
+    nlp = level.nlp(grid, x, nominal, rates)
     return [float(nlp.stage_cost(nlp.rollout(U), U)) + level.slack_cost(rows, U[0]) for U in plans]
 
 

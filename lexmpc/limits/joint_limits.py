@@ -92,27 +92,29 @@ class JointLimits:
 
     def rows_at(self, q: np.ndarray, dq: np.ndarray, Minv: np.ndarray,
                 drift: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The barrier rows G u <= h of :meth:`rows` from the model's terms at one state.
+        """The barrier rows G u <= h of :meth:`rows` from the model's terms at one state, or at K states
+        at once (leading dimensions: the same entries as one state at a time, bit for bit).
 
         Args:
-            q: generalized coordinates (n,).
-            dq: generalized velocities (n,).
-            Minv: M(q)^-1 (n, n).
-            drift: M^-1 (C dq + G) (n,), so that ddq = M^-1 u - drift.
+            q: generalized coordinates (..., n).
+            dq: generalized velocities (..., n).
+            Minv: M(q)^-1 (..., n, n).
+            drift: M^-1 (C dq + G) (..., n), so that ddq = M^-1 u - drift.
 
         Returns:
-            ``(G, h)`` of shapes (count, n) and (count,).
+            ``(G, h)`` of shapes (..., count, n) and (..., count).
         """
         hi, lo, nh, nl = self._hi, self._lo, len(self._hi), len(self._lo)
-        G = Minv[self._joint] * self._sign[:, None]
-        h = np.empty(len(self._joint))
+        G = Minv[..., self._joint, :] * self._sign[:, None]
+        h = np.empty(q.shape[:-1] + (len(self._joint),))
         # each entry in the order of the scalar formulas of the module docstring (the same rounding)
-        h[:nh] = drift[hi] - self.k1 * dq[hi] + self.k0 * (self._qmax_m - q[hi])
-        h[nh:nh + nl] = -drift[lo] + self.k1 * dq[lo] + self.k0 * (q[lo] - self.q_min[lo] - self.margin)
+        h[..., :nh] = drift[..., hi] - self.k1 * dq[..., hi] + self.k0 * (self._qmax_m - q[..., hi])
+        h[..., nh:nh + nl] = (-drift[..., lo] + self.k1 * dq[..., lo]
+                              + self.k0 * (q[..., lo] - self.q_min[lo] - self.margin))
         v = self._joint[nh + nl:]
-        dv, dqv, cap = drift[v], dq[v], self._dqmax_v
-        h[nh + nl::2] = dv[::2] + self.kv * (cap[::2] - dqv[::2])
-        h[nh + nl + 1::2] = -dv[1::2] + self.kv * (cap[1::2] + dqv[1::2])
+        dv, dqv, cap = drift[..., v], dq[..., v], self._dqmax_v
+        h[..., nh + nl::2] = dv[..., ::2] + self.kv * (cap[::2] - dqv[..., ::2])
+        h[..., nh + nl + 1::2] = -dv[..., 1::2] + self.kv * (cap[1::2] + dqv[..., 1::2])
         return G, h
 
     def state_rows(self, nx: int) -> tuple[np.ndarray, np.ndarray]:

@@ -85,6 +85,13 @@ class SafetyFilter:
         """True when G u <= h + tol (1 + |h|)."""
         return bool(np.all(G @ u <= h + tol * (1.0 + np.abs(h))))
 
+    @staticmethod
+    def meets_each(G: np.ndarray, h: np.ndarray, U: np.ndarray, tol: float = FILTER_TOL) -> np.ndarray:
+        """:meth:`meets` at K inputs at once: rows G (K, r, nu), bounds h (K, r), inputs U (K, nu) ->
+        (K,) booleans (False where an entry is not finite).
+        """
+        return np.all(np.einsum("krj,kj->kr", G, U) <= h + tol * (1.0 + np.abs(h)), axis=1)
+
     def project(self, G: np.ndarray, h: np.ndarray, u_ref: np.ndarray,
                 box: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray | None:
         """The filtered input u_f, or None when the projection fails (counted in ``failures``).

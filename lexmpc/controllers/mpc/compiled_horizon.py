@@ -12,8 +12,9 @@ One call each, instead of a Python loop over stages:
 Phi is the same ZOH-RK4 (``substeps`` RK4 steps) as :func:`lexmpc.model.rk4_zoh`, kappa the nominal
 law of :mod:`lexmpc.controllers.symbolic_law`; large dynamics (the Panda's) are called blocks with
 analytic derivatives (:mod:`lexmpc.model.symbolic_blocks`), not one inlined expression. With joint
-limits the law, M^-1 and the drift are compiled and the rollout filters each input in numpy (the
-safety filter). Everything is built from the system's and the
+limits the nominal rollout is compiled up to the safety filter (``nominal_filtered``: the clipped law
+rolled out, with M^-1 and the drift at each stage for the barrier rows); the filter itself stays in
+numpy. Everything is built from the system's and the
 outputs' equations on CasADi symbols; :func:`build_compiled_horizon` returns None with the reason when they do
 not (the MPC then keeps the numpy path and logs a notice). The libraries are generated into one
 C file per configuration and cached on disk (keyed by the functions' structure and constants).
@@ -130,8 +131,9 @@ class CompiledHorizon:
         substeps: RK4 steps per interval.
         nominal: also compile the nominal law (False: rollouts and derivatives only).
         filtered: the rollout's law passes through a safety filter (joint limits): the law, M^-1 and
-            the drift M^-1 (C dq + G) and one interval Phi are compiled, and the rollout filters each
-            input in numpy (:meth:`law_terms`), instead of the one compiled nominal rollout.
+            the drift M^-1 (C dq + G), one interval Phi and the rollout of the clipped law with those
+            terms (:meth:`nominal_terms`) are compiled, and the caller filters in numpy
+            (:meth:`law_terms`), instead of the one compiled nominal rollout.
         compile_c: False keeps CasADi's virtual machine (default: C where a compiler exists).
 
     Attributes:
@@ -140,6 +142,8 @@ class CompiledHorizon:
         has_nominal: the nominal rollout is compiled (one call).
         has_law: the nominal law kappa is compiled (with or without the rollout).
         has_shift: the shifted warm start (previous inputs rolled out, kappa appended) is one call.
+        has_filtered_nominal: a ``filtered`` horizon's nominal rollout is one call up to the safety
+            filter (:meth:`nominal_terms`).
         nominal_reason: why it is not ("" when it is).
     """
 
@@ -187,10 +191,12 @@ class CompiledHorizon:
                 ca.Function("eta_values_N", [x, yd, dyd], [eta_all]).map("eta_values_N", "serial", N, [], []),
                 ca.Function("terminal", [x, yd, dyd], [ca.vertcat(*Vs)])]
         self.has_nominal = False
-        #: the law kappa alone is compiled (with joint limits: the rollout filters each input in numpy)
+        #: the law kappa is compiled (with joint limits: its rollout up to the filter, has_filtered_nominal)
         self.has_law = False
         #: one interval Phi is compiled on its own (:meth:`step`)
         self.has_step = False
+        #: the nominal rollout of a ``filtered`` horizon is compiled up to its filter (:meth:`nominal_terms`)
+        self.has_filtered_nominal = False
         #: the shifted warm start is compiled (:meth:`shifted`)
         self.has_shift = False
         #: why the nominal law runs in numpy ("" when it is compiled)
@@ -211,9 +217,12 @@ class CompiledHorizon:
                 law = ca.Function("kappa", [x, r], [uk, flag])
             fns.append(law)
             if filtered:
-                # what the safety filter's barrier rows need (JointLimits.rows_at), and one interval
-                fns += [inverse_mass_and_drift(system), _named("phi", step)]
+                # what the safety filter's barrier rows need (JointLimits.rows_at), one interval, and
+                # the rollout of the clipped law with those terms at every stage (nominal_terms)
+                terms = inverse_mass_and_drift(system)
+                fns += [terms, _named("phi", step), self._filtered_function(step, law, terms, N)]
                 self.has_step = True
+                self.has_filtered_nominal = True
             else:
                 stage = ca.Function("stage", [xs, r], [step(xs, uk), uk, flag])
                 fns.append(_named("nominal", stage.mapaccum(N)))
@@ -297,6 +306,21 @@ class CompiledHorizon:
         u_tail, flag = law(X[:, -1], r)
         return ca.Function("shifted", [x0, U, r], [ca.horzcat(X, step(X[:, -1], u_tail)), u_tail, flag])
 
+    def _filtered_function(self, step: Any, law: Any, terms: Any, N: int) -> Any:
+        """The MX function ``nominal_filtered`` (x_0, r_0..r_{N-1}, lo, hi) -> (x_1..x_N, kappa(x_k),
+        flags, M^-1(x_k), drift(x_k)), k < N: the rollout x_{k+1} = Phi(x_k, clip(kappa(x_k), lo, hi)),
+        with what the safety filter checks at each stage (lo, hi given once per stage).
+        """
+        ca = require_casadi()
+        nx, nu = self.system.nx, self.system.nu
+        xs, r = ca.MX.sym("x", nx), ca.MX.sym("r", reference_size(self.hierarchy))
+        lo, hi = ca.MX.sym("lo", nu), ca.MX.sym("hi", nu)
+        uk, flag = law(xs, r)
+        Minv, drift = terms(xs)
+        stage = ca.Function("filtered_stage", [xs, r, lo, hi],
+                            [step(xs, ca.fmin(ca.fmax(uk, lo), hi)), uk, flag, Minv, drift])
+        return _named("nominal_filtered", stage.mapaccum(N))
+
     def _call(self, name: str, *args: Any) -> list[np.ndarray]:
         """Flat column-major results of one compiled function (arguments laid out the same way)."""
         return self._f[name](*args)
@@ -338,6 +362,26 @@ class CompiledHorizon:
                 X[k + 1] = rk4_zoh(self.system, X[k], U[k], self._h, self._substeps)
                 self.numpy_law_evaluations += 1
         return X, U
+
+    def nominal_terms(self, x0: np.ndarray, grid: Grid, u_min: np.ndarray, u_max: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The nominal rollout of a ``filtered`` horizon up to its safety filter, in one call: the
+        rollout x_{k+1} = Phi(x_k, clip(kappa(x_k))) on U = [u_min, u_max], and at each of its N stages
+        what the filter checks.
+
+        Returns:
+            (X (N+1, nx), kappa(x_k) before the filter and the clip (N, nu), the near-singular flags
+            (N,), M^-1(x_k) (N, n, n), M^-1 (C dq + G)(x_k) (N, n)). From the first stage whose input
+            the filter would change, or whose flag is set, the states are not the filtered law's: the
+            caller continues from there (:meth:`LexMPC._filtered_nominal`).
+        """
+        R = self.references(grid)[2][: self.N]
+        N, nx, nu, n = self.N, self.system.nx, self.system.nu, self.system.n
+        Xs, Us, flags, Minv, drift = self._call("nominal_filtered", x0, R, np.tile(u_min, (N, 1)),
+                                                np.tile(u_max, (N, 1)))
+        X = np.vstack([x0[None, :], Xs.reshape(-1, nx)])
+        return (X, Us.reshape(N, nu), flags.astype(bool), Minv.reshape(N, n, n).transpose(0, 2, 1),
+                drift.reshape(N, n))
 
     def law_terms(self, x: np.ndarray, setpoints: dict) -> tuple[np.ndarray, bool, np.ndarray, np.ndarray]:
         """(kappa(x) before any safety filter, the near-singular flag, M^-1, M^-1 (C dq + G)) at one

@@ -18,7 +18,8 @@ nearest the SQP's result on the segment between them that meets them. When the t
 
 Joint limits (``barriers``; docs/mpc.md, section 6): their first-step barrier rows come first among
 the hard rows of every level, and along the horizon S x_k <= b (k = 1..N) enter every level as hard
-rows. The nominal rollout passes each nominal input through the safety filter, and level 1's warm
+rows. The nominal rollout passes each nominal input through the safety filter (one compiled call up
+to the first stage it changes, :meth:`LexMPC._filtered_nominal`), and level 1's warm
 start u_0 is projected onto its hard rows (barrier and CLF rows, input bounds); when no input meets
 them all, level 1 conflicts with the limits: the step reports it (status BARRIER_CONFLICT, counted as
 a failure) and applies the filtered nominal input.
@@ -296,6 +297,41 @@ class LexMPC(Controller):
         self.level_sqp = "c"
         return ""
 
+    def nominal_plan(self, x: np.ndarray, grid: Grid, references: References, rates: StepRates | None) -> Plan:
+        """The nominal law's closed loop over the horizon from x (Algorithm 1, first line), kappa
+        filtered by the safety filter with joint limits and clipped into U (and the rate bounds).
+        """
+        bounded = rates is not None and rates.rates.has_bounds
+        if self.barriers is not None and self.compiled is not None and self.compiled.has_filtered_nominal \
+                and not bounded:
+            X, U = self._filtered_nominal(x, grid, references)
+        else:
+            X, U = nominal_rollout(self.system, self.rollout_law, x, grid, references, self.substeps, rates,
+                                   compiled=self.compiled)
+        return Plan(U, X)
+
+    def _filtered_nominal(self, x: np.ndarray, grid: Grid, references: References) -> tuple[np.ndarray, np.ndarray]:
+        """(X, U) of the filtered nominal rollout with joint limits: one compiled call up to the first
+        stage where the safety filter would change kappa (or the compiled law flags a near-singular
+        state), then :meth:`_filtered_kappa` stage by stage from there. The same inputs as the loop of
+        :func:`nominal_rollout` over :meth:`_filtered_kappa` (where no row is within rounding of its
+        tolerance: the check runs on all stages at once).
+        """
+        assert self.compiled is not None and self.barriers is not None
+        n, N = self.system.n, self.N
+        X, U_law, near, Minv, drift = self.compiled.nominal_terms(x, grid, self.u_min, self.u_max)
+        with np.errstate(over="ignore", invalid="ignore"):
+            G, h = self.barriers.rows_at(X[:-1, :n], X[:-1, n:], Minv, drift)
+            kept = ~near & SafetyFilter.meets_each(G, h, U_law)
+        first = N if kept.all() else int(np.argmin(kept))
+        U = np.empty((N, self.system.nu))
+        U[:first] = np.clip(U_law[:first], self.u_min, self.u_max)
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            for k in range(first, N):       # from the first stage the filter changes: as the Python loop
+                U[k] = self._filtered_kappa(grid.t[k], X[k], references.at(grid.t[k]))
+                X[k + 1] = self.compiled.step(X[k], U[k])
+        return X, U
+
     def _filtered_kappa(self, t: float, x: np.ndarray, setpoints: dict) -> np.ndarray:
         """:meth:`MinNormLaw.kappa` with joint limits from the compiled law and model terms: kappa(x),
         then the safety filter on the barrier rows at x, then the input bounds (numpy's law where the
@@ -466,9 +502,7 @@ class LexMPC(Controller):
         ts: TaskSpace | ClfRowsAt = self.compiled.clf_rows(x, grid, self.barriers) \
             if self.level_sqp == "c" and self.compiled is not None \
             else TaskSpace(self.system, self.hierarchy, t, x, references.at(t))
-        X, U = nominal_rollout(self.system, self.rollout_law, x, grid, references, self.substeps, rates,
-                               compiled=self.compiled)
-        plan = Plan(U, X)                                                   # 1. the nominal plan
+        plan = self.nominal_plan(x, grid, references, rates)                # 1. the nominal plan
         reports: list[LevelReport] = []
         fallback, deadline_hit, stopped = None, False, None
         for level in self.levels:                                           # 2.-3. the levels in order
