@@ -200,3 +200,42 @@ def test_the_compiled_filtered_nominal_rollout_is_the_stage_by_stage_loop():
         kept = SafetyFilter.meets_each(G, h, terms[1])
         firsts.append(mpc.N if kept.all() else int(np.argmin(kept)))
     assert mpc.N in firsts and 0 in firsts and any(0 < f < mpc.N for f in firsts)
+
+
+def test_the_filter_projects_exactly_and_leaves_what_has_no_projection_to_its_slack_qp():
+    """Where an input of U meets the rows, the filter's input is the exact projection (DAQP's active
+    set; Clarabel at 1e-14 agrees to 1e-10) on every state the nominal law's filter changes along the
+    case study with a joint limit, and OSQP's slack QP (``nearest_first=False``) to its tolerance.
+    Where no input of U meets them the hard projection gives nothing, and the slack QP the least
+    violation."""
+    import cvxpy as cp
+
+    from lexmpc.controllers.nominal import MinNormLaw
+    from lexmpc.limits.safety_filter import nearest_input
+    problem = load_problem("cart-arm", ["q_min=[-inf, pi/6-0.05, -inf]", "rate_weight=0"])
+    log = problem.simulate(problem.controller("nominal"), duration=3.0, progress=False)
+    refs, law = problem.references(), MinNormLaw(problem.system, problem.hierarchy)
+    lo, hi = problem.system.input_bounds()
+    exact = SafetyFilter(problem.system.nu, problem.barriers.count, lo, hi)
+    slack = SafetyFilter(problem.system.nu, problem.barriers.count, lo, hi, nearest_first=False)
+    checked = 0
+    for t, x in zip(log.t, log.x):
+        u = law.kappa(t, x, refs.at(t))
+        G, h = problem.barriers.rows(TaskSpace(problem.system, problem.hierarchy, t, x, refs.at(t), clf_rows=False))
+        if SafetyFilter.meets(G, h, u):
+            continue
+        v, norm = cp.Variable(u.size), np.linalg.norm(G, axis=1)        # Clarabel on unit normals
+        cp.Problem(cp.Minimize(cp.sum_squares(v - u)), [G / norm[:, None] @ v <= h / norm, v >= lo, v <= hi]).solve(
+            solver="CLARABEL", tol_gap_abs=1e-14, tol_gap_rel=1e-14, tol_feas=1e-14)
+        u_exact, outcome = exact.apply(G, h, u)
+        assert outcome is FilterOutcome.FILTERED and np.max(np.abs(u_exact - v.value)) <= 1e-10
+        assert np.max(np.abs(slack.apply(G, h, u)[0] - v.value)) <= 1e-6
+        checked += 1
+    assert checked > 20 and exact.nearest_solves == checked
+    # braking needs fx <= -9.775 (test above); within |fx| <= 2 no input meets the row
+    point = load_problem("point-mass", {"q_max": [0.5, np.inf]})
+    x = np.array([0.49, 0.0, 1.0, 0.0])
+    G, h = point.barriers.rows(TaskSpace(point.system, point.hierarchy, 0.0, x, point.references().at(0.0),
+                                         clf_rows=False))
+    assert nearest_input(G / np.linalg.norm(G, axis=1)[:, None], h / np.linalg.norm(G, axis=1),
+                         np.array([5.0, 1.0]), np.full(2, -2.0), np.full(2, 2.0)) is None

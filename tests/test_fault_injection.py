@@ -116,6 +116,7 @@ def test_safety_filter_faults_are_survived_and_counted(name, p):
     compensation, counted, and the loop goes on."""
     problem = lm.load_problem("point-mass", ["q_max=[0.2, inf]"])
     law = problem.controller(name)
+    law.filter.nearest_first = False          # every projection reaches the faulty slack QP (test below)
     law.filter.solver = FaultySolver(law.filter.solver, p)
     log = _run(problem, law, 3.0)
     counted = sum(r.solver_failures for r in log.results)
@@ -128,11 +129,43 @@ def test_safety_filter_faults_are_survived_and_counted(name, p):
 def test_the_mpc_warm_start_filter_faults_are_counted():
     problem = lm.load_problem("point-mass", ["q_max=[0.2, inf]"])
     mpc = problem.controller("mpc", mode="realtime")
+    mpc.warm_law.filter.nearest_first = False
     mpc.warm_law.filter.solver = FaultySolver(mpc.warm_law.filter.solver, 0.5)
     log = _run(problem, mpc, 2.0)
     solver = mpc.warm_law.filter.solver
     assert solver.injected > 0
     assert summarize(problem, log)["solver_failures"]["filters"] == solver.injected + solver.genuine
+
+
+@pytest.mark.parametrize("fault", FAULTS)
+def test_a_failed_exact_projection_leaves_the_input_to_the_filters_slack_qp(monkeypatch, fault):
+    """DAQP's hard projection (the filter's first try) raising, reporting infeasibility or returning
+    NaN at every other call: the slack QP answers those projections, so the closed loop is that of the
+    filter without the first try wherever the injected calls fall, and nothing is counted as failed."""
+    import daqp
+
+    problem = lm.load_problem("point-mass", ["q_max=[0.2, inf]"])
+    plain = problem.controller("nominal")
+    plain.filter.nearest_first = False
+    reference = _run(problem, plain, 3.0)
+    calls = [0]
+    solve = daqp.solve
+
+    def faulty(*args, **kwargs):
+        calls[0] += 1
+        if calls[0] % 2:
+            return solve(*args, **kwargs)
+        if fault == "raise":
+            raise EXCEPTIONS[calls[0] % len(EXCEPTIONS)]
+        x, fval, exitflag, info = solve(*args, **kwargs)
+        return (x, fval, -1, info) if fault == "infeasible" else (np.full_like(x, np.nan), fval, exitflag, info)
+
+    monkeypatch.setattr(daqp, "solve", faulty)
+    law = problem.controller("nominal")
+    log = _run(problem, law, 3.0)
+    assert calls[0] > 10 and law.filter.nearest_solves == (calls[0] + 1) // 2
+    assert log.failures == 0 and sum(r.solver_failures for r in log.results) == 0
+    assert np.max(np.abs(log.u - reference.u)) <= 1e-6
 
 
 class InterruptedBackend:

@@ -61,6 +61,11 @@ CASES = {
     "cart-arm-urdf/mpc-realtime": ("cart-arm-urdf", [], "mpc", RECORDED_REALTIME, 0.4),
     "panda/nominal": ("panda", [], "nominal", {}, 1.0),
 }
+#: cases compared at a looser tolerance than 1e-12 on the recording's libraries, and why: the safety
+#: filter now solves its hard projection exactly (DAQP; lexmpc/limits/safety_filter.py), where the
+#: recording's solved the slack QP to OSQP's tolerance (2.8e-8 from the exact projection on this loop's
+#: filtered states, which tests/test_barriers.py checks the filter against)
+TOLERANCE = {"cart-arm-limits/nominal": 1e-6}
 SLOW = {"cart-arm/mpc-default", "cart-arm/mpc-reference", "point-mass-limits/mpc-realtime"}
 
 
@@ -84,8 +89,9 @@ def test_closed_loop_equals_the_recording(case):
     x, u = RECORDED[case + "/x"], RECORDED[case + "/u"]
     assert log.x.shape == x.shape and log.fallbacks == 0
     if _same_libraries():
-        assert np.max(np.abs(log.x - x)) <= 1e-12
-        assert np.max(np.abs(log.u - u)) <= 1e-12
+        tol = TOLERANCE.get(case, 1e-12)
+        assert np.max(np.abs(log.x - x)) <= tol
+        assert np.max(np.abs(log.u - u)) <= tol
     else:
         assert np.max(np.abs(log.x[:EARLY] - x[:EARLY])) <= 1e-6
         assert np.max(np.abs(log.u[:EARLY] - u[:EARLY])) <= 1e-6

@@ -102,10 +102,16 @@ def row_violations(problem: Problem, log: Log) -> dict:
     return {"clf_rows": max(clf, 0.0), "priority_rows": max(prio, 0.0)}
 
 
-def closed_loop(problem: Problem, mode: str, **options: Any) -> tuple[dict, Log, LexMPC]:
-    """A closed loop of the MPC in ``mode`` on ``problem``, and its figures."""
+def closed_loop(problem: Problem, mode: str, configure: Callable[[LexMPC], None] | None = None,
+                **options: Any) -> tuple[dict, Log, LexMPC]:
+    """A closed loop of the MPC in ``mode`` on ``problem``, and its figures; ``configure`` is applied to
+    the MPC before it runs.
+    """
     mpc = LexMPC(problem.system, problem.hierarchy, input_weight=problem.params["phi"], mode=mode, **options)
-    compiled_parts = _time_compiled_sqp(mpc)
+    if configure is not None:
+        configure(mpc)
+    qp_counts: dict[str, int] = {}
+    compiled_parts = _time_compiled_sqp(mpc, qp_counts)
     log = problem.simulate(mpc, progress=False)
     w = {t.name: t.cost_weight for t in problem.hierarchy.tasks}
     m = log.metrics(problem.params["phi"], w)
@@ -127,6 +133,7 @@ def closed_loop(problem: Problem, mode: str, **options: Any) -> tuple[dict, Log,
         out["compiled_sqp_ms_per_step"] = {k: 1e3 * v / steps for k, v in compiled_parts.items()}
         out["compiled_sqp_ms_per_step"]["outside the compiled SQP"] = \
             1e3 * float(np.sum(log.step_time)) / steps - out["compiled_sqp_ms_per_step"]["compiled SQP (whole call)"]
+        out["compiled_sqp_qps"] = {k: v for k, v in qp_counts.items() if k != "qps"}
     return out, log, mpc
 
 
@@ -221,7 +228,7 @@ def interleaved_growth(duration: float, N: int = 100, base: int = 25) -> dict:
 def _time_compiled_sqp(mpc: LexMPC, counts: dict[str, int] | None = None) -> dict[str, float]:
     """With the compiled SQP, a dict that fills with the time [s] of its calls and of their parts as the
     closed loop runs (level_sqp.c times them); empty otherwise. ``counts["qps"]``, when given, counts
-    its QPs.
+    its QPs, ``counts["on a working set"]`` and ``counts["whole (DAQP)"]`` how they were answered.
     """
     totals: dict[str, float] = {}
     for level in mpc.levels:
@@ -239,6 +246,8 @@ def _time_compiled_sqp(mpc: LexMPC, counts: dict[str, int] | None = None) -> dic
                 totals[name] = totals.get(name, 0.0) + v
             if counts is not None:
                 counts["qps"] = counts.get("qps", 0) + sum(_native.qp_counts)
+                counts["on a working set"] = counts.get("on a working set", 0) + _native.qp_counts[0]
+                counts["whole (DAQP)"] = counts.get("whole (DAQP)", 0) + _native.qp_counts[1]
             return result
 
         native.solve = timed                 # type: ignore[method-assign]
@@ -426,6 +435,38 @@ def panda(duration: float) -> dict:
                       "numpy": parts(duration, "panda", rate_weight=rate_weight, compiled=False)}}
 
 
+def binding_limits(duration: float) -> dict:
+    """The point mass with velocity limits (0.3 m/s) that bind along the horizon, in the realtime mode:
+    per-step timing, how the compiled SQP's QPs were answered, and the safety filters' projections
+    (the nominal rollout's and level 1's warm start's: exact by DAQP, or left to the slack QP); and the
+    same loop with every projection sent to the slack QP (``nearest_first=False``), stepped in turn with
+    it on the same states.
+    """
+    def loop(nearest: bool) -> tuple[dict, LexMPC]:
+        problem = load_problem("point-mass", {"dq_max": [0.3, 0.3], "duration": duration})
+
+        def configure(mpc: LexMPC) -> None:
+            for f in _filters(mpc):
+                f.nearest_first = nearest
+        res, _, mpc = closed_loop(problem, "realtime", configure, rate_weight=problem.params.get("rate_weight", 0.0),
+                                  barriers=problem.barriers)
+        exact = sum(f.nearest_solves for f in _filters(mpc))
+        res["projections"] = {"exact (DAQP)": exact, "slack QP": sum(f.projections for f in _filters(mpc)) - exact}
+        return res, mpc
+    exact, _ = loop(True)
+    slack, _ = loop(False)
+    keys = ("timing", "fallbacks", "failures", "J", "level_sqp", "compiled_sqp_ms_per_step", "compiled_sqp_qps",
+            "projections")
+    return {"exact_projection": {k: exact[k] for k in keys if k in exact},
+            "slack_qp_only": {k: slack[k] for k in keys if k in slack},
+            "ratio_of_medians": slack["timing"]["median_ms"] / exact["timing"]["median_ms"]}
+
+
+def _filters(mpc: LexMPC) -> list:
+    """The MPC's safety filters: the nominal rollout's and level 1's warm start's (those it has)."""
+    return [f for f in (mpc.warm_law.filter, mpc.levels[0].warm_filter if mpc.levels else None) if f is not None]
+
+
 def run(duration: float = 4.0, modes: Sequence[str] = ("realtime", "converged"), with_reference: bool = True,
         with_growth: bool = True, growth_duration: float = 1.0, every: int = 5, out: Path | None = None,
         echo: Callable[[str], None] = print, with_parts: bool = True, panda_duration: float = 5.0,
@@ -541,6 +582,16 @@ def run(duration: float = 4.0, modes: Sequence[str] = ("realtime", "converged"),
             for kind, prof in pr["parts"].items():
                 echo(f"panda, parts of a realtime step ({kind} numerics: {prof['numerics']}), median ms: "
                      + ", ".join(f"{k} {v:.2f}" for k, v in prof["median_ms"].items()))
+    if panda_duration > 0:
+        results["binding_limits"] = bl = binding_limits(min(2.0, panda_duration))
+        for key, r in (("exact projection", bl["exact_projection"]), ("slack QP only", bl["slack_qp_only"])):
+            t = r["timing"]
+            echo(f"point mass, velocity limits binding (realtime, filters: {key}): median {t['median_ms']:.2f} ms, "
+                 f"p99 {t['p99_ms']:.2f}; fallbacks {r['fallbacks']}; projections " + ", ".join(
+                     f"{k} {v}" for k, v in r["projections"].items())
+                 + ("; QPs " + ", ".join(f"{k} {v}" for k, v in r["compiled_sqp_qps"].items())
+                    if "compiled_sqp_qps" in r else ""))
+        echo(f"{'':>10}  slack QP only / exact projection, median: {bl['ratio_of_medians']:.1f}x")
     if scenarios > 0:
         results["optimality"] = []
         for w in optimality.RATE_WEIGHTS:

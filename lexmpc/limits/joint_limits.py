@@ -105,17 +105,22 @@ class JointLimits:
             ``(G, h)`` of shapes (..., count, n) and (..., count).
         """
         hi, lo, nh, nl = self._hi, self._lo, len(self._hi), len(self._lo)
-        G = Minv[..., self._joint, :] * self._sign[:, None]
-        h = np.empty(q.shape[:-1] + (len(self._joint),))
+        # the joints on the first axis ((n,) or (n, K)), so that one state indexes as fast as before
+        qT, dqT, dT = q.T, dq.T, drift.T
+        col = (slice(None),) + (None,) * (qT.ndim - 1)          # per-row constants against (rows, K)
+        MT = Minv if Minv.ndim == 2 else np.moveaxis(Minv, -2, 0)
+        G = MT[self._joint] * self._sign[col + (None,)]
+        h = np.empty((len(self._joint),) + qT.shape[1:])
         # each entry in the order of the scalar formulas of the module docstring (the same rounding)
-        h[..., :nh] = drift[..., hi] - self.k1 * dq[..., hi] + self.k0 * (self._qmax_m - q[..., hi])
-        h[..., nh:nh + nl] = (-drift[..., lo] + self.k1 * dq[..., lo]
-                              + self.k0 * (q[..., lo] - self.q_min[lo] - self.margin))
+        h[:nh] = dT[hi] - self.k1 * dqT[hi] + self.k0 * (self._qmax_m[col] - qT[hi])
+        h[nh:nh + nl] = -dT[lo] + self.k1 * dqT[lo] + self.k0 * (qT[lo] - self.q_min[lo][col] - self.margin)
         v = self._joint[nh + nl:]
-        dv, dqv, cap = drift[..., v], dq[..., v], self._dqmax_v
-        h[..., nh + nl::2] = dv[..., ::2] + self.kv * (cap[::2] - dqv[..., ::2])
-        h[..., nh + nl + 1::2] = -dv[..., 1::2] + self.kv * (cap[1::2] + dqv[..., 1::2])
-        return G, h
+        dv, dqv, cap = dT[v], dqT[v], self._dqmax_v[col]
+        h[nh + nl::2] = dv[::2] + self.kv * (cap[::2] - dqv[::2])
+        h[nh + nl + 1::2] = -dv[1::2] + self.kv * (cap[1::2] + dqv[1::2])
+        if qT.ndim == 1:
+            return G, h
+        return np.moveaxis(G, 0, -2), np.moveaxis(h, 0, -1)
 
     def state_rows(self, nx: int) -> tuple[np.ndarray, np.ndarray]:
         """The same limits as rows S x <= b on a state x = (q, dq) of size ``nx``, one per barrier row:

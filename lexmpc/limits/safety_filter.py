@@ -5,8 +5,14 @@
 (D = diag(1 / |G_i|): every row scaled to a unit normal). One QP, always feasible: with w
 (:data:`LEAST_VIOLATION_WEIGHT`) above the multipliers of the rows it is the nearest input meeting
 them (s = 0) whenever one exists within U, and otherwise the input of U that violates them least
-(the rows cannot be kept within the input bounds). Solving a hard projection first would need OSQP to
-certify infeasibility, slow and fragile with the strict certificates lexmpc uses.
+(the rows cannot be kept within the input bounds).
+
+The filter first solves the hard projection, min |u - u_ref|^2 s.t. D G u <= D h, u in U, with DAQP
+(nu variables: an exact active set in microseconds). When DAQP finds it and its multipliers mu (of the
+rows, in the cost's scale) are at most w, the pair (u, s = 0) meets the KKT conditions of the QP above,
+so u is its solution; only otherwise (no input of U meets the rows, or a multiplier above w) the QP
+above is solved with slacks by its solver (OSQP by default, which would be slow and fragile to certify
+infeasibility of the hard projection itself).
 
 The rows are the joint limits' barrier rows (:meth:`lexmpc.limits.JointLimits.rows`) for the PD and
 nominal laws and for the fallbacks of the QP controllers, or, in the MPC, level 1's hard rows
@@ -52,6 +58,8 @@ class SafetyFilter:
             of the controller's level solvers stay theirs).
         variable_box: the box is given at every projection (``box=``) instead of U (rate bounds
             narrow it step by step); U then only says which entries are bounded at all.
+        nearest_first: solve the hard projection with DAQP first (module docstring); False sends
+            every projection to ``solver``.
 
     Attributes:
         counts: how many inputs were filtered, least-violating, or failed.
@@ -59,7 +67,13 @@ class SafetyFilter:
     """
 
     def __init__(self, nu: int, n_rows: int, u_min: np.ndarray, u_max: np.ndarray, solver: QPSolver | None = None,
-                 variable_box: bool = False):
+                 variable_box: bool = False, nearest_first: bool = True):
+        self.u_min = np.broadcast_to(np.asarray(u_min, float), (nu,)).copy()
+        self.u_max = np.broadcast_to(np.asarray(u_max, float), (nu,)).copy()
+        self.nearest_first = nearest_first
+        #: projections asked for (:meth:`project`), and those the hard projection (DAQP) answered
+        self.projections = 0
+        self.nearest_solves = 0
         self.u = cp.Variable(nu, name="u")
         self.G = cp.Parameter((n_rows, nu), name="Gb")
         self.h = cp.Parameter(n_rows, name="hb")
@@ -98,6 +112,7 @@ class SafetyFilter:
 
         See :meth:`_project`.
         """
+        self.projections += 1
         u = self._project(G, h, u_ref, box)
         if u is None:
             self.failures += 1
@@ -129,6 +144,12 @@ class SafetyFilter:
             values += ((self.lo, np.asarray(box[0], float)), (self.hi, np.asarray(box[1], float)))
         if not all(np.all(np.isfinite(value)) for _, value in values):
             return None
+        if self.nearest_first:
+            lo, hi = (self.u_min, self.u_max) if box is None else box
+            u = nearest_input(G, h, u_ref, np.asarray(lo, float), np.asarray(hi, float))
+            if u is not None:
+                self.nearest_solves += 1
+                return u
         try:
             if self._backend is None:
                 for param, value in values:          # CVXPY compiles its map from valued Parameters
@@ -168,3 +189,36 @@ class SafetyFilter:
             outcome = FilterOutcome.FILTERED if self.meets(G, h, u_f, MEETS_TOL) else FilterOutcome.LEAST_VIOLATION
         self.counts[outcome] += 1
         return (u, outcome) if u_f is None else (u_f, outcome)
+
+
+#: DAQP's "no bound"
+_NO_BOUND = 1e30
+#: DAQP's primal tolerance for the hard projection (rows scaled to unit normals)
+NEAREST_PRIMAL_TOL = 1e-10
+
+
+def nearest_input(G: np.ndarray, h: np.ndarray, u_ref: np.ndarray, lo: np.ndarray,
+                  hi: np.ndarray) -> np.ndarray | None:
+    """The hard projection argmin |u - u_ref|^2 s.t. G u <= h, lo <= u <= hi (rows G with unit normals),
+    by DAQP, when it is also the least-violation QP's solution: found, its rows' multipliers mu (KKT:
+    2 (u - u_ref) + G^T mu + box terms = 0) at most :data:`LEAST_VIOLATION_WEIGHT`, and met within
+    :data:`MEETS_TOL`; None otherwise (no input of the box meets the rows, or DAQP did not finish).
+    """
+    import daqp
+    nu = u_ref.size
+    upper = np.concatenate([np.minimum(hi, _NO_BOUND), np.minimum(h, _NO_BOUND)])
+    lower = np.concatenate([np.maximum(lo, -_NO_BOUND), np.full(h.size, -_NO_BOUND)])
+    try:
+        u, _, exitflag, info = daqp.solve(np.eye(nu), -u_ref, np.ascontiguousarray(G), upper, lower,
+                                          np.zeros(nu + h.size, dtype=np.int32), primal_tol=NEAREST_PRIMAL_TOL)
+    except Exception:
+        return None
+    if exitflag != 1:
+        return None
+    u = np.asarray(u, float)
+    # DAQP's cost is 1/2 |u - u_ref|^2 + const: the filter's multipliers are twice DAQP's
+    mu = 2.0 * np.abs(np.asarray(info["lam"], float)[nu:])
+    if not (np.all(np.isfinite(u)) and np.all(mu <= LEAST_VIOLATION_WEIGHT)
+            and SafetyFilter.meets(G, h, u, MEETS_TOL)):
+        return None
+    return u
