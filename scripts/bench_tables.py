@@ -180,6 +180,20 @@ def main() -> None:
         if jl.get("compiled_sqp_ms_per_step"):
             print("  the compiled SQP, mean ms per step: "
                   + ", ".join(f"{k} {v:.2f}" for k, v in jl["compiled_sqp_ms_per_step"].items()))
+    if "joint_limits_binding" in p:
+        jb = p["joint_limits_binding"]
+        print(timing_line(f"Panda with velocity limits of {jb['dq_max']:g} rad/s that bind (|dq| up to "
+                          f"{jb['max_abs_dq']:.3f}): realtime", jb))
+        if jb.get("compiled_sqp_qps"):
+            print("  its QPs: " + ", ".join(f"{k} {v}" for k, v in jb["compiled_sqp_qps"].items()))
+    if "binding_limits" in b:
+        bl = b["binding_limits"]
+        for what, r in (("the exact projection first", bl["exact_projection"]),
+                        ("the slack QP alone", bl["slack_qp_only"])):
+            qps = r.get("compiled_sqp_qps", {})
+            print(timing_line(f"Point mass with velocity limits that bind, safety filters by {what}:", r)
+                  + "; projections " + ", ".join(f"{k} {v}" for k, v in r["projections"].items())
+                  + ("; QPs " + ", ".join(f"{k} {v}" for k, v in qps.items()) if qps else ""))
     if "codegen" in p:
         cg = p["codegen"]
         print(f"Panda in the codegen mode (SQP loop in {'C' if cg['level_sqp'] == 'c' else 'Python'}, QP {cg['qp']}): "

@@ -166,10 +166,9 @@ def test_with_rate_bounds_it_gives_the_python_sqps_closed_loop_within_the_bounds
 def test_with_joint_limits_it_gives_the_python_sqps_inputs_and_keeps_the_limits(factorization):
     """Velocity limits that bind along the horizon (S x_k <= b in the QP, the barrier rows at x(t)
     among the hard rows): on every state of the Python SQP's closed loop the compiled SQP gives its
-    input, and the limits hold. Some QPs are answered on a working set of rows (the barrier rows, whose
-    normals are +-e_i^T M^-1, would make its Gram matrix singular from the start: they join it only
-    when broken); where the limits bind at many stages the set passes its cap and DAQP takes the whole
-    QP, as on the Python loop."""
+    input, and the limits hold. Every QP is answered on a working set of rows: the barrier rows at x(t)
+    and the velocity-limit rows of stage 1 are parallel (both +-e_i^T M^-1 in u_0), and the factor of the
+    set's Gram matrix (or its QR) takes a member that depends on those before it as bounds only."""
     problem = load_problem("point-mass", {"dq_max": [0.3, 0.3], "duration": 1.0})
 
     def mpc(compiled_sqp):
@@ -190,7 +189,7 @@ def test_with_joint_limits_it_gives_the_python_sqps_inputs_and_keeps_the_limits(
             assert level.native is not None
             on_rows, whole = on_rows + level.native.qp_counts[0], whole + level.native.qp_counts[1]
     assert worst <= 1e-9
-    assert on_rows > 0 and whole > 0
+    assert on_rows > 0 and whole == 0
     run = problem.simulate(native, progress=False)
     assert run.fallbacks == 0 and np.max(np.abs(run.x[:, 2:])) <= 0.3 + 1e-6
 
@@ -220,8 +219,8 @@ def test_naming_osqp_keeps_the_cvxpygen_solvers(cart_arm):
 
 
 def test_with_binding_input_bounds_its_working_set_gives_the_python_sqps_inputs():
-    """u_max = 6 binds along the horizon: the QPs on a working set of rows add the bounds they break (or
-    leave the QP to DAQP whole) and give the Python SQP's inputs, both stepped cold on the states of its
+    """u_max = 6 binds along the horizon: the QPs on a working set of rows add the bounds they break and
+    give the Python SQP's inputs (none left to DAQP whole), both stepped cold on the states of its
     closed loop (with their own memories, a line search that stalls in one and not the other parts them).
     On these saturated states a level QP amplifies rounding: 1e-13 in level 1 is 2e-8 in level 2's step."""
     problem = load_problem("cart-arm", ["u_max=6", "duration=0.4"])
@@ -235,7 +234,46 @@ def test_with_binding_input_bounds_its_working_set_gives_the_python_sqps_inputs(
         a, b = native.step(float(t), x, problem.references()), python.step(float(t), x, problem.references())
         worst = max(worst, float(np.max(np.abs(a.u - b.u))))
         counts += np.sum([level.native.qp_counts for level in native.levels], axis=0)
-    assert worst <= 1e-6 and counts[0] > 0 and counts[1] > 0
+    assert worst <= 1e-6 and counts[0] > 0 and counts[1] == 0
+
+
+def test_its_working_set_takes_rows_that_depend_on_its_other_members():
+    """Random QPs whose rows repeat other rows (a multiple of a row, a row along a bound's normal e_i):
+    where a row and the one it repeats are both in the working set, the factor takes the second as
+    bounds only. Every QP is answered on the working set, with the z of DAQP on the whole QP (the
+    multipliers of parallel active rows are not unique: theirs meet the KKT conditions instead)."""
+    from lexmpc.controllers.mpc.native_sqp import daqp_location
+    if compiler() is None or daqp_location() is None:
+        pytest.skip("no C compiler, or a casadi wheel without DAQP")
+    rng = np.random.default_rng(5)
+    n, m, nr = 40, 40, 6
+    solve, free = _qp_solver(n, m, nr, 0)
+    dependent = 0
+    try:
+        for trial in range(100):
+            A = rng.standard_normal((n, n))
+            H = A @ A.T / (2 * n) + np.eye(n)
+            q = rng.standard_normal(n) * (0.5 + trial / 50)     # up to about 25 of the 40 bounds bind
+            C = rng.standard_normal((nr, n))
+            C[1] = 3.0 * C[0]                           # the same half-space as row 0, scaled
+            C[2] = np.eye(n)[trial % n]                 # the normal of z_i's bound
+            lo = np.concatenate([np.full(m, -1.0), np.full(nr, -np.inf)])
+            hi = np.concatenate([np.full(m, 1.0), rng.uniform(0.2, 1.0, nr)])
+            hi[m + 1] = 3.0 * hi[m]                     # row 1 binds with row 0
+            hi[m + 2] = 1.0                             # row 2 binds with z_i <= 1
+            flag_w, z_w, _ = solve(H, q, C, lo, hi, True)
+            flag_r, z_r, lam_r = solve(H, q, C, lo, hi, False)
+            assert flag_w == 1 and flag_r == 1
+            np.testing.assert_allclose(z_r, z_w, atol=1e-9)
+            # KKT: H z + q + lam_bounds + C^T lam_rows = 0 with the signs of the active sides
+            residual = H @ z_r + q + lam_r[:m] + C.T @ lam_r[m:]
+            assert np.max(np.abs(residual)) <= 1e-8 * (1 + np.max(np.abs(q)))
+            active = np.abs(C[:2] @ z_r - hi[m:m + 2]) <= 1e-9
+            dependent += bool(active.all()) + bool(abs(z_r[trial % n] - 1.0) <= 1e-9
+                                                  and abs(C[2] @ z_r - 1.0) <= 1e-9)
+    finally:
+        free()
+    assert dependent >= 20                              # both of a pair active, often
 
 
 def _qp_solver(n, m, nr, always):
@@ -261,9 +299,9 @@ def _qp_solver(n, m, nr, always):
 
 def test_its_qp_on_a_working_set_of_rows_equals_daqp_on_the_whole_qp():
     """Random strictly convex QPs of the level QPs' shape (76 variables, 75 bounded, 6 rows of which 5
-    start the working set, the sixth a two-sided row), from no bound binding to more than its cap:
-    wherever the working set answers, z and the multipliers are DAQP's on the whole QP; it answers most
-    of them, and leaves some to DAQP whole, as it does an infeasible QP."""
+    start the working set, the sixth a two-sided row), from no bound binding to 20-odd: the working set
+    answers each, with DAQP's z and multipliers on the whole QP; an infeasible QP it leaves to DAQP
+    whole, which names it so."""
     from lexmpc.controllers.mpc.native_sqp import daqp_location
     if compiler() is None or daqp_location() is None:
         pytest.skip("no C compiler, or a casadi wheel without DAQP")
@@ -295,7 +333,7 @@ def test_its_qp_on_a_working_set_of_rows_equals_daqp_on_the_whole_qp():
         assert solve(H, q, C, lo, hi, False)[0] == 0 and solve(H, q, C, lo, hi, True)[0] == -1
     finally:
         free()
-    assert answered >= 100 and whole > 0        # 111 and 89 on this seed
+    assert answered == 200 and whole == 0
 
 
 def test_the_realtime_mode_runs_it_by_default_and_compiled_sqp_chooses(cart_arm):

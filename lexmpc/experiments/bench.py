@@ -25,8 +25,11 @@ What it measures, in one process (timings exclude the first call, which builds a
 - the Panda (7 DOF) in the realtime mode: per-step timing and fallbacks over a closed loop (with
   the machine's speed just before and after it), the
   parts of its step with compiled and with numpy numerics, the same with the URDF's joint limits as
-  barrier rows (what ``lexmpc run panda`` runs), in the rti mode its feedback latency, in the
+  barrier rows (what ``lexmpc run panda`` runs) and with velocity limits that bind at every joint
+  along the horizon, in the rti mode its feedback latency, in the
   codegen mode its per-step timing, and the realtime mode's Python loop (alone, and in turn);
+- where limits bind: the point mass whose velocity limits bind along the horizon (:func:`binding_limits`:
+  how its QPs and its safety filters' projections were answered, against the filters' slack QP alone);
 - in the rti mode (any mode that prepares), the feedback latency (state to input) apart from the
   whole step, whose rest is the preparation of the next;
 - with ``scenarios``: the realtime mode against converged over that many closed loops from different
@@ -403,6 +406,10 @@ def parts(duration: float, problem_name: str = "cart-arm", **options: Any) -> di
     return {"median_ms": out, "numerics": mpc.numerics, "qp": f"{mpc.solver.name} ({mpc.solver.path})"}
 
 
+#: the Panda's velocity limits [rad/s] in the bench's loop where they bind (the URDF's: 2.175-2.61)
+BINDING_DQ_MAX = 0.05
+
+
 def panda(duration: float) -> dict:
     """The Panda in the realtime mode: per-step timing, fallbacks and what it computed with."""
     try:
@@ -418,6 +425,11 @@ def panda(duration: float) -> dict:
     lim, _, _ = closed_loop(limited, "realtime", rate_weight=rate_weight, barriers=limited.barriers)
     limited = load_problem("panda", {"duration": duration})
     lim["interleaved"] = interleaved(limited, rate_weight=rate_weight, barriers=limited.barriers)
+    # velocity limits of 0.05 rad/s, which bind at every joint along the horizon (hundreds of rows active)
+    tight = load_problem("panda", {"duration": duration, "dq_max": [BINDING_DQ_MAX] * 7})
+    binding, binding_log, _ = closed_loop(tight, "realtime", rate_weight=rate_weight, barriers=tight.barriers)
+    binding["dq_max"] = BINDING_DQ_MAX
+    binding["max_abs_dq"] = float(np.max(np.abs(binding_log.x[:, tight.system.n:])))
     cg, _, _ = closed_loop(load_problem("panda", {"duration": duration}), "codegen", rate_weight=rate_weight)
     py, _, _ = closed_loop(load_problem("panda", {"duration": duration}), "realtime", rate_weight=rate_weight,
                            compiled_sqp=False)
@@ -430,6 +442,9 @@ def panda(duration: float) -> dict:
             "rti": {k: rti[k] for k in ("timing", "latency", "prepared_levels", "fallbacks", "failures", "J")},
             "joint_limits": {k: lim[k] for k in (*keys, "level_sqp", "interleaved", "compiled_sqp_ms_per_step")
                              if k in lim},
+            "joint_limits_binding": {k: binding[k] for k in (*keys, "level_sqp", "compiled_sqp_ms_per_step",
+                                                              "compiled_sqp_qps", "dq_max", "max_abs_dq")
+                                     if k in binding},
             "codegen": {k: cg[k] for k in (*keys, "level_sqp", "qp", "compiled_sqp_ms_per_step") if k in cg},
             "parts": {"compiled": parts(duration, "panda", rate_weight=rate_weight),
                       "numpy": parts(duration, "panda", rate_weight=rate_weight, compiled=False)}}
@@ -576,6 +591,12 @@ def run(duration: float = 4.0, modes: Sequence[str] = ("realtime", "converged"),
                  f"stepped in turn with the Python loop: {inter['compiled']['median_ms']:.2f} against "
                  f"{inter['python']['median_ms']:.2f} ms ({inter['ratio_of_medians']:.1f}x), largest input "
                  f"difference {inter['max_abs_u_difference']:.1e}")
+            jb = pr["joint_limits_binding"]
+            qps = jb.get("compiled_sqp_qps", {})
+            echo(f"panda (realtime, velocity limits of {jb['dq_max']:g} rad/s that bind, |dq| up to "
+                 f"{jb['max_abs_dq']:.3f}): median {jb['timing']['median_ms']:.2f} ms, p99 "
+                 f"{jb['timing']['p99_ms']:.2f}; fallbacks {jb['fallbacks']}"
+                 + ("; QPs " + ", ".join(f"{k} {v}" for k, v in qps.items()) if qps else ""))
             cg = pr["codegen"]
             echo(f"panda (codegen, SQP loop in {cg['level_sqp']}, QP {cg['qp']}): median "
                  f"{cg['timing']['median_ms']:.2f} ms, p99 {cg['timing']['p99_ms']:.2f}; fallbacks {cg['fallbacks']}")

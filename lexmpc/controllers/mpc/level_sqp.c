@@ -99,7 +99,7 @@ typedef struct {
        U^-T a_s and their QR, the small LDP's data */
     int k_max, *ws, *ws_in;
     double *Uf, *zu, *Mt, *Qw, *qb, *ld_A, *ld_H, *ld_f, *ld_bu, *ld_bl, *ld_v, *ld_lam, *wv;
-    int *ld_sense;
+    int *ld_sense, *piv;             /* piv: the working set's independent members (gram_factor) */
     int rows_solves, whole_solves;   /* QPs answered on a working set, and by DAQP on the whole QP */
     /* the level QP in the horizon's structure (structured, without input rates): Q_k = E_k^T E_k and
        E_k^T e_k per stage (+ R^T R, R^T r at the last), the free response g_k, the Riccati factor of H
@@ -241,14 +241,14 @@ void* lexmpc_sqp_new(const int* sizes, const double* scalars, const int* cost_ro
     L->dU = dalloc((size_t)m); L->Ut = dalloc((size_t)m); L->Xt = dalloc((Nn + 1) * nx);
     L->vals = dalloc(Nn * ne); L->V = dalloc((size_t)nt); L->muq = dalloc((size_t)nt);
     L->U0 = dalloc((size_t)m); L->X0 = dalloc((Nn + 1) * nx); L->sense = ialloc(m + nr);
-    /* the working set's cap (ws_extend): the rows it starts with and n / 4 more (not every row: with
-       joint limits the rows along the horizon are hundreds) */
-    L->k_max = d->nt + d->nh + d->ns + (int)(n / 4) + 1;
+    /* the working set's cap (ws_extend): the rows it starts with and n more (not every row: with joint
+       limits the rows along the horizon are hundreds; past n rows the QP goes to DAQP whole) */
+    L->k_max = d->nt + d->nh + d->ns + n + 1;
     size_t km = (size_t)L->k_max;
     L->ws = ialloc(km); L->ws_in = ialloc(m + nr); L->Uf = dalloc(n * n); L->zu = dalloc(n);
     L->Mt = dalloc(km * n); L->Qw = dalloc(km * n); L->qb = dalloc(2 * km); L->ld_A = dalloc(km * km); L->ld_H = dalloc(km * km); L->ld_f = dalloc(km);
     L->ld_bu = dalloc(km); L->ld_bl = dalloc(km); L->ld_v = dalloc(km); L->ld_lam = dalloc(km);
-    L->wv = dalloc(n); L->ld_sense = ialloc(km);
+    L->wv = dalloc(n); L->ld_sense = ialloc(km); L->piv = ialloc(km);
     if (L->structured) {
         size_t na = (size_t)nx + (L->has_rates ? (size_t)nu : 0);
         L->n_aug = (int)na;
@@ -261,7 +261,7 @@ void* lexmpc_sqp_new(const int* sizes, const double* scalars, const int* cost_ro
               && L->Bt && L->tk && L->sv && L->xv && L->gram)) bad = 1;
     }
     if (!(L->ws && L->ws_in && L->Uf && L->zu && L->Mt && L->Qw && L->qb && L->ld_A && L->ld_H && L->ld_f && L->ld_bu && L->ld_bl
-          && L->ld_v && L->ld_lam && L->wv && L->ld_sense)) bad = 1;
+          && L->ld_v && L->ld_lam && L->wv && L->ld_sense && L->piv)) bad = 1;
     if (bad || !(L->Phi && L->A && L->B && L->c && L->eta && L->E && L->Ec && L->e && L->etaN && L->EN && L->R
                  && L->r && L->Gt && L->ht && L->P && L->Lam && L->Lam2 && L->K && L->QEe && L->wW && L->H
                  && L->q && L->C && L->bu && L->bl && L->z && L->lam && L->dU && L->Ut && L->Xt && L->vals
@@ -284,7 +284,7 @@ void lexmpc_sqp_free(void* handle) {
                       L->muq, L->U0, L->X0, L->sense, L->bounded, L->rate_step, L->ws, L->ws_in, L->Uf,
                       L->zu, L->Mt, L->Qw, L->qb, L->ld_A, L->ld_H, L->ld_f, L->ld_bu, L->ld_bl, L->ld_v, L->ld_lam, L->wv,
                       L->ld_sense, L->Qs, L->Ees, L->g, L->Lg, L->F, L->Gx, L->S, L->S2, L->SA, L->SB, L->At, L->Bt, L->tk,
-                      L->sv, L->xv, L->gram, L->lim_S, L->lim_b, L->lim_bx, L->lim_formed, L->lim_dx};
+                      L->sv, L->xv, L->gram, L->piv, L->lim_S, L->lim_b, L->lim_bx, L->lim_formed, L->lim_dx};
     for (size_t i = 0; i < sizeof(arrays) / sizeof(arrays[0]); i++) free(arrays[i]);
     free(L);
 }
@@ -1113,6 +1113,11 @@ static double row_value(const Level* L, int s, const double* z) {
     return v;
 }
 
+/* a member of the working set whose column is left with at most GRAM_DEPENDENT of its squared length
+ * once its projections on the members before it are taken out depends on them (qp_on_rows'
+ * Householder QR, gram_factor): it adds no direction, only its bounds */
+#define GRAM_DEPENDENT 1e-12
+
 /* The working set's shared steps (qp_on_rows, qp_on_rows_structured). ws_start: the terminal, hard and
  * soft rows with a finite bound but the barrier rows; returns their number. */
 static int ws_start(Level* L) {
@@ -1124,20 +1129,22 @@ static int ws_start(Level* L) {
     return k;
 }
 
-/* the LDP's bounds less a_s^T z_u, H = I, f = 0 (its rows R^T are the caller's), solved by DAQP into
- * ld_v and ld_lam; DAQP's exit flag */
-static int ws_solve_ldp(Level* L, int k) {
+/* the LDP's bounds less a_s^T z_u, H = I, f = 0, in nv <= k variables (its k rows R^T, nv wide, are the
+ * caller's), solved by DAQP into ld_v and ld_lam; DAQP's exit flag */
+static int ws_solve_ldp(Level* L, int nv, int k) {
+    for (int j = 0; j < nv; j++) {
+        double* hrow = L->ld_H + (size_t)j * nv;
+        for (int i = 0; i < nv; i++) hrow[i] = i == j ? 1.0 : 0.0;
+        L->ld_f[j] = 0.0;
+    }
     for (int j = 0; j < k; j++) {
-        double* hrow = L->ld_H + (size_t)j * k;
-        for (int i = 0; i < k; i++) hrow[i] = i == j ? 1.0 : 0.0;
         int s = L->ws[j];
         double d = row_value(L, s, L->zu);
-        L->ld_f[j] = 0.0;
         L->ld_bu[j] = L->bu[s] - d;
         L->ld_bl[j] = L->bl[s] - d;
         L->ld_sense[j] = 0;
     }
-    DAQPProblem ldp = {k, k, 0, L->ld_H, L->ld_f, L->ld_A, L->ld_bu, L->ld_bl, L->ld_sense};
+    DAQPProblem ldp = {nv, k, 0, L->ld_H, L->ld_f, L->ld_A, L->ld_bu, L->ld_bl, L->ld_sense};
     DAQPSettings settings;
     daqp_default_settings(&settings);
     settings.primal_tol = L->d.primal_tol;
@@ -1153,7 +1160,7 @@ static int ws_solve_ldp(Level* L, int k) {
  * the set would pass its cap */
 static int ws_extend(Level* L, int* k) {
     int n = L->n, m = L->d.N * L->d.nu, total = m + L->nr, always = L->d.nt + L->d.nh + L->d.ns;
-    int cap = always + n / 4 < L->k_max ? always + n / 4 : L->k_max;
+    int cap = always + n < L->k_max ? always + n : L->k_max;
     double tol = L->d.primal_tol;
     int added = 0;
     int lim0 = m + L->d.nt + L->d.nh + L->d.ns, lim1 = lim0 + L->d.N * L->nl;
@@ -1217,40 +1224,54 @@ static int qp_on_rows(Level* L) {
             }
         }
         memcpy(L->Qw, L->Mt, sizeof(double) * (size_t)k * n);
-        for (int j = 0; j < k; j++) {                /* Householder QR of the columns, in place */
+        /* Householder QR of the columns, in place, skipping the columns that depend on those before them
+           (what is left of |col|^2 below the pivot row at most GRAM_DEPENDENT |col|^2, as gram_factor):
+           piv[j] is column j's pivot row, or -1; nv the number of independent columns */
+        int nv = 0;
+        for (int j = 0; j < k; j++) {
             double* x = L->Qw + (size_t)j * n;
-            double sq = 0.0;
-            for (int i = j; i < n; i++) sq += x[i] * x[i];
+            double full = 0.0, sq = 0.0;
+            for (int i = 0; i < n; i++) full += L->Mt[(size_t)j * n + i] * L->Mt[(size_t)j * n + i];
+            for (int i = nv; i < n; i++) sq += x[i] * x[i];
+            if (!isfinite(sq)) return 0;
+            beta[j] = 0.0;
+            diag[j] = 0.0;
+            L->piv[j] = -1;
+            if (!(sq > GRAM_DEPENDENT * full) || nv >= n) continue;
             double norm = sqrt(sq);
-            if (norm == 0.0) { beta[j] = 0.0; diag[j] = 0.0; continue; }
-            double alpha = x[j] > 0.0 ? -norm : norm;
-            beta[j] = 1.0 / (norm * (norm + fabs(x[j])));
-            x[j] -= alpha;
+            double alpha = x[nv] > 0.0 ? -norm : norm;
+            beta[j] = 1.0 / (norm * (norm + fabs(x[nv])));
+            x[nv] -= alpha;
             diag[j] = alpha;
+            L->piv[j] = nv;
             for (int c = j + 1; c < k; c++) {
                 double* col = L->Qw + (size_t)c * n;
                 double dot = 0.0;
-                for (int i = j; i < n; i++) dot += x[i] * col[i];
+                for (int i = nv; i < n; i++) dot += x[i] * col[i];
                 dot *= beta[j];
-                for (int i = j; i < n; i++) col[i] -= dot * x[i];
+                for (int i = nv; i < n; i++) col[i] -= dot * x[i];
             }
+            nv++;
         }
-        for (int j = 0; j < k; j++) {                /* the LDP's rows R^T */
-            double* row = L->ld_A + (size_t)j * k;
-            for (int i = 0; i < k; i++) row[i] = i < j ? L->Qw[(size_t)j * n + i] : i == j ? diag[j] : 0.0;
+        for (int j = 0, p = 0; j < k; j++) {         /* the LDP's rows R^T, nv wide */
+            double* row = L->ld_A + (size_t)j * nv;
+            for (int i = 0; i < nv; i++)
+                row[i] = i < p ? L->Qw[(size_t)j * n + i] : (i == p && L->piv[j] == p) ? diag[j] : 0.0;
+            if (L->piv[j] >= 0) p++;
         }
         double* y = L->wv;
         memset(y, 0, sizeof(double) * (size_t)n);
         if (k > 0) {
-            if (ws_solve_ldp(L, k) != EXIT_OPTIMAL) return 0;
-            memcpy(y, L->ld_v, sizeof(double) * (size_t)k);
+            if (ws_solve_ldp(L, nv, k) != EXIT_OPTIMAL) return 0;
+            memcpy(y, L->ld_v, sizeof(double) * (size_t)nv);
             for (int j = k - 1; j >= 0; j--) {       /* w = Q [v; 0] */
-                if (beta[j] == 0.0) continue;
+                int pj = L->piv[j];
+                if (pj < 0) continue;
                 const double* x = L->Qw + (size_t)j * n;
                 double dot = 0.0;
-                for (int i = j; i < n; i++) dot += x[i] * y[i];
+                for (int i = pj; i < n; i++) dot += x[i] * y[i];
                 dot *= beta[j];
-                for (int i = j; i < n; i++) y[i] -= dot * x[i];
+                for (int i = pj; i < n; i++) y[i] -= dot * x[i];
             }
             solve_U(U, n, y);
         }
@@ -1260,6 +1281,37 @@ static int qp_on_rows(Level* L) {
         if (!added) return EXIT_OPTIMAL;
     }
     return 0;
+}
+
+/* The working set's Gram matrix G = A_s H^-1 A_s^T (its lower triangle, row-major with stride ld) factored
+ * in place, G = L L^T, skipping the rows that depend on those before them: row j's entries L[j][p] on
+ * the p-th independent row (piv[p]) are G[j][piv p] less the earlier products, over L[piv p][p]; what is
+ * left of its diagonal, d = G[j][j] - sum_p L[j][p]^2, makes it independent (L[j][r] = sqrt(d), the
+ * r-th pivot) when d > GRAM_DEPENDENT G[j][j], and dependent otherwise (parallel barrier and limit
+ * rows: its row of L has no entry of its own). Rows from `start` to k are factored onto the r
+ * independent rows before them (the working set only grows: its earlier rows keep their factor).
+ * Without dependent rows it is the Cholesky factor of small_cholesky, bit for bit. Returns the number
+ * of independent rows, or -1 on a non-finite entry. */
+static int gram_factor(double* G, int ld, int start, int k, int r, int* piv) {
+    for (int j = start; j < k; j++) {
+        double* gj = G + (size_t)j * ld;
+        double gjj = gj[j];
+        for (int p = 0; p < r; p++) {                /* columns p < r <= j hold L[j][p]; p <= piv[p] */
+            const double* gi = G + (size_t)piv[p] * ld;
+            double w = gj[piv[p]];
+            for (int c = 0; c < p; c++) w -= gj[c] * gi[c];
+            gj[p] = w / gi[p];
+        }
+        double d = gjj;
+        for (int p = 0; p < r; p++) d -= gj[p] * gj[p];
+        if (!isfinite(d)) return -1;
+        if (d > GRAM_DEPENDENT * gjj) {
+            gj[r] = sqrt(d);
+            piv[r++] = j;
+        }
+        for (int c = r; c < ld; c++) gj[c] = 0.0;
+    }
+    return r;
 }
 
 /* qp_on_rows on structured_qp's factor, H never formed: z_u = -H^-1 q and the columns Y_s = H^-1 a_s
@@ -1273,7 +1325,7 @@ static int qp_on_rows_structured(Level* L) {
     int n = L->n, m = L->d.N * L->d.nu;
     riccati_solve(L, L->q, L->zu);
     for (int i = 0; i < n; i++) L->zu[i] = -L->zu[i];
-    int k = ws_start(L), formed = 0;
+    int k = ws_start(L), formed = 0, factored = 0, nv = 0;
     for (int round = 0; round < 16; round++) {
         for (; formed < k; formed++) {               /* the new members' columns H^-1 a_s */
             int s = L->ws[formed];
@@ -1286,24 +1338,27 @@ static int qp_on_rows_structured(Level* L) {
             }
             riccati_solve(L, a, L->Mt + (size_t)formed * n);
         }
-        double* G = L->gram;                          /* A_s H^-1 A_s^T (its lower triangle) = G G^T, R = G^T */
-        for (int i = 0; i < k; i++)
-            for (int j = 0; j <= i; j++) G[i * k + j] = row_value(L, L->ws[j], L->Mt + (size_t)i * n);
-        if (small_cholesky(G, k)) return 0;
-        for (int j = 0; j < k; j++)                   /* the LDP's rows R^T = G */
-            memcpy(L->ld_A + (size_t)j * k, G + (size_t)j * k, sizeof(double) * (size_t)k);
+        double* G = L->gram;                          /* A_s H^-1 A_s^T (its lower triangle) = L L^T, R = L^T */
+        int ld = L->k_max;
+        for (int i = factored; i < k; i++)            /* the new members' rows */
+            for (int j = 0; j <= i; j++) G[(size_t)i * ld + j] = row_value(L, L->ws[j], L->Mt + (size_t)i * n);
+        nv = gram_factor(G, ld, factored, k, nv, L->piv);
+        factored = k;
+        if (nv < 0) return 0;
+        for (int j = 0; j < k; j++)                   /* the LDP's rows R^T = L, nv wide */
+            memcpy(L->ld_A + (size_t)j * nv, G + (size_t)j * ld, sizeof(double) * (size_t)nv);
         for (int i = 0; i < n; i++) L->z[i] = L->zu[i];
         if (k > 0) {
-            if (ws_solve_ldp(L, k) != EXIT_OPTIMAL) return 0;
-            double* c = L->qb;                        /* c = R^-1 v = G^-T v, then z = z_u + Y c */
-            for (int i = k - 1; i >= 0; i--) {
-                double v = L->ld_v[i];
-                for (int j = i + 1; j < k; j++) v -= G[j * k + i] * c[j];
-                c[i] = v / G[i * k + i];
+            if (ws_solve_ldp(L, nv, k) != EXIT_OPTIMAL) return 0;
+            double* c = L->qb;                        /* c = L_KK^-T v on the independent rows, z = z_u + Y c */
+            for (int p = nv - 1; p >= 0; p--) {
+                double v = L->ld_v[p];
+                for (int q = p + 1; q < nv; q++) v -= G[(size_t)L->piv[q] * ld + p] * c[q];
+                c[p] = v / G[(size_t)L->piv[p] * ld + p];
             }
-            for (int j = 0; j < k; j++) {
-                const double* y = L->Mt + (size_t)j * n;
-                for (int i = 0; i < n; i++) L->z[i] += c[j] * y[i];
+            for (int p = 0; p < nv; p++) {
+                const double* y = L->Mt + (size_t)L->piv[p] * n;
+                for (int i = 0; i < n; i++) L->z[i] += c[p] * y[i];
             }
         }
         int added = ws_extend(L, &k);
@@ -1321,7 +1376,7 @@ void* lexmpc_qp_new(int n, int m, int nr, int always, double primal_tol) {
     Level* L = calloc(1, sizeof(Level));
     if (!L) return NULL;
     L->d.N = 1; L->d.nu = m; L->d.nt = always; L->d.primal_tol = primal_tol;
-    L->n = n; L->nr = nr; L->k_max = nr + n / 4 + 1;
+    L->n = n; L->nr = nr; L->k_max = nr + n + 1;
     size_t nn = (size_t)n, tot = (size_t)(m + nr), km = (size_t)L->k_max;
     L->H = dalloc(nn * nn); L->q = dalloc(nn); L->C = dalloc((size_t)nr * nn); L->bl = dalloc(tot);
     L->bu = dalloc(tot); L->z = dalloc(nn); L->lam = dalloc(tot + nn); L->sense = ialloc(tot);
@@ -1329,9 +1384,10 @@ void* lexmpc_qp_new(int n, int m, int nr, int always, double primal_tol) {
     L->Mt = dalloc(km * nn); L->Qw = dalloc(km * nn); L->qb = dalloc(2 * km); L->ld_A = dalloc(km * km);
     L->ld_H = dalloc(km * km); L->ld_f = dalloc(km); L->ld_bu = dalloc(km); L->ld_bl = dalloc(km);
     L->ld_v = dalloc(km); L->ld_lam = dalloc(km); L->wv = dalloc(nn); L->ld_sense = ialloc(km);
+    L->piv = ialloc(km);
     if (!(L->H && L->q && L->C && L->bl && L->bu && L->z && L->lam && L->sense && L->ws && L->ws_in && L->Uf
           && L->zu && L->Mt && L->Qw && L->qb && L->ld_A && L->ld_H && L->ld_f && L->ld_bu && L->ld_bl && L->ld_v
-          && L->ld_lam && L->wv && L->ld_sense)) {
+          && L->ld_lam && L->wv && L->ld_sense && L->piv)) {
         lexmpc_sqp_free(L);
         return NULL;
     }
