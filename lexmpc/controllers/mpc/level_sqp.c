@@ -99,7 +99,8 @@ typedef struct {
        U^-T a_s and their QR, the small LDP's data */
     int k_max, *ws, *ws_in;
     double *Uf, *zu, *Mt, *Qw, *qb, *ld_A, *ld_H, *ld_f, *ld_bu, *ld_bl, *ld_v, *ld_lam, *wv;
-    int *ld_sense, *piv;             /* piv: the working set's independent members (gram_factor) */
+    int *ld_sense, *piv;             /* piv: the independent members (gram_factor), or each member's pivot
+                                        row, -1 when it depends on those before it (qp_on_rows' QR) */
     int rows_solves, whole_solves;   /* QPs answered on a working set, and by DAQP on the whole QP */
     /* the level QP in the horizon's structure (structured, without input rates): Q_k = E_k^T E_k and
        E_k^T e_k per stage (+ R^T R, R^T r at the last), the free response g_k, the Riccati factor of H
@@ -1191,7 +1192,8 @@ static int ws_extend(Level* L, int* k) {
  *
  * and with [U^-T a_s]_s = Q R (thin QR) and w = Q v the constraints of the working set are the least-
  * distance problem min 1/2 |v|^2, bl_s - a_s^T z_u <= (R^T v)_s <= bu_s - a_s^T z_u in as many variables
- * as rows, which DAQP solves in microseconds (the same constraints as functions of z, so the same
+ * as independent rows (a member that depends on those before it keeps its bounds, with no variable of
+ * its own), which DAQP solves in microseconds (the same constraints as functions of z, so the same
  * multipliers; lexmpc/qp/least_distance.py does this in numpy). The working set starts with the
  * terminal, hard and soft rows; an optimum that breaks an input bound or a rate row by more than DAQP's
  * primal tolerance adds them, and the QP is solved again. An optimum that breaks none is that of the
@@ -1315,12 +1317,12 @@ static int gram_factor(double* G, int ld, int start, int k, int r, int* piv) {
 }
 
 /* qp_on_rows on structured_qp's factor, H never formed: z_u = -H^-1 q and the columns Y_s = H^-1 a_s
- * of the working set by riccati_solve, their Gram matrix A_s H^-1 A_s^T = R^T R (Cholesky), and the
- * same least-distance problem in as many variables as rows (its R is the QR's of qp_on_rows up to the
- * signs of its rows, which the problem does not see); z = z_u + Y R^-1 v. O(N) per row of the set
- * instead of qp_on_rows' O((N nu)^3). Returns DAQP's exit flag, or 0 when the whole QP must be formed
- * and go to DAQP (a Gram matrix not positive definite, a working set past its cap, an LDP DAQP does
- * not solve). */
+ * of the working set by riccati_solve, their Gram matrix A_s H^-1 A_s^T = R^T R (gram_factor), and the
+ * same least-distance problem in as many variables as independent rows (its R is the QR's of
+ * qp_on_rows up to the signs of its rows, which the problem does not see); z = z_u + Y R^-1 v. O(N) per
+ * row of the set instead of qp_on_rows' O((N nu)^3). Returns DAQP's exit flag, or 0 when the whole QP
+ * must be formed and go to DAQP (a Gram matrix with a non-finite entry, a working set past its cap, an
+ * LDP DAQP does not solve). */
 static int qp_on_rows_structured(Level* L) {
     int n = L->n, m = L->d.N * L->d.nu;
     riccati_solve(L, L->q, L->zu);
