@@ -454,8 +454,7 @@ def binding_limits(duration: float) -> dict:
     """The point mass with velocity limits (0.3 m/s) that bind along the horizon, in the realtime mode:
     per-step timing, how the compiled SQP's QPs were answered, and the safety filters' projections
     (the nominal rollout's and level 1's warm start's: exact by DAQP, or left to the slack QP); and the
-    same loop with every projection sent to the slack QP (``nearest_first=False``), stepped in turn with
-    it on the same states.
+    same closed loop, run after it, with every projection sent to the slack QP (``nearest_first=False``).
     """
     def loop(nearest: bool) -> tuple[dict, LexMPC]:
         problem = load_problem("point-mass", {"dq_max": [0.3, 0.3], "duration": duration})
