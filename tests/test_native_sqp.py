@@ -220,9 +220,11 @@ def test_naming_osqp_keeps_the_cvxpygen_solvers(cart_arm):
 
 def test_with_binding_input_bounds_its_working_set_gives_the_python_sqps_inputs():
     """u_max = 6 binds along the horizon: the QPs on a working set of rows add the bounds they break and
-    give the Python SQP's inputs (none left to DAQP whole), both stepped cold on the states of its
-    closed loop (with their own memories, a line search that stalls in one and not the other parts them).
-    On these saturated states a level QP amplifies rounding: 1e-13 in level 1 is 2e-8 in level 2's step."""
+    give the Python SQP's inputs, both stepped cold on the states of its closed loop (with their own
+    memories, a line search that stalls in one and not the other parts them). On these saturated states a
+    level QP amplifies rounding: 1e-13 in level 1 is 2e-8 in level 2's step. Almost none is left to DAQP
+    whole: here one of 80, whose working set took a member nearly dependent on the others as bounds only,
+    so that its answer broke that member's bound u >= -6 by 1.4e-8 (ws_kkt_holds in level_sqp.c)."""
     problem = load_problem("cart-arm", ["u_max=6", "duration=0.4"])
     native, python = controllers(problem)
     log = problem.simulate(python, progress=False)
@@ -234,7 +236,7 @@ def test_with_binding_input_bounds_its_working_set_gives_the_python_sqps_inputs(
         a, b = native.step(float(t), x, problem.references()), python.step(float(t), x, problem.references())
         worst = max(worst, float(np.max(np.abs(a.u - b.u))))
         counts += np.sum([level.native.qp_counts for level in native.levels], axis=0)
-    assert worst <= 1e-6 and counts[0] > 0 and counts[1] == 0
+    assert worst <= 1e-6 and counts[0] > 0 and 20 * counts[1] <= counts.sum()
 
 
 def test_its_working_set_takes_rows_that_depend_on_its_other_members():
@@ -508,6 +510,32 @@ def test_on_the_panda_the_riccati_factorization_gives_the_dense_ones_steps():
         a, b = riccati.step(t, x0, refs), dense.step(t, x0, refs)
         assert np.max(np.abs(a.u - b.u)) <= 1e-8 * (1.0 + np.max(np.abs(b.u)))
         assert [lv.status for lv in a.levels] == [lv.status for lv in b.levels]
+
+
+def test_on_the_panda_beyond_its_joint_limits_the_riccati_working_set_gives_the_dense_ones_steps():
+    """States beyond the URDF's limits (q, dq of x(0) moved by up to 1): level 1's first QP puts some 80
+    limit rows in the working set, 10 of them dependent on the others while others are only nearly so
+    (its Gram matrix's eigenvalues: 10 below 2e-15 of the largest, the next at 9e-10). Its factor
+    squares their condition: an exactly dependent member came out with a pivot of rounding and the QP
+    answered was another (7.1 N m from the dense path's input at the first state here). Where the answer breaks
+    the KKT conditions of the working set's QP the QP goes whole instead; the dense path, a QR of the
+    columns, answers on its working set."""
+    pytest.importorskip("pinocchio", reason="the Panda needs the optional extra lexmpc[pin]")
+    problem = load_problem("panda", {"duration": 0.2})
+    riccati, dense = (_factorized(problem, f, rate_weight=problem.params.get("rate_weight", 0.01),
+                                  barriers=problem.barriers) for f in ("riccati", "dense"))
+    rng = np.random.default_rng(0)
+    states = [problem.x0 + rng.uniform(-1.0, 1.0, problem.x0.size) for _ in range(54)]
+    whole = 0
+    for x in (states[53], states[0]):                   # the one that parted them, and one that did not
+        riccati.reset()
+        dense.reset()
+        a, b = riccati.step(0.0, x, problem.references()), dense.step(0.0, x, problem.references())
+        assert a.fallback is None and b.fallback is None
+        assert np.max(np.abs(a.u - b.u)) <= 1e-8 * (1.0 + np.max(np.abs(b.u)))
+        whole += sum(level.native.qp_counts[1] for level in riccati.levels)
+        assert all(level.native.qp_counts[1] == 0 for level in dense.levels)
+    assert whole >= 1
 
 
 @pytest.mark.parametrize("name", ["libdaqp.so", "libdaqp.dylib"])

@@ -1116,8 +1116,10 @@ static double row_value(const Level* L, int s, const double* z) {
 
 /* a member of the working set whose column is left with at most GRAM_DEPENDENT of its squared length
  * once its projections on the members before it are taken out depends on them (qp_on_rows'
- * Householder QR, gram_factor): it adds no direction, only its bounds */
+ * Householder QR, gram_factor): it adds no direction, only its bounds. GRAM_DEPENDENT_RETRY: the
+ * structured path's second factor, where the first one's answer failed ws_kkt_holds */
 #define GRAM_DEPENDENT 1e-12
+#define GRAM_DEPENDENT_RETRY 1e-8
 
 /* The working set's shared steps (qp_on_rows, qp_on_rows_structured). ws_start: the terminal, hard and
  * soft rows with a finite bound but the barrier rows; returns their number. */
@@ -1289,12 +1291,12 @@ static int qp_on_rows(Level* L) {
  * in place, G = L L^T, skipping the rows that depend on those before them: row j's entries L[j][p] on
  * the p-th independent row (piv[p]) are G[j][piv p] less the earlier products, over L[piv p][p]; what is
  * left of its diagonal, d = G[j][j] - sum_p L[j][p]^2, makes it independent (L[j][r] = sqrt(d), the
- * r-th pivot) when d > GRAM_DEPENDENT G[j][j], and dependent otherwise (parallel barrier and limit
+ * r-th pivot) when d > dependent G[j][j] (GRAM_DEPENDENT first), and dependent otherwise (parallel barrier and limit
  * rows: its row of L has no entry of its own). Rows from `start` to k are factored onto the r
  * independent rows before them (the working set only grows: its earlier rows keep their factor).
  * Without dependent rows it is the Cholesky factor of small_cholesky, bit for bit. Returns the number
  * of independent rows, or -1 on a non-finite entry. */
-static int gram_factor(double* G, int ld, int start, int k, int r, int* piv) {
+static int gram_factor(double* G, int ld, int start, int k, int r, int* piv, double dependent) {
     for (int j = start; j < k; j++) {
         double* gj = G + (size_t)j * ld;
         double gjj = gj[j];
@@ -1307,7 +1309,7 @@ static int gram_factor(double* G, int ld, int start, int k, int r, int* piv) {
         double d = gjj;
         for (int p = 0; p < r; p++) d -= gj[p] * gj[p];
         if (!isfinite(d)) return -1;
-        if (d > GRAM_DEPENDENT * gjj) {
+        if (d > dependent * gjj) {
             gj[r] = sqrt(d);
             piv[r++] = j;
         }
@@ -1316,18 +1318,64 @@ static int gram_factor(double* G, int ld, int start, int k, int r, int* piv) {
     return r;
 }
 
+/* The working set's answer on the structured path when a member depends on others. Its factor of the
+ * Gram matrix squares the rows' condition: a member whose dependence on the others is exact may come out
+ * of gram_factor with a pivot of rounding (d about 1e-9 G_jj on the Panda beyond its joint limits), and
+ * one that is only nearly dependent may be taken as dependent; either makes the least-distance problem
+ * another QP's. Such an answer breaks the KKT conditions of the QP on the working set by far more than
+ * rounding (tests/test_native_sqp.py): stationarity, H z + q + A_s^T lam = A_K^T c + A_s^T lam = 0 on
+ * this path (z = z_u + H^-1 A_K^T c, c the multipliers of the independent members), to WS_KKT_TOL of
+ * its largest term, and each member's bounds at z to 10 primal_tol (1 + |bound|). Returns 1 when both
+ * hold. */
+#define WS_KKT_TOL 1e-10
+static int ws_kkt_holds(Level* L, int k, int nv, const double* c) {
+    int n = L->n, m = L->d.N * L->d.nu;
+    double* r = L->wv;
+    double scale = 0.0;
+    memset(r, 0, sizeof(double) * (size_t)n);
+    for (int j = 0; j < nv + k; j++) {               /* c on the independent members, lam on every member */
+        int s = j < nv ? L->ws[L->piv[j]] : L->ws[j - nv];
+        double w = j < nv ? c[j] : L->ld_lam[j - nv];
+        if (w == 0.0) continue;
+        if (s < m) {
+            r[s] += w;
+            if (fabs(w) > scale) scale = fabs(w);
+            continue;
+        }
+        const double* row = L->C + (size_t)(s - m) * n;
+        for (int i = 0; i < n; i++) {
+            r[i] += w * row[i];
+            if (fabs(w * row[i]) > scale) scale = fabs(w * row[i]);
+        }
+    }
+    for (int i = 0; i < n; i++)
+        if (!(fabs(r[i]) <= WS_KKT_TOL * scale)) return 0;
+    double tol = 10.0 * L->d.primal_tol;
+    for (int j = 0; j < k; j++) {
+        int s = L->ws[j];
+        double v = row_value(L, s, L->z);
+        if (v > L->bu[s] + tol * (1.0 + fabs(L->bu[s])) || v < L->bl[s] - tol * (1.0 + fabs(L->bl[s])))
+            return 0;
+    }
+    return 1;
+}
+
 /* qp_on_rows on structured_qp's factor, H never formed: z_u = -H^-1 q and the columns Y_s = H^-1 a_s
  * of the working set by riccati_solve, their Gram matrix A_s H^-1 A_s^T = R^T R (gram_factor), and the
  * same least-distance problem in as many variables as independent rows (its R is the QR's of
  * qp_on_rows up to the signs of its rows, which the problem does not see); z = z_u + Y R^-1 v. O(N) per
- * row of the set instead of qp_on_rows' O((N nu)^3). Returns DAQP's exit flag, or 0 when the whole QP
- * must be formed and go to DAQP (a Gram matrix with a non-finite entry, a working set past its cap, an
- * LDP DAQP does not solve). */
+ * row of the set instead of qp_on_rows' O((N nu)^3). With dependent members the answer must pass
+ * ws_kkt_holds; where it does not, the set is factored again from its first row with the looser
+ * GRAM_DEPENDENT_RETRY (a pivot of rounding becomes a dependent member), and where that answer fails
+ * too the QP goes whole. Returns DAQP's exit flag, or 0 when the whole QP must be formed and go to DAQP
+ * (a Gram matrix with a non-finite entry, a working set past its cap, an LDP DAQP does not solve, an
+ * answer that fails ws_kkt_holds twice). */
 static int qp_on_rows_structured(Level* L) {
     int n = L->n, m = L->d.N * L->d.nu;
     riccati_solve(L, L->q, L->zu);
     for (int i = 0; i < n; i++) L->zu[i] = -L->zu[i];
     int k = ws_start(L), formed = 0, factored = 0, nv = 0;
+    double dependent = GRAM_DEPENDENT;
     for (int round = 0; round < 16; round++) {
         for (; formed < k; formed++) {               /* the new members' columns H^-1 a_s */
             int s = L->ws[formed];
@@ -1344,7 +1392,7 @@ static int qp_on_rows_structured(Level* L) {
         int ld = L->k_max;
         for (int i = factored; i < k; i++)            /* the new members' rows */
             for (int j = 0; j <= i; j++) G[(size_t)i * ld + j] = row_value(L, L->ws[j], L->Mt + (size_t)i * n);
-        nv = gram_factor(G, ld, factored, k, nv, L->piv);
+        nv = gram_factor(G, ld, factored, k, nv, L->piv, dependent);
         factored = k;
         if (nv < 0) return 0;
         for (int j = 0; j < k; j++)                   /* the LDP's rows R^T = L, nv wide */
@@ -1361,6 +1409,13 @@ static int qp_on_rows_structured(Level* L) {
             for (int p = 0; p < nv; p++) {
                 const double* y = L->Mt + (size_t)L->piv[p] * n;
                 for (int i = 0; i < n; i++) L->z[i] += c[p] * y[i];
+            }
+            if (nv < k && !ws_kkt_holds(L, k, nv, c)) {
+                if (dependent > GRAM_DEPENDENT) return 0;
+                dependent = GRAM_DEPENDENT_RETRY;     /* the factor again, from its first row */
+                factored = nv = 0;
+                round--;
+                continue;
             }
         }
         int added = ws_extend(L, &k);
