@@ -218,15 +218,17 @@ def test_naming_osqp_keeps_the_cvxpygen_solvers(cart_arm):
     assert mpc.level_sqp == "python" and mpc.level_sqp_reason == "" and mpc.info()["qp_path"] == "codegen"
 
 
-def test_with_binding_input_bounds_its_working_set_gives_the_python_sqps_inputs():
+@pytest.mark.parametrize("factorization", ["riccati", "dense"])
+def test_with_binding_input_bounds_its_working_set_gives_the_python_sqps_inputs(factorization):
     """u_max = 6 binds along the horizon: the QPs on a working set of rows add the bounds they break and
     give the Python SQP's inputs, both stepped cold on the states of its closed loop (with their own
     memories, a line search that stalls in one and not the other parts them). On these saturated states a
     level QP amplifies rounding: 1e-13 in level 1 is 2e-8 in level 2's step. Almost none is left to DAQP
-    whole: here one of 80, whose working set took a member nearly dependent on the others as bounds only,
-    so that its answer broke that member's bound u >= -6 by 1.4e-8 (ws_kkt_holds in level_sqp.c)."""
+    whole: here one of 80 with either factorization, whose working set took a member nearly dependent on
+    the others as bounds only, so that its answer broke that member's bound u >= -6 by 1.4e-8
+    (ws_kkt_holds in level_sqp.c)."""
     problem = load_problem("cart-arm", ["u_max=6", "duration=0.4"])
-    native, python = controllers(problem)
+    native, python = controllers(problem, qp_factorization=factorization)
     log = problem.simulate(python, progress=False)
     assert np.max(np.abs(log.u)) >= 6.0 - 1e-9
     worst, counts = 0.0, np.zeros(2, int)
@@ -276,6 +278,43 @@ def test_its_working_set_takes_rows_that_depend_on_its_other_members():
     finally:
         free()
     assert dependent >= 20                              # both of a pair active, often
+
+
+def test_an_answer_that_takes_a_nearly_dependent_row_as_dependent_is_left_to_the_whole_qp():
+    """Row 1 is 3 times row 0 plus 1e-7 of a random direction: its column is left with about 1e-14 of its
+    squared length, below the threshold, and is taken as dependent, its bound held on its coordinate on
+    row 0. Where both bind, the answer on the working set breaks row 1's bound by far more than DAQP's
+    tolerance: ws_kkt_holds leaves that QP to DAQP on the whole QP, and every answer the working set
+    gives meets every row to 10 primal_tol."""
+    from lexmpc.controllers.mpc.native_sqp import daqp_location
+    if compiler() is None or daqp_location() is None:
+        pytest.skip("no C compiler, or a casadi wheel without DAQP")
+    rng = np.random.default_rng(7)
+    n, m, nr = 30, 30, 4
+    solve, free = _qp_solver(n, m, nr, 0)
+    left, answered = 0, 0
+    try:
+        for _ in range(60):
+            A = rng.standard_normal((n, n))
+            H = A @ A.T / (2 * n) + np.eye(n)
+            q = rng.standard_normal(n) * 3.0
+            C = rng.standard_normal((nr, n))
+            C[1] = 3.0 * C[0] + 1e-7 * rng.standard_normal(n)
+            lo = np.concatenate([np.full(m, -10.0), np.full(nr, -np.inf)])
+            hi = np.concatenate([np.full(m, 10.0), rng.uniform(0.2, 1.0, nr)])
+            hi[m + 1] = 3.0 * hi[m] - 1e-3                   # row 1 binds just before row 0
+            flag_w, z_w, _ = solve(H, q, C, lo, hi, True)
+            flag_r, z_r, _ = solve(H, q, C, lo, hi, False)
+            assert flag_w == 1
+            if flag_r == 0:
+                left += 1
+                continue
+            answered += 1
+            assert np.all(C @ z_r <= hi[m:] + 1e-9 * (1 + np.abs(hi[m:])))
+            np.testing.assert_allclose(z_r, z_w, atol=1e-7)
+    finally:
+        free()
+    assert left >= 1 and answered >= 1
 
 
 def _qp_solver(n, m, nr, always):

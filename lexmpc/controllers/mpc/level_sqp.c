@@ -1188,6 +1188,57 @@ static int ws_extend(Level* L, int* k) {
     return added;
 }
 
+/* The working set's answer when a member depends on others. A member only nearly dependent on the
+ * others may be taken as dependent (its bounds then hold on its coordinates on them, not on itself:
+ * 1.4e-8 beyond u >= -6 on the cart-arm with u_max = 6), and on the structured path, whose factor of
+ * the Gram matrix squares the rows' condition, a member whose dependence on the others is exact may
+ * come out of gram_factor with a pivot of rounding (d about 1e-9 G_jj on the Panda beyond its joint
+ * limits), which makes the least-distance problem another QP's. Such an answer breaks the KKT
+ * conditions of the QP on the working set by far more than rounding (tests/test_native_sqp.py):
+ * stationarity, g + A_s^T lam = 0 with g = H z + q, to WS_KKT_TOL of its largest term, and each
+ * member's bounds at z to 10 primal_tol (1 + |bound|). g is given (qp_on_rows, with g_scale the
+ * largest |q_i| + sum_c |H_ic z_c|, the scale of its rounding), or, with c (the multipliers of the nv
+ * independent members, qp_on_rows_structured), it is A_K^T c (z = z_u + H^-1 A_K^T c). Returns 1 when
+ * both hold. */
+#define WS_KKT_TOL 1e-10
+static int ws_kkt_holds(Level* L, int k, int nv, const double* c, const double* g, double g_scale) {
+    int n = L->n, m = L->d.N * L->d.nu;
+    double* r = L->wv;
+    double scale = 0.0;
+    if (c) {
+        memset(r, 0, sizeof(double) * (size_t)n);
+    } else {
+        nv = 0;
+        scale = g_scale;
+        memcpy(r, g, sizeof(double) * (size_t)n);
+    }
+    for (int j = 0; j < nv + k; j++) {               /* c on the independent members, lam on every member */
+        int s = j < nv ? L->ws[L->piv[j]] : L->ws[j - nv];
+        double w = j < nv ? c[j] : L->ld_lam[j - nv];
+        if (w == 0.0) continue;
+        if (s < m) {
+            r[s] += w;
+            if (fabs(w) > scale) scale = fabs(w);
+            continue;
+        }
+        const double* row = L->C + (size_t)(s - m) * n;
+        for (int i = 0; i < n; i++) {
+            r[i] += w * row[i];
+            if (fabs(w * row[i]) > scale) scale = fabs(w * row[i]);
+        }
+    }
+    for (int i = 0; i < n; i++)
+        if (!(fabs(r[i]) <= WS_KKT_TOL * scale)) return 0;
+    double tol = 10.0 * L->d.primal_tol;
+    for (int j = 0; j < k; j++) {
+        int s = L->ws[j];
+        double v = row_value(L, s, L->z);
+        if (v > L->bu[s] + tol * (1.0 + fabs(L->bu[s])) || v < L->bl[s] - tol * (1.0 + fabs(L->bl[s])))
+            return 0;
+    }
+    return 1;
+}
+
 /* The QP of build_qp on a working set of its constraints: with H = U^T U and z_u = -H^-1 q,
  *
  *     z = z_u + U^-1 w:   1/2 z^T H z + q^T z = 1/2 |w|^2 + const,   a_s^T z = a_s^T z_u + (U^-T a_s)^T w,
@@ -1280,6 +1331,21 @@ static int qp_on_rows(Level* L) {
             solve_U(U, n, y);
         }
         for (int i = 0; i < n; i++) L->z[i] = L->zu[i] + y[i];
+        if (nv < k) {                                 /* g = H z + q (into lam: free until ws_extend) */
+            double* g = L->lam;
+            double g_scale = 0.0;
+            for (int i = 0; i < n; i++) {
+                const double* hi = L->H + (size_t)i * n;
+                double v = L->q[i], a = fabs(L->q[i]);
+                for (int c = 0; c < n; c++) {
+                    v += hi[c] * L->z[c];
+                    a += fabs(hi[c] * L->z[c]);
+                }
+                g[i] = v;
+                if (a > g_scale) g_scale = a;
+            }
+            if (!ws_kkt_holds(L, k, nv, NULL, g, g_scale)) return 0;
+        }
         int added = ws_extend(L, &k);
         if (added < 0) return 0;
         if (!added) return EXIT_OPTIMAL;
@@ -1316,48 +1382,6 @@ static int gram_factor(double* G, int ld, int start, int k, int r, int* piv, dou
         for (int c = r; c < ld; c++) gj[c] = 0.0;
     }
     return r;
-}
-
-/* The working set's answer on the structured path when a member depends on others. Its factor of the
- * Gram matrix squares the rows' condition: a member whose dependence on the others is exact may come out
- * of gram_factor with a pivot of rounding (d about 1e-9 G_jj on the Panda beyond its joint limits), and
- * one that is only nearly dependent may be taken as dependent; either makes the least-distance problem
- * another QP's. Such an answer breaks the KKT conditions of the QP on the working set by far more than
- * rounding (tests/test_native_sqp.py): stationarity, H z + q + A_s^T lam = A_K^T c + A_s^T lam = 0 on
- * this path (z = z_u + H^-1 A_K^T c, c the multipliers of the independent members), to WS_KKT_TOL of
- * its largest term, and each member's bounds at z to 10 primal_tol (1 + |bound|). Returns 1 when both
- * hold. */
-#define WS_KKT_TOL 1e-10
-static int ws_kkt_holds(Level* L, int k, int nv, const double* c) {
-    int n = L->n, m = L->d.N * L->d.nu;
-    double* r = L->wv;
-    double scale = 0.0;
-    memset(r, 0, sizeof(double) * (size_t)n);
-    for (int j = 0; j < nv + k; j++) {               /* c on the independent members, lam on every member */
-        int s = j < nv ? L->ws[L->piv[j]] : L->ws[j - nv];
-        double w = j < nv ? c[j] : L->ld_lam[j - nv];
-        if (w == 0.0) continue;
-        if (s < m) {
-            r[s] += w;
-            if (fabs(w) > scale) scale = fabs(w);
-            continue;
-        }
-        const double* row = L->C + (size_t)(s - m) * n;
-        for (int i = 0; i < n; i++) {
-            r[i] += w * row[i];
-            if (fabs(w * row[i]) > scale) scale = fabs(w * row[i]);
-        }
-    }
-    for (int i = 0; i < n; i++)
-        if (!(fabs(r[i]) <= WS_KKT_TOL * scale)) return 0;
-    double tol = 10.0 * L->d.primal_tol;
-    for (int j = 0; j < k; j++) {
-        int s = L->ws[j];
-        double v = row_value(L, s, L->z);
-        if (v > L->bu[s] + tol * (1.0 + fabs(L->bu[s])) || v < L->bl[s] - tol * (1.0 + fabs(L->bl[s])))
-            return 0;
-    }
-    return 1;
 }
 
 /* qp_on_rows on structured_qp's factor, H never formed: z_u = -H^-1 q and the columns Y_s = H^-1 a_s
@@ -1410,7 +1434,7 @@ static int qp_on_rows_structured(Level* L) {
                 const double* y = L->Mt + (size_t)L->piv[p] * n;
                 for (int i = 0; i < n; i++) L->z[i] += c[p] * y[i];
             }
-            if (nv < k && !ws_kkt_holds(L, k, nv, c)) {
+            if (nv < k && !ws_kkt_holds(L, k, nv, c, NULL, 0.0)) {
                 if (dependent > GRAM_DEPENDENT) return 0;
                 dependent = GRAM_DEPENDENT_RETRY;     /* the factor again, from its first row */
                 factored = nv = 0;
