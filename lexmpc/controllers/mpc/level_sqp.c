@@ -1253,7 +1253,8 @@ static int ws_kkt_holds(Level* L, int k, int nv, const double* c, const double* 
  * whole QP (constraints it meets do not move the optimum of a convex QP), exact on its active set as
  * DAQP's own. Against DAQP on the whole QP it saves the inverse of the Cholesky factor that DAQP's
  * simple bounds need. Returns DAQP's exit flag, or 0 when the whole QP must go to DAQP instead (H not
- * positive definite, a working set past its cap, a least-distance problem DAQP does not solve). */
+ * positive definite, a working set past its cap, a least-distance problem DAQP does not solve, an
+ * answer with dependent members that fails ws_kkt_holds). */
 static int qp_on_rows(Level* L) {
     int n = L->n, m = L->d.N * L->d.nu;
     if (cholesky(L)) return 0;
