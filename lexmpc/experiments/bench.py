@@ -136,7 +136,7 @@ def closed_loop(problem: Problem, mode: str, configure: Callable[[LexMPC], None]
         out["compiled_sqp_ms_per_step"] = {k: 1e3 * v / steps for k, v in compiled_parts.items()}
         out["compiled_sqp_ms_per_step"]["outside the compiled SQP"] = \
             1e3 * float(np.sum(log.step_time)) / steps - out["compiled_sqp_ms_per_step"]["compiled SQP (whole call)"]
-        out["compiled_sqp_qps"] = {k: v for k, v in qp_counts.items() if k != "qps"}
+        out["compiled_sqp_qps"] = dict(qp_counts)
     return out, log, mpc
 
 
@@ -220,18 +220,19 @@ def interleaved_growth(duration: float, N: int = 100, base: int = 25) -> dict:
            "ratio": large["median_ms"] / small["median_ms"],
            "stalled_fraction": both.stalled[1] / max(both.solves[1], 1),
            "base_stalled_fraction": both.stalled[0] / max(both.solves[0], 1)}
-    if counts[0].get("qps") and counts[1].get("qps"):        # the compiled loop: its QP iterations
-        per_qp = [1e3 * (t["linearization and condensing"] + t["DAQP"]) / c["qps"] for t, c in zip(times, counts)]
+    qps = [sum(c.values()) for c in counts]
+    if qps[0] and qps[1]:                                     # the compiled loop: its QP iterations
+        per_qp = [1e3 * (t["linearization and condensing"] + t["DAQP"]) / q for t, q in zip(times, qps)]
         out.update({"ms_per_qp": per_qp[1], "base_ms_per_qp": per_qp[0], "ratio_per_qp": per_qp[1] / per_qp[0],
-                    "qps_per_step": counts[1]["qps"] / len(both.times[1]),
-                    "base_qps_per_step": counts[0]["qps"] / len(both.times[0])})
+                    "qps_per_step": qps[1] / len(both.times[1]),
+                    "base_qps_per_step": qps[0] / len(both.times[0])})
     return out
 
 
 def _time_compiled_sqp(mpc: LexMPC, counts: dict[str, int] | None = None) -> dict[str, float]:
     """With the compiled SQP, a dict that fills with the time [s] of its calls and of their parts as the
-    closed loop runs (level_sqp.c times them); empty otherwise. ``counts["qps"]``, when given, counts
-    its QPs, ``counts["on a working set"]`` and ``counts["whole (DAQP)"]`` how they were answered.
+    closed loop runs (level_sqp.c times them); empty otherwise. ``counts``, when given, counts its QPs
+    by how they were answered: ``counts["on a working set"]`` and ``counts["whole (DAQP)"]``.
     """
     totals: dict[str, float] = {}
     for level in mpc.levels:
@@ -248,7 +249,6 @@ def _time_compiled_sqp(mpc: LexMPC, counts: dict[str, int] | None = None) -> dic
             for name, v in zip(("linearization and condensing", "DAQP", "line search"), _native.parts):
                 totals[name] = totals.get(name, 0.0) + v
             if counts is not None:
-                counts["qps"] = counts.get("qps", 0) + sum(_native.qp_counts)
                 counts["on a working set"] = counts.get("on a working set", 0) + _native.qp_counts[0]
                 counts["whole (DAQP)"] = counts.get("whole (DAQP)", 0) + _native.qp_counts[1]
             return result
@@ -456,7 +456,7 @@ def binding_limits(duration: float) -> dict:
     (the nominal rollout's and level 1's warm start's: exact by DAQP, or left to the slack QP); and the
     same closed loop, run after it, with every projection sent to the slack QP (``nearest_first=False``).
     """
-    def loop(nearest: bool) -> tuple[dict, LexMPC]:
+    def loop(nearest: bool) -> dict:
         problem = load_problem("point-mass", {"dq_max": [0.3, 0.3], "duration": duration})
 
         def configure(mpc: LexMPC) -> None:
@@ -466,9 +466,8 @@ def binding_limits(duration: float) -> dict:
                                   barriers=problem.barriers)
         exact = sum(f.nearest_solves for f in _filters(mpc))
         res["projections"] = {"exact (DAQP)": exact, "slack QP": sum(f.projections for f in _filters(mpc)) - exact}
-        return res, mpc
-    exact, _ = loop(True)
-    slack, _ = loop(False)
+        return res
+    exact, slack = loop(True), loop(False)
     keys = ("timing", "fallbacks", "failures", "J", "level_sqp", "compiled_sqp_ms_per_step", "compiled_sqp_qps",
             "projections")
     return {"exact_projection": {k: exact[k] for k in keys if k in exact},

@@ -1358,8 +1358,8 @@ static int qp_on_rows(Level* L) {
  * in place, G = L L^T, skipping the rows that depend on those before them: row j's entries L[j][p] on
  * the p-th independent row (piv[p]) are G[j][piv p] less the earlier products, over L[piv p][p]; what is
  * left of its diagonal, d = G[j][j] - sum_p L[j][p]^2, makes it independent (L[j][r] = sqrt(d), the
- * r-th pivot) when d > dependent G[j][j] (GRAM_DEPENDENT first), and dependent otherwise (parallel barrier and limit
- * rows: its row of L has no entry of its own). Rows from `start` to k are factored onto the r
+ * r-th pivot) when d > dependent G[j][j] (GRAM_DEPENDENT first), and dependent otherwise (parallel
+ * barrier and limit rows: its row of L has no entry of its own). Rows from `start` to k are factored onto the r
  * independent rows before them (the working set only grows: its earlier rows keep their factor).
  * Without dependent rows it is the Cholesky factor of small_cholesky, bit for bit. Returns the number
  * of independent rows, or -1 on a non-finite entry. */
