@@ -7,6 +7,10 @@ Two checks, each printing the largest and median |du| and the count above 1e-8:
   warm starts and multipliers (as scripts/compiled_agreement.py does for the model numerics)::
 
     python scripts/native_sqp_agreement.py [--problem cart-arm] [--states 1000] [--duration 10] [--joint-limits]
+                                           [--spread 0.3] [--factorization riccati|dense]
+
+It also prints how the compiled SQP's QPs on the random states were answered (on a working set of
+rows, or by DAQP on the whole QP).
 
 With ``--joint-limits`` both controllers keep the scenario's joint limits (the Panda's URDF limits,
 as ``lexmpc run panda`` does).
@@ -34,6 +38,8 @@ def main() -> int:
     ap.add_argument("--duration", type=float, default=10.0)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--joint-limits", action="store_true", help="the scenario's joint limits in both")
+    ap.add_argument("--factorization", default="riccati", choices=("riccati", "dense"),
+                    help="the compiled SQP's QP factorization (qp_factorization)")
     args = ap.parse_args()
     problem = lm.load_problem(args.problem, {"duration": args.duration})
     rate = problem.params.get("rate_weight", 0.0)
@@ -44,16 +50,26 @@ def main() -> int:
 
     def make(mode):
         return lm.LexMPC(problem.system, problem.hierarchy, input_weight=problem.params["phi"], mode=mode,
-                         rate_weight=rate, compiled_sqp=None if mode == "codegen" else False, barriers=barriers)
+                         rate_weight=rate, compiled_sqp=None if mode == "codegen" else False, barriers=barriers,
+                         qp_factorization=args.factorization)
 
     python, native = make("realtime"), make("codegen")
     if native.level_sqp != "c":
         print(f"the compiled SQP is unavailable: {native.level_sqp_reason}")
         return 1
+    qps = np.zeros(2, int)                   # the compiled SQP's QPs: on a working set, whole
+    step = native.step
+
+    def counted(*step_args, **step_kwargs):
+        result = step(*step_args, **step_kwargs)
+        qps[:] += np.sum([level.native.qp_counts for level in native.levels], axis=0)
+        return result
+    native.step = counted                    # type: ignore[method-assign]
     diffs, fell = random_state_differences(python, native, problem, args.states, args.spread, args.seed)
     print(summary(f"{args.problem}, {diffs.size} random states (cold)", diffs))
     print(f"  left out, a fallback (a level's QP failed) in both: {fell['both']}, in the Python SQP only: "
           f"{fell['first']}, in the compiled SQP only: {fell['second']}")
+    print(f"  the compiled SQP's QPs ({args.factorization}): on a working set {qps[0]}, whole (DAQP) {qps[1]}")
     both = Interleaved(make("realtime"), make("codegen"))
     problem.simulate(both, progress=False)
     print(summary(f"{args.problem}, the Python SQP's {args.duration:g} s closed loop", np.array(both.differences)))
