@@ -239,3 +239,7 @@ def test_the_filter_projects_exactly_and_leaves_what_has_no_projection_to_its_sl
                                          clf_rows=False))
     assert nearest_input(G / np.linalg.norm(G, axis=1)[:, None], h / np.linalg.norm(G, axis=1),
                          np.array([5.0, 1.0]), np.full(2, -2.0), np.full(2, 2.0)) is None
+    boxed = SafetyFilter(2, G.shape[0], np.full(2, -2.0), np.full(2, 2.0))
+    u_least, outcome = boxed.apply(G, h, np.array([5.0, 1.0]))
+    assert outcome is FilterOutcome.LEAST_VIOLATION and boxed.nearest_solves == 0
+    assert u_least[0] == pytest.approx(-2.0, abs=1e-6)        # as hard as the box allows
