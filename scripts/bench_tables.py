@@ -117,17 +117,35 @@ def parts_table(b: dict) -> list[str]:
 
 
 def optimality_table(results: list[dict]) -> list[str]:
-    """The realtime mode against converged over scenarios (``b["optimality"]``), one row per formulation."""
-    out = ["| formulation | closed loops | J realtime / converged: mean (std) | range | first second: mean "
-           "| range | level 1 at the same states: total gap, mean (max) | per-step gap, median / largest p95 |",
-           "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    """The realtime mode against converged over scenarios (``b["optimality"]``), one row per formulation;
+    with members (each scenario also from copies of its initial state moved by 1e-9) the ratio of the
+    modes' mean J over a scenario's members and how far J moves over them (the loops' own chaos).
+    """
+    ens = any(r.get("members", 1) > 1 for r in results)
+    head = ("| formulation | closed loops | J realtime / converged: mean (std) | range | first second: mean "
+            "| range | level 1 at the same states: total gap, mean (max) | per-step gap, median / largest p95 |")
+    rule = "| --- | --- | --- | --- | --- | --- | --- | --- |"
+    if ens:
+        head += (" members a scenario | ratio of the members' mean J: mean (range) "
+                 "| J's spread over members, converged / realtime: mean (max) |")
+        rule += " --- | --- | --- |"
+    out = [head, rule]
     for r in results:
         jr, j1, same = r["J_ratio"], r["J_ratio_1s"], r["same_states"]
         name = "the paper's (no rate term)" if r["rate_weight"] == 0 else f"rate_weight = {r['rate_weight']:g}"
-        out.append(f"| {name} | {len(r['closed_loops'])} x {r['duration_s']:g} s | {jr['mean']:.3f} ({jr['std']:.3f}) "
-                   f"| {jr['min']:.3f} .. {jr['max']:.3f} | {j1['mean']:.3f} | {j1['min']:.3f} .. {j1['max']:.3f} "
-                   f"| {100 * same['total_gap_mean']:+.2f}% ({100 * same['total_gap_max']:+.2f}%) "
-                   f"| {100 * same['gap_median_of_medians']:+.2f}% / {100 * same['gap_p95_max']:+.1f}% |")
+        row = (f"| {name} | {len(r['closed_loops'])} x {r['duration_s']:g} s | {jr['mean']:.3f} ({jr['std']:.3f}) "
+               f"| {jr['min']:.3f} .. {jr['max']:.3f} | {j1['mean']:.3f} | {j1['min']:.3f} .. {j1['max']:.3f} "
+               f"| {100 * same['total_gap_mean']:+.2f}% ({100 * same['total_gap_max']:+.2f}%) "
+               f"| {100 * same['gap_median_of_medians']:+.2f}% / {100 * same['gap_p95_max']:+.1f}% |")
+        if ens:
+            if r.get("members", 1) > 1:
+                rm, sp = r["J_ratio_of_means"], r["member_spread"]
+                row += (f" {r['members']} | {rm['mean']:.3f} ({rm['min']:.3f} .. {rm['max']:.3f}) "
+                        f"| {100 * sp['converged']['mean']:.1f}% ({100 * sp['converged']['max']:.1f}%) / "
+                        f"{100 * sp['mode']['mean']:.1f}% ({100 * sp['mode']['max']:.1f}%) |")
+            else:
+                row += " 1 | | |"
+        out.append(row)
     return out
 
 

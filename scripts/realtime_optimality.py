@@ -3,7 +3,7 @@ loops of the case study from different initial configurations, and level 1's cos
 (lexmpc/experiments/optimality.py).
 
     python scripts/realtime_optimality.py [--mode realtime] [--scenarios 8] [--duration 10]
-        [--rate-weights 0,0.01] [--out docs/bench/optimality.json]
+        [--rate-weights 0,0.01] [--members 1] [--out docs/bench/optimality.json]
 """
 
 from __future__ import annotations
@@ -22,12 +22,14 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=10.0)
     ap.add_argument("--rate-weights", default="0,0.01", help="comma-separated; 0: the paper's formulation")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--members", type=int, default=1,
+                    help="closed loops per scenario: its own initial state and copies moved by 1e-9 (the chaos)")
     ap.add_argument("--out", type=Path, default=Path("runs/optimality.json"))
     args = ap.parse_args()
     results = []
     for w in (float(s) for s in args.rate_weights.split(",") if s.strip()):
         print(f"rate_weight {w:g}:")
-        r = run(args.mode, args.scenarios, args.duration, w, args.seed)
+        r = run(args.mode, args.scenarios, args.duration, w, args.seed, members=args.members)
         print(summary_line(r))
         results.append(r)
     args.out.parent.mkdir(parents=True, exist_ok=True)

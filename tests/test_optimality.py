@@ -4,7 +4,7 @@ plans are costed on the same problem as converged's."""
 import numpy as np
 
 from lexmpc import LexMPC, load_problem
-from lexmpc.experiments.optimality import Q0_SPREAD, level1_costs, run, scenario_q0
+from lexmpc.experiments.optimality import PERTURBATION, Q0_SPREAD, level1_costs, member_q0, run, scenario_q0
 
 
 def test_converged_against_itself_has_no_gap():
@@ -29,6 +29,28 @@ def test_scenarios_are_reproducible_and_within_the_spread():
     a, b = scenario_q0(q0, 3, seed=1), scenario_q0(q0, 3, seed=1)
     assert np.array_equal(a, b) and not np.array_equal(a, scenario_q0(q0, 4, seed=1))
     assert np.all(np.abs(a - q0) <= Q0_SPREAD)
+
+
+def test_members_are_reproducible_tiny_moves_of_the_scenario():
+    q0 = np.array([0.0, np.pi / 6, np.pi / 3])
+    assert np.array_equal(member_q0(q0, 0, seed=2, index=3), q0)
+    a, b = member_q0(q0, 1, seed=2, index=3), member_q0(q0, 1, seed=2, index=3)
+    assert np.array_equal(a, b) and not np.array_equal(a, q0)
+    assert not np.array_equal(a, member_q0(q0, 2, seed=2, index=3))
+    assert not np.array_equal(a, member_q0(q0, 1, seed=2, index=4))
+    assert np.all(np.abs(a - q0) < 10 * PERTURBATION)
+
+
+def test_converged_against_itself_over_members_has_equal_means_and_spreads():
+    """With members, both modes run from the same moved initial states; converged against itself has a
+    ratio of means of exactly 1 and the same spread, and member 0 is the scenario's own loop."""
+    r = run("converged", scenarios=1, duration=0.2, members=3, echo=lambda _: None)
+    ens = r["closed_loops"][0]["members"]
+    assert len(ens["J_converged"]) == 3 and ens["J_converged"] == ens["J_mode"]
+    assert ens["J_converged"][0] == r["closed_loops"][0]["J_converged"]
+    assert ens["J_ratio_of_means"] == 1.0 and ens["spread_converged"] == ens["spread_mode"]
+    assert r["members"] == 3 and r["J_ratio_of_means"]["mean"] == 1.0 and r["perturbation"] == PERTURBATION
+    assert r["member_spread"]["converged"] == r["member_spread"]["mode"]
 
 
 def test_realtime_plans_are_costed_as_converged_plans():
@@ -61,3 +83,4 @@ def test_the_benchmark_runs_the_scenarios(tmp_path):
     assert [r["rate_weight"] for r in b["optimality"]] == [0.0, 0.01]
     assert b["optimality"][0]["closed_loops"][0]["same_states"]["states"] == 5
     assert main(["bench", "--scenarios", "-2", "--no-reference", "--out", str(out)]) == 2
+    assert main(["bench", "--scenarios", "1", "--members", "0", "--no-reference", "--out", str(out)]) == 2

@@ -93,6 +93,9 @@ def test_the_short_benchmark_runs_and_writes_its_figures(tmp_path):
     if "timing" in r["panda"]:                    # the machine's speed around the Panda's realtime loop
         assert set(r["panda"]["speed_probe_s"]) == {"before", "after_realtime"}
         assert r["panda"]["codegen"]["fallbacks"] == 0 and r["panda"]["codegen"]["timing"]["median_ms"] > 0
+        jl = r["panda"]["joint_limits"]          # the converged mode beside the realtime one, with the limits
+        assert jl["converged"]["fallbacks"] == 0 and jl["converged"]["level_sqp"] == "python"
+        assert jl["J_ratio_realtime_over_converged"] == jl["J"] / jl["converged"]["J"]
     assert r["modes"]["converged"]["level_sqp"] == "python"
     if r["modes"]["realtime"]["level_sqp"] == "c":   # the compiled loop, with its Python twin beside it
         py = r["python_sqp"]

@@ -111,6 +111,9 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--scenarios", type=int, default=0,
                    help="the realtime mode against converged over this many closed loops (0: skip; docs/realtime.md)")
     b.add_argument("--scenario-duration", type=float, default=10.0, help="seconds of each of those closed loops")
+    b.add_argument("--members", type=int, default=1,
+                   help="closed loops per scenario: its own initial state and copies moved by 1e-9, which "
+                        "measure the loops' own chaos (default 1: none)")
     b.add_argument("--short", action="store_true", help="a quick run that proves the benchmark works (CI)")
     b.add_argument("--out", type=Path, default=Path("runs/bench.json"), help="JSON of every figure")
 
@@ -348,11 +351,12 @@ def cmd_bench(args: argparse.Namespace) -> int:
     if args.scenarios != 0:
         whole_number("--scenarios", args.scenarios)
         positive("--scenario-duration", args.scenario_duration)
+    whole_number("--members", args.members)
     if args.short:
         args.duration, args.growth_duration, args.every, args.panda_duration = 0.2, 0.1, 3, 0.1
     run(args.duration, modes, not args.no_reference, not args.no_growth, args.growth_duration, args.every, args.out,
         with_parts=not args.no_parts, panda_duration=args.panda_duration, scenarios=args.scenarios,
-        scenario_duration=args.scenario_duration)
+        scenario_duration=args.scenario_duration, members=args.members)
     return 0
 
 

@@ -27,14 +27,16 @@ What it measures, in one process (timings exclude the first call, which builds a
   parts of its step with compiled and with numpy numerics, the same with the URDF's joint limits as
   barrier rows (what ``lexmpc run panda`` runs) and with velocity limits that bind at every joint
   along the horizon, in the rti mode its feedback latency, in the
-  codegen mode its per-step timing, and the realtime mode's Python loop (alone, and in turn);
+  codegen mode its per-step timing, the realtime mode's Python loop (alone, and in turn), and the
+  converged mode with the joint limits (its J against the realtime mode's);
 - where limits bind: the point mass whose velocity limits bind along the horizon (:func:`binding_limits`:
   how its QPs and its safety filters' projections were answered, against the filters' slack QP alone);
 - in the rti mode (any mode that prepares), the feedback latency (state to input) apart from the
   whole step, whose rest is the preparation of the next;
 - with ``scenarios``: the realtime mode against converged over that many closed loops from different
   initial configurations, in the paper's formulation and with the input-rate term, and level 1's
-  cost of both modes at the same states (lexmpc/experiments/optimality.py);
+  cost of both modes at the same states (lexmpc/experiments/optimality.py); with ``members`` > 1 each
+  scenario also from copies of its initial state moved by 1e-9, whose spread of J is the loops' chaos;
 - the machine's speed at the start, after the modes and at the end (:func:`speed_probe`: a fixed
   pure-Python loop), so that runs on a machine whose speed varies can be compared, and the flags the
   compiled model numerics are built with (``compile_flags``).
@@ -425,6 +427,10 @@ def panda(duration: float) -> dict:
     lim, _, _ = closed_loop(limited, "realtime", rate_weight=rate_weight, barriers=limited.barriers)
     limited = load_problem("panda", {"duration": duration})
     lim["interleaved"] = interleaved(limited, rate_weight=rate_weight, barriers=limited.barriers)
+    limited = load_problem("panda", {"duration": duration})
+    conv, _, _ = closed_loop(limited, "converged", rate_weight=rate_weight, barriers=limited.barriers)
+    lim["converged"] = {k: conv[k] for k in ("timing", "fallbacks", "failures", "J", "level_sqp")}
+    lim["J_ratio_realtime_over_converged"] = lim["J"] / conv["J"]
     # velocity limits of 0.05 rad/s, which bind at every joint along the horizon (hundreds of rows active)
     tight = load_problem("panda", {"duration": duration, "dq_max": [BINDING_DQ_MAX] * 7})
     binding, binding_log, _ = closed_loop(tight, "realtime", rate_weight=rate_weight, barriers=tight.barriers)
@@ -440,8 +446,8 @@ def panda(duration: float) -> dict:
             "qp": res["qp"], "level_sqp": res["level_sqp"],
             "python_sqp": {k: py[k] for k in (*keys, "interleaved")},
             "rti": {k: rti[k] for k in ("timing", "latency", "prepared_levels", "fallbacks", "failures", "J")},
-            "joint_limits": {k: lim[k] for k in (*keys, "level_sqp", "interleaved", "compiled_sqp_ms_per_step")
-                             if k in lim},
+            "joint_limits": {k: lim[k] for k in (*keys, "level_sqp", "interleaved", "compiled_sqp_ms_per_step",
+                                                 "converged", "J_ratio_realtime_over_converged") if k in lim},
             "joint_limits_binding": {k: binding[k] for k in (*keys, "level_sqp", "compiled_sqp_ms_per_step",
                                                               "compiled_sqp_qps", "dq_max", "max_abs_dq")
                                      if k in binding},
@@ -483,7 +489,7 @@ def _filters(mpc: LexMPC) -> list:
 def run(duration: float = 4.0, modes: Sequence[str] = ("realtime", "converged"), with_reference: bool = True,
         with_growth: bool = True, growth_duration: float = 1.0, every: int = 5, out: Path | None = None,
         echo: Callable[[str], None] = print, with_parts: bool = True, panda_duration: float = 5.0,
-        scenarios: int = 0, scenario_duration: float = 10.0) -> dict:
+        scenarios: int = 0, scenario_duration: float = 10.0, members: int = 1) -> dict:
     """The benchmark (module docstring); writes its figures as JSON to ``out`` and returns them."""
     flags = " ".join(build_flags()) if compiler() else "none (no C compiler, or LEXMPC_COMPILE=0)"
     results: dict[str, Any] = {"problem": "cart-arm", "duration_s": duration, "modes": {},
@@ -589,6 +595,10 @@ def run(duration: float = 4.0, modes: Sequence[str] = ("realtime", "converged"),
                  f"stepped in turn with the Python loop: {inter['compiled']['median_ms']:.2f} against "
                  f"{inter['python']['median_ms']:.2f} ms ({inter['ratio_of_medians']:.1f}x), largest input "
                  f"difference {inter['max_abs_u_difference']:.1e}")
+            cv = jl["converged"]
+            echo(f"panda (converged, the same joint limits, SQP loop in {cv['level_sqp']}): median "
+                 f"{cv['timing']['median_ms']:.2f} ms; fallbacks {cv['fallbacks']}; J realtime / converged "
+                 f"{jl['J']:.3f} / {cv['J']:.3f} = {jl['J_ratio_realtime_over_converged']:.4f}")
             jb = pr["joint_limits_binding"]
             qps = jb.get("compiled_sqp_qps", {})
             echo(f"panda (realtime, velocity limits of {jb['dq_max']:g} rad/s that bind, |dq| up to "
@@ -616,7 +626,7 @@ def run(duration: float = 4.0, modes: Sequence[str] = ("realtime", "converged"),
         for w in optimality.RATE_WEIGHTS:
             def progress(line: str, w: float = w) -> None:
                 echo(f"rate_weight {w:g}, {line}")
-            r = optimality.run("realtime", scenarios, scenario_duration, w, echo=progress)
+            r = optimality.run("realtime", scenarios, scenario_duration, w, echo=progress, members=members)
             results["optimality"].append(r)
             echo(optimality.summary_line(r))
     results["speed_probe_s"]["end"] = speed_probe()

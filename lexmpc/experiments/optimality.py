@@ -20,6 +20,12 @@ This module measures a mode against ``converged`` in two ways that do not rest o
   there (negative where the mode found a better local optimum). Lower levels' problems depend on the
   plans above, so they are not compared.
 
+With ``members`` > 1 each scenario is also run from ``members - 1`` copies of its initial
+configuration moved by about :data:`PERTURBATION` (1e-9 rad or m): how far a mode's J moves under such
+a move is the loop's own chaos, the floor below which no comparison of two closed loops means
+anything. The ratio of the two modes' J averaged over a scenario's members, set against that floor,
+says whether their difference is the modes' or the chaos's.
+
 ``python scripts/realtime_optimality.py`` runs it and writes the figures (docs/realtime.md).
 """
 
@@ -40,6 +46,8 @@ from ..tasks.taskspace import TaskSpace
 
 #: the input-rate weights compared: the paper's formulation and the case study's recommended one
 RATE_WEIGHTS = (0.0, 0.01)
+#: the size of the moves of a scenario's initial configuration that make its other members (rad or m)
+PERTURBATION = 1e-9
 #: the spread of the scenarios' initial configurations around the default q0 (the cart-arm's cart [m]
 #: and joints [rad]; 0.3 for every coordinate of another robot)
 Q0_SPREAD = np.array([0.25, 0.3, 0.3])
@@ -55,6 +63,16 @@ def scenario_q0(problem_q0: np.ndarray, index: int, seed: int = 0) -> np.ndarray
     spread = Q0_SPREAD if q0.size == Q0_SPREAD.size else np.full(q0.size, 0.3)   # another robot: 0.3 each
     rng = np.random.default_rng([seed, index])
     return q0 + rng.uniform(-1.0, 1.0, q0.size) * spread
+
+
+def member_q0(q0: np.ndarray, member: int, seed: int = 0, index: int = 0) -> np.ndarray:
+    """Member ``member`` of a scenario's ensemble: ``q0`` itself for 0, else ``q0`` moved by a normal
+    draw of standard deviation :data:`PERTURBATION` (reproducibly from ``seed``, ``index`` and ``member``).
+    """
+    q0 = np.asarray(q0, float)
+    if member == 0:
+        return q0
+    return q0 + np.random.default_rng([seed, index, member, 1]).standard_normal(q0.size) * PERTURBATION
 
 
 def _closed_loop(problem: Problem, mode: str, options: dict) -> tuple[Log, list[np.ndarray | None], LexMPC]:
@@ -145,17 +163,25 @@ def same_states(problem: Problem, log: Log, plans: list[np.ndarray | None], mode
 
 
 def run(mode: str = "realtime", scenarios: int = 8, duration: float = 10.0, rate_weight: float = 0.0,
-        seed: int = 0, problem_name: str = "cart-arm", echo: Callable[[str], None] = print) -> dict:
-    """``mode`` against ``converged`` over ``scenarios`` closed loops of ``duration`` s (module docstring).
+        seed: int = 0, problem_name: str = "cart-arm", echo: Callable[[str], None] = print,
+        members: int = 1) -> dict:
+    """``mode`` against ``converged`` over ``scenarios`` closed loops of ``duration`` s (module docstring),
+    each scenario run from ``members`` initial configurations (:func:`member_q0`).
 
     Returns:
         {"closed_loops": one entry per scenario (q0, J and J at 1 s of both modes, their ratios, J's
-        input and tracking parts and the inputs' total variation of each), "J_ratio": mean, std, min,
-        max over the scenarios (and "J_ratio_1s"), "total_variation_ratio": the mode's over converged's,
-        "same_states": the level-1 gaps of every scenario and their totals}.
+        input and tracking parts and the inputs' total variation of each: all of the scenario's own q0;
+        with ``members`` > 1 also "members": both modes' J from every member, the ratio of their means
+        and each mode's relative spread over the members), "J_ratio": mean, std, min, max over the
+        scenarios (and "J_ratio_1s"), "total_variation_ratio": the mode's over converged's,
+        "same_states": the level-1 gaps of every scenario and their totals; with ``members`` > 1 also
+        "J_ratio_of_means" (mean, std, min, max over the scenarios) and "member_spread" (each mode's
+        relative spread over a scenario's members, mean and max over the scenarios)}.
     """
     if scenarios < 1:
         raise ValueError(f"scenarios: give at least one closed loop, not {scenarios}")
+    if members < 1:
+        raise ValueError(f"members: give at least one closed loop per scenario, not {members}")
     options = {"rate_weight": rate_weight}
     loops, gaps = [], []
     for i in range(scenarios):
@@ -171,28 +197,60 @@ def run(mode: str = "realtime", scenarios: int = 8, duration: float = 10.0, rate
                  "J_1s_converged": Jc1, "J_1s_mode": Jm1, "J_ratio_1s": Jm1 / Jc1,
                  "parts_converged": _parts(problem, log_c), "parts_mode": _parts(problem, log_m),
                  "diverged": bool(log_c.diverged or log_m.diverged), "same_states": same}
+        if members > 1:
+            entry["members"] = _members(problem_name, duration, q0, members, seed, i, mode, options, Jc, Jm)
         loops.append(entry)
         gaps.append(same)
         pc, pm = entry["parts_converged"], entry["parts_mode"]
+        ens = entry.get("members")
         echo(f"scenario {i}: J {mode} / converged = {Jm:.1f} / {Jc:.1f} = {Jm / Jc:.4f} (first second "
              f"{Jm1 / Jc1:.4f}; input part {pm['effort']:.1f} / {pc['effort']:.1f}, tracking part "
              f"{pm['tracking']:.1f} / {pc['tracking']:.1f}, total variation of u {pm['total_variation']:.0f} / "
              f"{pc['total_variation']:.0f}); level 1 at the same states: total gap {same['total_gap']:+.2%}, "
-             f"median {same['gap_median']:+.2%}, p95 {same['gap_p95']:+.2%}, within 1% at {same['within_1pct']:.0%}")
+             f"median {same['gap_median']:+.2%}, p95 {same['gap_p95']:+.2%}, within 1% at {same['within_1pct']:.0%}"
+             + ("" if ens is None else
+                f"; over {members} members moved by {PERTURBATION:g}: ratio of mean J {ens['J_ratio_of_means']:.4f}, "
+                f"J's spread converged {ens['spread_converged']:.2%}, {mode} {ens['spread_mode']:.2%}"))
 
-    def spread(key: str) -> dict:
-        r = np.asarray([e[key] for e in loops])
+    def spread(values: list[float]) -> dict:
+        r = np.asarray(values)
         return {"mean": float(r.mean()), "std": float(r.std(ddof=1)) if r.size > 1 else 0.0,
                 "min": float(r.min()), "max": float(r.max())}
 
     totals = np.asarray([g["total_gap"] for g in gaps])
     tv = np.asarray([e["parts_mode"]["total_variation"] / e["parts_converged"]["total_variation"] for e in loops])
-    return {"mode": mode, "problem": problem_name, "duration_s": duration, "rate_weight": rate_weight,
-            "seed": seed, "closed_loops": loops, "J_ratio": spread("J_ratio"), "J_ratio_1s": spread("J_ratio_1s"),
-            "total_variation_ratio": {"mean": float(tv.mean()), "min": float(tv.min()), "max": float(tv.max())},
-            "same_states": {"total_gap_mean": float(totals.mean()), "total_gap_max": float(totals.max()),
-                            "gap_median_of_medians": float(np.median([g["gap_median"] for g in gaps])),
-                            "gap_p95_max": float(np.max([g["gap_p95"] for g in gaps]))}}
+    out = {"mode": mode, "problem": problem_name, "duration_s": duration, "rate_weight": rate_weight,
+           "seed": seed, "members": members, "closed_loops": loops,
+           "J_ratio": spread([e["J_ratio"] for e in loops]), "J_ratio_1s": spread([e["J_ratio_1s"] for e in loops]),
+           "total_variation_ratio": {"mean": float(tv.mean()), "min": float(tv.min()), "max": float(tv.max())},
+           "same_states": {"total_gap_mean": float(totals.mean()), "total_gap_max": float(totals.max()),
+                           "gap_median_of_medians": float(np.median([g["gap_median"] for g in gaps])),
+                           "gap_p95_max": float(np.max([g["gap_p95"] for g in gaps]))}}
+    if members > 1:
+        ens = [e["members"] for e in loops]
+        out["perturbation"] = PERTURBATION
+        out["J_ratio_of_means"] = spread([m["J_ratio_of_means"] for m in ens])
+        out["member_spread"] = {k: {"mean": float(np.mean([m[f"spread_{k}"] for m in ens])),
+                                    "max": float(np.max([m[f"spread_{k}"] for m in ens]))}
+                                for k in ("converged", "mode")}
+    return out
+
+
+def _members(problem_name: str, duration: float, q0: np.ndarray, members: int, seed: int, index: int,
+             mode: str, options: dict, Jc: float, Jm: float) -> dict:
+    """Both modes' J from each member of one scenario (member 0's are ``Jc`` and ``Jm``, already run):
+    the lists, the ratio of their means, and each mode's relative spread (sample std / mean).
+    """
+    J_conv, J_mode = [Jc], [Jm]
+    for m in range(1, members):
+        overrides = {"duration": duration, "q0": member_q0(q0, m, seed, index).tolist()}
+        problem = load_problem(problem_name, overrides)
+        J_conv.append(_J(problem, _closed_loop(problem, "converged", options)[0])[0])
+        J_mode.append(_J(problem, _closed_loop(load_problem(problem_name, overrides), mode, options)[0])[0])
+    conv, fast = np.asarray(J_conv), np.asarray(J_mode)
+    return {"J_converged": J_conv, "J_mode": J_mode, "J_ratio_of_means": float(fast.mean() / conv.mean()),
+            "spread_converged": float(conv.std(ddof=1) / conv.mean()),
+            "spread_mode": float(fast.std(ddof=1) / fast.mean())}
 
 
 def summary_line(r: dict) -> str:
@@ -206,4 +264,9 @@ def summary_line(r: dict) -> str:
             f"total variation of u ratio mean {tv['mean']:.3f} ({tv['min']:.3f} .. {tv['max']:.3f}); "
             f"level 1 at the same states: total gap mean {same['total_gap_mean']:+.2%}, max "
             f"{same['total_gap_max']:+.2%}, per-step median {same['gap_median_of_medians']:+.3%}, largest p95 "
-            f"{same['gap_p95_max']:+.2%}")
+            f"{same['gap_p95_max']:+.2%}"
+            + ("" if r.get("members", 1) <= 1 else
+               f"; over {r['members']} members a scenario: ratio of mean J mean {r['J_ratio_of_means']['mean']:.4f}, "
+               f"range {r['J_ratio_of_means']['min']:.4f} .. {r['J_ratio_of_means']['max']:.4f}; J's spread over "
+               f"members (mean over scenarios) converged {r['member_spread']['converged']['mean']:.2%}, "
+               f"{r['mode']} {r['member_spread']['mode']['mean']:.2%}"))
