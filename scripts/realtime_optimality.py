@@ -3,7 +3,7 @@ loops of the case study from different initial configurations, and level 1's cos
 (lexmpc/experiments/optimality.py).
 
     python scripts/realtime_optimality.py [--mode realtime] [--scenarios 8] [--duration 10]
-        [--rate-weights 0,0.01] [--members 1] [--out docs/bench/optimality.json]
+        [--rate-weights 0,0.01] [--members 1] [--compiled-sqp] [--out docs/bench/optimality.json]
 """
 
 from __future__ import annotations
@@ -24,12 +24,16 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--members", type=int, default=1,
                     help="closed loops per scenario: its own initial state and copies moved by 1e-9 (the chaos)")
+    ap.add_argument("--compiled-sqp", action="store_true",
+                    help="run the compared mode on its compiled level SQP (e.g. --mode converged: the converged "
+                         "mode's compiled loop against its Python loop)")
     ap.add_argument("--out", type=Path, default=Path("runs/optimality.json"))
     args = ap.parse_args()
     results = []
     for w in (float(s) for s in args.rate_weights.split(",") if s.strip()):
         print(f"rate_weight {w:g}:")
-        r = run(args.mode, args.scenarios, args.duration, w, args.seed, members=args.members)
+        r = run(args.mode, args.scenarios, args.duration, w, args.seed, members=args.members,
+                mode_options={"compiled_sqp": True} if args.compiled_sqp else None)
         print(summary_line(r))
         results.append(r)
     args.out.parent.mkdir(parents=True, exist_ok=True)

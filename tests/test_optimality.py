@@ -53,6 +53,25 @@ def test_converged_against_itself_over_members_has_equal_means_and_spreads():
     assert r["member_spread"]["converged"] == r["member_spread"]["mode"]
 
 
+def test_the_converged_modes_compiled_loop_against_its_python_loop_has_no_gap():
+    """``mode_options`` reach the compared mode alone: the converged mode on its compiled SQP, which
+    makes the Python loop's plans to rounding, against the Python loop gives a ratio of 1 to 1e-9 and
+    records what it was given."""
+    import pytest
+    pytest.importorskip("casadi", reason="the compiled SQP needs the optional extra lexmpc[fast]")
+    from lexmpc.exceptions import SpecError
+    problem = load_problem("cart-arm")
+    try:
+        LexMPC(problem.system, problem.hierarchy, mode="converged", compiled_sqp=True)
+    except SpecError as exc:
+        pytest.skip(str(exc))
+    r = run("converged", scenarios=1, duration=0.2, rate_weight=0.01, members=2, echo=lambda _: None,
+            mode_options={"compiled_sqp": True})
+    assert r["mode_options"] == {"compiled_sqp": True}
+    assert abs(r["J_ratio"]["mean"] - 1.0) < 1e-9 and abs(r["J_ratio_of_means"]["mean"] - 1.0) < 1e-9
+    assert abs(r["closed_loops"][0]["same_states"]["total_gap"]) < 1e-9
+
+
 def test_realtime_plans_are_costed_as_converged_plans():
     """The realtime mode's gap over a short loop is small and its level-1 costs are those of the
     judge's NLP (the converged plan's cost is the judge's cost of the converged plan)."""

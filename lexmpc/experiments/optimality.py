@@ -164,9 +164,11 @@ def same_states(problem: Problem, log: Log, plans: list[np.ndarray | None], mode
 
 def run(mode: str = "realtime", scenarios: int = 8, duration: float = 10.0, rate_weight: float = 0.0,
         seed: int = 0, problem_name: str = "cart-arm", echo: Callable[[str], None] = print,
-        members: int = 1) -> dict:
+        members: int = 1, mode_options: dict | None = None) -> dict:
     """``mode`` against ``converged`` over ``scenarios`` closed loops of ``duration`` s (module docstring),
-    each scenario run from ``members`` initial configurations (:func:`member_q0`).
+    each scenario run from ``members`` initial configurations (:func:`member_q0`); ``mode_options`` are
+    given to ``mode``'s MPC alone (e.g. ``{"compiled_sqp": True}``: the converged mode's compiled loop
+    against its Python loop).
 
     Returns:
         {"closed_loops": one entry per scenario (q0, J and J at 1 s of both modes, their ratios, J's
@@ -183,6 +185,7 @@ def run(mode: str = "realtime", scenarios: int = 8, duration: float = 10.0, rate
     if members < 1:
         raise ValueError(f"members: give at least one closed loop per scenario, not {members}")
     options = {"rate_weight": rate_weight}
+    fast = {**options, **(mode_options or {})}
     loops, gaps = [], []
     for i in range(scenarios):
         base = load_problem(problem_name, {"duration": duration})
@@ -190,15 +193,16 @@ def run(mode: str = "realtime", scenarios: int = 8, duration: float = 10.0, rate
         overrides = {"duration": duration, "q0": q0.tolist()}
         problem = load_problem(problem_name, overrides)
         log_c, plans, judge = _closed_loop(problem, "converged", options)
-        log_m, _, _ = _closed_loop(load_problem(problem_name, overrides), mode, options)
+        log_m, _, _ = _closed_loop(load_problem(problem_name, overrides), mode, fast)
         (Jc, Jc1), (Jm, Jm1) = _J(problem, log_c), _J(problem, log_m)
-        same = same_states(problem, log_c, plans, mode, options, judge)
+        same = same_states(problem, log_c, plans, mode, fast, judge)
         entry = {"scenario": i, "q0": q0.tolist(), "J_converged": Jc, "J_mode": Jm, "J_ratio": Jm / Jc,
                  "J_1s_converged": Jc1, "J_1s_mode": Jm1, "J_ratio_1s": Jm1 / Jc1,
                  "parts_converged": _parts(problem, log_c), "parts_mode": _parts(problem, log_m),
                  "diverged": bool(log_c.diverged or log_m.diverged), "same_states": same}
         if members > 1:
-            entry["members"] = _members(problem_name, duration, q0, members, seed, i, mode, options, Jc, Jm)
+            entry["members"] = _members(problem_name, duration, q0, members, seed, i, mode, options, fast,
+                                        Jc, Jm)
         loops.append(entry)
         gaps.append(same)
         pc, pm = entry["parts_converged"], entry["parts_mode"]
@@ -219,7 +223,8 @@ def run(mode: str = "realtime", scenarios: int = 8, duration: float = 10.0, rate
 
     totals = np.asarray([g["total_gap"] for g in gaps])
     tv = np.asarray([e["parts_mode"]["total_variation"] / e["parts_converged"]["total_variation"] for e in loops])
-    out = {"mode": mode, "problem": problem_name, "duration_s": duration, "rate_weight": rate_weight,
+    out = {"mode": mode, "mode_options": dict(mode_options or {}), "problem": problem_name, "duration_s": duration,
+           "rate_weight": rate_weight,
            "seed": seed, "members": members, "closed_loops": loops,
            "J_ratio": spread([e["J_ratio"] for e in loops]), "J_ratio_1s": spread([e["J_ratio_1s"] for e in loops]),
            "total_variation_ratio": {"mean": float(tv.mean()), "min": float(tv.min()), "max": float(tv.max())},
@@ -237,8 +242,9 @@ def run(mode: str = "realtime", scenarios: int = 8, duration: float = 10.0, rate
 
 
 def _members(problem_name: str, duration: float, q0: np.ndarray, members: int, seed: int, index: int,
-             mode: str, options: dict, Jc: float, Jm: float) -> dict:
-    """Both modes' J from each member of one scenario (member 0's are ``Jc`` and ``Jm``, already run):
+             mode: str, options: dict, mode_options: dict, Jc: float, Jm: float) -> dict:
+    """Both modes' J from each member of one scenario (converged's MPC built with ``options``, ``mode``'s
+    with ``mode_options``; member 0's are ``Jc`` and ``Jm``, already run):
     the lists, the ratio of their means, and each mode's relative spread (sample std / mean).
     """
     J_conv, J_mode = [Jc], [Jm]
@@ -246,7 +252,7 @@ def _members(problem_name: str, duration: float, q0: np.ndarray, members: int, s
         overrides = {"duration": duration, "q0": member_q0(q0, m, seed, index).tolist()}
         problem = load_problem(problem_name, overrides)
         J_conv.append(_J(problem, _closed_loop(problem, "converged", options)[0])[0])
-        J_mode.append(_J(problem, _closed_loop(load_problem(problem_name, overrides), mode, options)[0])[0])
+        J_mode.append(_J(problem, _closed_loop(load_problem(problem_name, overrides), mode, mode_options)[0])[0])
     conv, fast = np.asarray(J_conv), np.asarray(J_mode)
     return {"J_converged": J_conv, "J_mode": J_mode, "J_ratio_of_means": float(fast.mean() / conv.mean()),
             "spread_converged": float(conv.std(ddof=1) / conv.mean()),
