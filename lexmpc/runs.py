@@ -331,7 +331,7 @@ def summarize(problem: Problem, log: Log, controller_options: dict | None = None
     settings = controller_settings(problem, log.controller, controller_options)
     info = log.controller_info
     for key, resolved in (("solver", "qp_solver"), ("sqp_iterations", "sqp_iterations"), ("sqp_tol", "sqp_tol"),
-                          ("condensed", "condensed")):
+                          ("sqp_backtracks", "sqp_backtracks"), ("condensed", "condensed")):
         if key in settings and settings[key] is None and resolved in info:    # None: "the mode's": say which
             settings[key] = info[resolved]
     if settings.get("compiled") is None and "numerics" in info:

@@ -425,11 +425,16 @@ def test_the_command_line_chooses_the_loop_and_the_summary_says_which(tmp_path):
 
 
 def test_the_teaching_planar_arm_agrees_too():
+    """Stepped on the same states (the compiled loop's closed loop), the two loops give the same input
+    to 1e-8 at every step; two closed loops run apart would also measure how the loop amplifies rounding
+    (2.5e-5 over these 0.5 s, from 2e-10 at the same states)."""
+    from lexmpc.experiments.bench import Interleaved
     problem = load_problem("planar-arm", {"duration": 0.5})
     native, python = controllers(problem)
-    a, b = problem.simulate(native, progress=False), problem.simulate(python, progress=False)
-    assert a.fallbacks == 0
-    assert np.max(np.abs(np.asarray(a.u) - np.asarray(b.u))) <= 1e-6
+    both = Interleaved(native, python)
+    log = problem.simulate(both, progress=False)
+    assert log.fallbacks == 0 and len(both.differences) == len(log.t)
+    assert both.difference <= 1e-8
 
 
 def test_the_reasons_it_gives_for_what_it_cannot_take(cart_arm, monkeypatch):

@@ -176,6 +176,8 @@ def _controller_options(ap: argparse.ArgumentParser) -> None:
     g.add_argument("--horizon", type=float, help="MPC prediction horizon T [s] (default 0.5)")
     g.add_argument("--intervals", type=int, help="MPC intervals N over the horizon (default 25)")
     g.add_argument("--sqp-iterations", type=int, dest="sqp_iterations", help="SQP iteration cap per level (default 10)")
+    g.add_argument("--sqp-backtracks", type=int, dest="sqp_backtracks",
+                   help="step lengths the SQP's line search tries: 1, 1/2, ..., 1/2^(k-1) (default 8)")
     g.add_argument("--mode", choices=list(MPC_MODES),
                    help="MPC mode (docs/realtime.md; default: default): "
                         + "; ".join(f"{name}: {MODE_SUMMARIES[name]}" for name in MPC_MODES))

@@ -95,6 +95,8 @@ class LexMPC(Controller):
         solver: the QP solver by name (default: the mode's).
         sqp_iterations: the SQP's iteration cap per level (default: the mode's).
         sqp_tol: the SQP's step tolerance (default: the mode's).
+        sqp_backtracks: step lengths the SQP's line search tries, 1, 1/2, ..., 1/2^(k-1) (default: the
+            mode's, 8 in every mode).
         model_substeps: RK4 steps per interval of the model and of the nominal rollout.
         mode: ``"default"``, ``"realtime"``, ``"converged"``, ``"reference"``, ``"codegen"`` or
             ``"rti"`` (the real-time iteration: preparation and feedback; docs/realtime.md). The codegen
@@ -139,6 +141,7 @@ class LexMPC(Controller):
     def __init__(self, system: System, hierarchy: Hierarchy, horizon: float = 0.5, intervals: int = 25,
                  input_weight: float = 0.1, solver: str | None = None, sqp_iterations: int | None = None,
                  sqp_tol: float | None = None, model_substeps: int = 1, mode: str = "default",
+                 sqp_backtracks: int | None = None,
                  settings: dict | None = None, shift_warm_start: bool = True, direct: bool | None = None,
                  deadline: float | None = None, barriers: JointLimits | None = None, rate_weight: Any = 0.0,
                  rate_max: Any = None, compiled: bool | None = None, condensed: bool | None = None,
@@ -164,8 +167,9 @@ class LexMPC(Controller):
         self.condensed = uses_condensed(mode, solver, direct, condensed, inputs)
         base = MODES[mode]
         max_iter = base.max_iter if sqp_iterations is None else whole_number("sqp_iterations", sqp_iterations)
+        backtracks = base.max_backtracks if sqp_backtracks is None else whole_number("sqp_backtracks", sqp_backtracks)
         self.sqp = SQPSettings(max_iter=max_iter, tol=base.tol if sqp_tol is None else positive("sqp_tol", sqp_tol),
-                               max_backtracks=base.max_backtracks)
+                               max_backtracks=backtracks)
         self.deadline = None if deadline is None else positive("deadline", deadline)
         self.shift_warm_start = shift_warm_start
         self.nominal = MinNormLaw(system, hierarchy)
@@ -363,7 +367,8 @@ class LexMPC(Controller):
                 "condensed": native or bool(self.condensed),
                 "level_sqp": self.level_sqp, "level_sqp_reason": self.level_sqp_reason,
                 "qp_factorization": self.qp_factorization if native else "",
-                "sqp_iterations": int(self.sqp.max_iter), "sqp_tol": float(self.sqp.tol)}
+                "sqp_iterations": int(self.sqp.max_iter), "sqp_tol": float(self.sqp.tol),
+                "sqp_backtracks": int(self.sqp.max_backtracks)}
 
     def reset(self) -> None:
         """Forget the shifted warm starts, multipliers and previous input of earlier steps."""

@@ -20,13 +20,13 @@ class SQPSettings:
 #: mode -> its SQP settings; the same names as lexmpc.qp.MODE_SOLVERS
 MODES = {
     "default": SQPSettings(max_iter=10, tol=1e-4, max_backtracks=8),
-    "realtime": SQPSettings(max_iter=2, tol=1e-3, max_backtracks=4),
+    "realtime": SQPSettings(max_iter=2, tol=1e-3, max_backtracks=8),
     "converged": SQPSettings(max_iter=100, tol=1e-6, max_backtracks=8),
     "reference": SQPSettings(max_iter=100, tol=1e-9, max_backtracks=8),
-    "codegen": SQPSettings(max_iter=2, tol=1e-3, max_backtracks=4),
+    "codegen": SQPSettings(max_iter=2, tol=1e-3, max_backtracks=8),
     # the real-time iteration: one QP per level on a condensing prepared before the state arrives;
     # these settings are those of the steps that have no preparation (the first, or after a failure)
-    "rti": SQPSettings(max_iter=2, tol=1e-3, max_backtracks=4),
+    "rti": SQPSettings(max_iter=2, tol=1e-3, max_backtracks=8),
 }
 
 #: mode -> one line for the command's help (docs/realtime.md says more)
