@@ -198,6 +198,13 @@ def main() -> None:
         if jl.get("compiled_sqp_ms_per_step"):
             print("  the compiled SQP, mean ms per step: "
                   + ", ".join(f"{k} {v:.2f}" for k, v in jl["compiled_sqp_ms_per_step"].items()))
+        if "converged" in jl:
+            cv = jl["converged"]
+            where = {"c": "C", "python": "Python"}.get(cv["level_sqp"], cv["level_sqp"])
+            print(f"Panda with joint limits, the converged mode (SQP loop in {where}): "
+                  f"{cv['timing']['median_ms']:.1f} ms median, fallbacks "
+                  f"{cv['fallbacks']}; J realtime / converged {jl['J']:.3f} / {cv['J']:.3f} = "
+                  f"{jl['J_ratio_realtime_over_converged']:.4f}")
     if "joint_limits_binding" in p:
         jb = p["joint_limits_binding"]
         print(timing_line(f"Panda with velocity limits of {jb['dq_max']:g} rad/s that bind (|dq| up to "

@@ -3,7 +3,7 @@ loops of the case study from different initial configurations, and level 1's cos
 (lexmpc/experiments/optimality.py).
 
     python scripts/realtime_optimality.py [--mode realtime] [--scenarios 8] [--duration 10]
-        [--rate-weights 0,0.01] [--members 1] [--compiled-sqp] [--out docs/bench/optimality.json]
+        [--rate-weights 0,0.01] [--members 1] [--compiled-sqp] [--out runs/optimality.json]
 """
 
 from __future__ import annotations
