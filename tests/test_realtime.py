@@ -11,6 +11,7 @@ from lexmpc.controllers.mpc.horizon import Grid, nominal_rollout, terminal_value
 from lexmpc.controllers.mpc.level_nlp import LevelNLP
 from lexmpc.controllers.mpc.modes import MODES
 from lexmpc.controllers.rows import first_step_rows
+from lexmpc.exceptions import SpecError
 from lexmpc.experiments.bench import row_violations
 from lexmpc.qp import QPSolver
 
@@ -137,3 +138,25 @@ def test_codegen_mode_matches_the_direct_path_and_reuses_its_cache(tmp_path, mon
     problem.simulate(again, progress=False)
     fast = [level.qp.backend(again.solver) for level in again.levels]
     assert not any(f.generated for f in fast) and max(f.setup_time for f in fast) < 2.0
+
+
+def test_the_line_search_takes_eight_halvings_so_long_horizons_still_iterate(tmp_path, capsys):
+    """Over a 2 s horizon (N = 100) the realtime mode's first QP step needs a short step: with four
+    halvings its line search finds no decrease and every level keeps its warm start after one QP; with
+    the eight every mode now takes, each level makes its two iterations. ``sqp_backtracks`` is checked
+    by name and reported."""
+    problem = load_problem("cart-arm", {"duration": 0.1})
+    iterations = {}
+    for backtracks in (4, 8):
+        mpc = LexMPC(problem.system, problem.hierarchy, input_weight=problem.params["phi"], mode="realtime",
+                     horizon=2.0, intervals=100, sqp_backtracks=backtracks)
+        log = problem.simulate(mpc, progress=False)
+        assert log.fallbacks == 0 and mpc.info()["sqp_backtracks"] == backtracks
+        iterations[backtracks] = {n for it in log.iterations for n in it}
+    assert iterations == {4: {1}, 8: {2}}
+    assert LexMPC(problem.system, problem.hierarchy, mode="realtime").sqp.max_backtracks == 8
+    with pytest.raises(SpecError, match="sqp_backtracks"):
+        LexMPC(problem.system, problem.hierarchy, mode="realtime", sqp_backtracks=0)
+    assert main(["run", "cart-arm", "--controller", "mpc", "--sqp-backtracks", "0", "--duration", "0.02",
+                 "--quiet", "--out", str(tmp_path / "run")]) == 2
+    assert "--sqp-backtracks" in capsys.readouterr().err

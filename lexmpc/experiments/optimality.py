@@ -224,8 +224,7 @@ def run(mode: str = "realtime", scenarios: int = 8, duration: float = 10.0, rate
     totals = np.asarray([g["total_gap"] for g in gaps])
     tv = np.asarray([e["parts_mode"]["total_variation"] / e["parts_converged"]["total_variation"] for e in loops])
     out = {"mode": mode, "mode_options": dict(mode_options or {}), "problem": problem_name, "duration_s": duration,
-           "rate_weight": rate_weight,
-           "seed": seed, "members": members, "closed_loops": loops,
+           "rate_weight": rate_weight, "seed": seed, "members": members, "closed_loops": loops,
            "J_ratio": spread([e["J_ratio"] for e in loops]), "J_ratio_1s": spread([e["J_ratio_1s"] for e in loops]),
            "total_variation_ratio": {"mean": float(tv.mean()), "min": float(tv.min()), "max": float(tv.max())},
            "same_states": {"total_gap_mean": float(totals.mean()), "total_gap_max": float(totals.max()),

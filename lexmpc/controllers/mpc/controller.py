@@ -95,8 +95,6 @@ class LexMPC(Controller):
         solver: the QP solver by name (default: the mode's).
         sqp_iterations: the SQP's iteration cap per level (default: the mode's).
         sqp_tol: the SQP's step tolerance (default: the mode's).
-        sqp_backtracks: step lengths the SQP's line search tries, 1, 1/2, ..., 1/2^(k-1) (default: the
-            mode's, 8 in every mode).
         model_substeps: RK4 steps per interval of the model and of the nominal rollout.
         mode: ``"default"``, ``"realtime"``, ``"converged"``, ``"reference"``, ``"codegen"`` or
             ``"rti"`` (the real-time iteration: preparation and feedback; docs/realtime.md). The codegen
@@ -134,6 +132,8 @@ class LexMPC(Controller):
             the Hessian along the horizon by a Riccati recursion, O(N) and H never formed
             (level_sqp.c, ``structured_qp``), "dense" condenses it and factors the dense
             (N nu) x (N nu) Hessian, O((N nu)^3); the same QP, equal to rounding.
+        sqp_backtracks: step lengths the SQP's line search tries, 1, 1/2, ..., 1/2^(k-1) (default: the
+            mode's, 8 in every mode).
     """
 
     name = "mpc"
@@ -141,11 +141,11 @@ class LexMPC(Controller):
     def __init__(self, system: System, hierarchy: Hierarchy, horizon: float = 0.5, intervals: int = 25,
                  input_weight: float = 0.1, solver: str | None = None, sqp_iterations: int | None = None,
                  sqp_tol: float | None = None, model_substeps: int = 1, mode: str = "default",
-                 sqp_backtracks: int | None = None,
                  settings: dict | None = None, shift_warm_start: bool = True, direct: bool | None = None,
                  deadline: float | None = None, barriers: JointLimits | None = None, rate_weight: Any = 0.0,
                  rate_max: Any = None, compiled: bool | None = None, condensed: bool | None = None,
-                 compiled_sqp: bool | None = None, qp_factorization: str = "riccati"):
+                 compiled_sqp: bool | None = None, qp_factorization: str = "riccati",
+                 sqp_backtracks: int | None = None):
         check_binding(system, hierarchy, barriers)
         if not isinstance(mode, str) or mode not in MODES:
             raise SpecError("mode", f"unknown {mode!r}{did_you_mean(mode, MODES)}; valid modes: {', '.join(MODES)}")
