@@ -340,9 +340,10 @@ def _qp_solver(n, m, nr, always):
 
 def test_its_qp_on_a_working_set_of_rows_equals_daqp_on_the_whole_qp():
     """Random strictly convex QPs of the level QPs' shape (76 variables, 75 bounded, 6 rows of which 5
-    start the working set, the sixth a two-sided row), from no bound binding to 20-odd: the working set
-    answers each, with DAQP's z and multipliers on the whole QP; an infeasible QP it leaves to DAQP
-    whole, which names it so."""
+    start the working set, the sixth a two-sided row), from no bound binding to 60-odd of 75: the working set
+    answers each, with DAQP's z and multipliers on the whole QP (however many rows its extensions take
+    at once, it stays within its cap of n rows more than it starts with); an infeasible QP it leaves
+    to DAQP whole, which names it so."""
     from lexmpc.controllers.mpc.native_sqp import daqp_location
     if compiler() is None or daqp_location() is None:
         pytest.skip("no C compiler, or a casadi wheel without DAQP")
@@ -350,11 +351,12 @@ def test_its_qp_on_a_working_set_of_rows_equals_daqp_on_the_whole_qp():
     n, m, nr = 76, 75, 6
     solve, free = _qp_solver(n, m, nr, 5)
     answered = whole = 0
+    binding = []
     try:
         for trial in range(200):
             A = rng.standard_normal((n, n))
             H = A @ A.T / (2 * n) + np.eye(n)
-            q = rng.standard_normal(n) * 0.02 * (1 + trial / 2)     # larger q: more bounds bind (0 to 20-odd)
+            q = rng.standard_normal(n) * 0.02 * (1 + 2 * trial)     # larger q: more bounds bind (0 to 68 of 75)
             C = rng.standard_normal((nr, n))
             lo = np.concatenate([np.full(m, -1.0), np.full(nr, -np.inf)])
             hi = np.concatenate([np.full(m, 1.0), rng.uniform(0.5, 2.0, nr)])
@@ -362,6 +364,7 @@ def test_its_qp_on_a_working_set_of_rows_equals_daqp_on_the_whole_qp():
             flag_w, z_w, lam_w = solve(H, q, C, lo, hi, True)
             flag_r, z_r, lam_r = solve(H, q, C, lo, hi, False)
             assert flag_w == 1
+            binding.append(int(np.sum(np.abs(np.abs(z_w[:m]) - 1.0) < 1e-9)))
             if flag_r == 0:                      # left to DAQP on the whole QP
                 whole += 1
                 continue
@@ -375,6 +378,7 @@ def test_its_qp_on_a_working_set_of_rows_equals_daqp_on_the_whole_qp():
     finally:
         free()
     assert answered == 200 and whole == 0
+    assert min(binding) == 0 and max(binding) >= 60
 
 
 def test_the_realtime_mode_runs_it_by_default_and_compiled_sqp_chooses(cart_arm):
