@@ -2,6 +2,7 @@
 itself on its own states has no gap at all, the scenarios are reproducible, and a fast mode's level-1
 plans are costed on the same problem as converged's."""
 import numpy as np
+import pytest
 
 from lexmpc import LexMPC, load_problem
 from lexmpc.experiments.optimality import PERTURBATION, Q0_SPREAD, level1_costs, member_q0, run, scenario_q0
@@ -48,6 +49,7 @@ def test_converged_against_itself_over_members_has_equal_means_and_spreads():
     ens = r["closed_loops"][0]["members"]
     assert len(ens["J_converged"]) == 3 and ens["J_converged"] == ens["J_mode"]
     assert ens["J_converged"][0] == r["closed_loops"][0]["J_converged"]
+    assert len(set(ens["J_converged"])) == 3          # each member ran from its own moved start
     assert ens["J_ratio_of_means"] == 1.0 and ens["spread_converged"] == ens["spread_mode"]
     assert r["members"] == 3 and r["J_ratio_of_means"]["mean"] == 1.0 and r["perturbation"] == PERTURBATION
     assert r["member_spread"]["converged"] == r["member_spread"]["mode"]
@@ -57,7 +59,6 @@ def test_the_converged_modes_compiled_loop_against_its_python_loop_has_no_gap():
     """``mode_options`` reach the compared mode alone: the converged mode on its compiled SQP, which
     makes the Python loop's plans to rounding, against the Python loop gives a ratio of 1 to 1e-9 and
     records what it was given."""
-    import pytest
     pytest.importorskip("casadi", reason="the compiled SQP needs the optional extra lexmpc[fast]")
     from lexmpc.exceptions import SpecError
     problem = load_problem("cart-arm")
