@@ -121,7 +121,7 @@ def optimality_table(results: list[dict]) -> list[str]:
     with members (each scenario also from copies of its initial state moved by 1e-9) the ratio of the
     modes' mean J over a scenario's members and how far J moves over them (the loops' own chaos).
     """
-    ens = any(r.get("members", 1) > 1 for r in results)
+    ens = all(r.get("members", 1) > 1 for r in results)        # one bench run: the same members in each
     head = ("| formulation | closed loops | J realtime / converged: mean (std) | range | first second: mean "
             "| range | level 1 at the same states: total gap, mean (max) | per-step gap, median / largest p95 |")
     rule = "| --- | --- | --- | --- | --- | --- | --- | --- |"
@@ -138,13 +138,10 @@ def optimality_table(results: list[dict]) -> list[str]:
                f"| {100 * same['total_gap_mean']:+.2f}% ({100 * same['total_gap_max']:+.2f}%) "
                f"| {100 * same['gap_median_of_medians']:+.2f}% / {100 * same['gap_p95_max']:+.1f}% |")
         if ens:
-            if r.get("members", 1) > 1:
-                rm, sp = r["J_ratio_of_means"], r["member_spread"]
-                row += (f" {r['members']} | {rm['mean']:.3f} ({rm['min']:.3f} .. {rm['max']:.3f}) "
-                        f"| {100 * sp['converged']['mean']:.1f}% ({100 * sp['converged']['max']:.1f}%) / "
-                        f"{100 * sp['mode']['mean']:.1f}% ({100 * sp['mode']['max']:.1f}%) |")
-            else:
-                row += " 1 | | |"
+            rm, sp = r["J_ratio_of_means"], r["member_spread"]
+            row += (f" {r['members']} | {rm['mean']:.3f} ({rm['min']:.3f} .. {rm['max']:.3f}) "
+                    f"| {100 * sp['converged']['mean']:.1f}% ({100 * sp['converged']['max']:.1f}%) / "
+                    f"{100 * sp['mode']['mean']:.1f}% ({100 * sp['mode']['max']:.1f}%) |")
         out.append(row)
     return out
 
