@@ -566,15 +566,15 @@ def test_on_the_panda_beyond_its_joint_limits_the_riccati_working_set_gives_the_
     (its Gram matrix's eigenvalues: 10 below 2e-15 of the largest, the next at 9e-10). Its factor
     squares their condition: an exactly dependent member came out with a pivot of rounding and the QP
     answered was another (7.1 N m from the dense path's input at the first state here). Where the answer breaks
-    the KKT conditions of the working set's QP the QP goes whole instead; the dense path, a QR of the
-    columns, answers on its working set."""
+    the KKT conditions of the working set's QP the QP is condensed and answered on the dense path's
+    working set, a QR of the columns, which does not square their condition: no QP goes to DAQP whole."""
     pytest.importorskip("pinocchio", reason="the Panda needs the optional extra lexmpc[pin]")
     problem = load_problem("panda", {"duration": 0.2})
     riccati, dense = (_factorized(problem, f, rate_weight=problem.params.get("rate_weight", 0.01),
                                   barriers=problem.barriers) for f in ("riccati", "dense"))
     rng = np.random.default_rng(0)
     states = [problem.x0 + rng.uniform(-1.0, 1.0, problem.x0.size) for _ in range(54)]
-    whole = 0
+    whole, condensed = 0, 0
     for x in (states[53], states[0]):                   # the one that parted them, and one that did not
         riccati.reset()
         dense.reset()
@@ -582,8 +582,9 @@ def test_on_the_panda_beyond_its_joint_limits_the_riccati_working_set_gives_the_
         assert a.fallback is None and b.fallback is None
         assert np.max(np.abs(a.u - b.u)) <= 1e-8 * (1.0 + np.max(np.abs(b.u)))
         whole += sum(level.native.qp_counts[1] for level in riccati.levels)
-        assert all(level.native.qp_counts[1] == 0 for level in dense.levels)
-    assert whole >= 1
+        condensed += sum(level.native.qp_condensed for level in riccati.levels)
+        assert all(level.native.qp_counts[1] == 0 and level.native.qp_condensed == 0 for level in dense.levels)
+    assert condensed >= 1 and whole == 0
 
 
 @pytest.mark.parametrize("name", ["libdaqp.so", "libdaqp.dylib"])

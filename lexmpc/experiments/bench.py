@@ -234,7 +234,8 @@ def interleaved_growth(duration: float, N: int = 100, base: int = 25) -> dict:
 def _time_compiled_sqp(mpc: LexMPC, counts: dict[str, int] | None = None) -> dict[str, float]:
     """With the compiled SQP, a dict that fills with the time [s] of its calls and of their parts as the
     closed loop runs (level_sqp.c times them); empty otherwise. ``counts``, when given, counts its QPs
-    by how they were answered: ``counts["on a working set"]`` and ``counts["whole (DAQP)"]``.
+    by how they were answered: ``counts["on a working set"]`` and ``counts["whole (DAQP)"]``, and of the
+    first ``counts["of those, condensed first"]``, where the Riccati path's answer failed its check.
     """
     totals: dict[str, float] = {}
     for level in mpc.levels:
@@ -253,6 +254,8 @@ def _time_compiled_sqp(mpc: LexMPC, counts: dict[str, int] | None = None) -> dic
             if counts is not None:
                 counts["on a working set"] = counts.get("on a working set", 0) + _native.qp_counts[0]
                 counts["whole (DAQP)"] = counts.get("whole (DAQP)", 0) + _native.qp_counts[1]
+                counts["of those, condensed first"] = counts.get("of those, condensed first", 0) + \
+                    _native.qp_condensed
             return result
 
         native.solve = timed                 # type: ignore[method-assign]

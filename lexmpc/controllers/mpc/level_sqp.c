@@ -102,6 +102,7 @@ typedef struct {
     int *ld_sense, *piv;             /* piv: the independent members (gram_factor), or each member's pivot
                                         row, -1 when it depends on those before it (qp_on_rows' QR) */
     int rows_solves, whole_solves;   /* QPs answered on a working set, and by DAQP on the whole QP */
+    int condensed_solves;            /* of rows_solves, those the structured path left to qp_on_rows */
     /* the level QP in the horizon's structure (structured, without input rates): Q_k = E_k^T E_k and
        E_k^T e_k per stage (+ R^T R, R^T r at the last), the free response g_k, the Riccati factor of H
        (the Cholesky factors of G_k and the gains F_k), its work, and the working set's Gram matrix */
@@ -1522,7 +1523,8 @@ static int finite_data(const Level* L) {
  * steps and merits (max_iter each), info = [status, iterations, DAQP exit flag, why a QP failed, the
  * shifted warm start taken],
  * times = [QP time, of which the linearization and condensing, of which DAQP; the line search [s]; the
- * restoration's alpha (-1: none needed); the QPs solved on a working set of rows, and on the whole].
+ * restoration's alpha (-1: none needed); the QPs solved on a working set of rows, and on the whole; of
+ * the first, those the structured path condensed for qp_on_rows].
  * tol (nt): the terminal bounds' relaxation; alphas: [count,
  * alpha_1 > alpha_2 > ...] of the restoration; alt: [has_alt, U_alt (N, nu), X_alt (N+1, nx)], the
  * shifted warm start, taken instead of (U, X) where it meets every constraint and costs less (info[4] = 1). A usable result that breaks a terminal bound is moved
@@ -1541,7 +1543,7 @@ int lexmpc_sqp_solve(void* handle, const double* x0, const double* YD, const dou
     double start = now(), qp_time = 0.0, last = 0.0, t_build = 0.0, t_daqp = 0.0, t_search = 0.0;
     int status = ST_MAX_ITER, it = 0, exitflag = 0, why = WHY_NONE;
     double cost = 0.0, viol = 0.0;
-    L->rows_solves = L->whole_solves = 0;
+    L->rows_solves = L->whole_solves = L->condensed_solves = 0;
     int have = !merit_parts(L, &s, X, U, &cost, &viol);
     L->lv_warm = L->lv_last;
     /* the shifted warm start instead where it meets every constraint and costs less (alt[0] = 1) */
@@ -1583,9 +1585,16 @@ int lexmpc_sqp_solve(void* handle, const double* x0, const double* YD, const dou
         t_build += t_solve - t_qp;
         if (!fail) {
             exitflag = dense ? qp_on_rows(L) : qp_on_rows_structured(L);
-            if (exitflag == 0 && !dense) {           /* the whole QP to DAQP: form it */
+            if (exitflag == 0 && !dense) {           /* condensed: qp_on_rows, then DAQP on the whole */
                 condense(L, &s);
                 if (!finite_data(L)) { fail = 1; why = WHY_BAD_DATA; }
+                else {
+                    /* the Riccati path's Gram factor squares the rows' condition; qp_on_rows' QR of
+                       U^-T a_s does not, and answers most of the sets whose Gram answer failed
+                       ws_kkt_holds (tests/test_native_sqp.py) at a fraction of DAQP's whole QP */
+                    exitflag = qp_on_rows(L);
+                    if (exitflag != 0) L->condensed_solves++;
+                }
             }
             if (!fail && exitflag == 0) exitflag = qp_whole(L);
             if (fail) {}
@@ -1665,5 +1674,6 @@ int lexmpc_sqp_solve(void* handle, const double* x0, const double* YD, const dou
     times[4] = alpha;
     times[5] = L->rows_solves;
     times[6] = L->whole_solves;
+    times[7] = L->condensed_solves;
     return 0;
 }

@@ -5,7 +5,9 @@ The Python loop, :func:`lexmpc.controllers.mpc.sqp.solve_sqp`, runs around compi
 a QP solver: a few dozen calls per iteration. Here the loop itself is C (``level_sqp.c``, compiled once
 per machine and linked to DAQP's C library): the linearization, the QP (on a working set of its rows
 first, its Hessian factored along the horizon by a Riccati recursion, level_sqp.c's ``structured_qp``;
-condensed into the dense QP for DAQP where the working set does not answer), the merit and the
+condensed into the dense QP where the working set does not answer, which is solved on its own working
+set, by a QR that does not square the rows' condition, and by DAQP whole where that does not answer
+either), the merit and the
 backtracking line search, calling the horizon's generated
 model functions (:class:`lexmpc.controllers.mpc.compiled_horizon.CompiledHorizon`) from C through
 their entry points in the horizon's library. One call solves
@@ -262,12 +264,15 @@ class NativeLevelSQP:
         self._out: dict[str, np.ndarray] = {
             "U": np.zeros((N, nu)), "X": np.zeros((N + 1, nx)), "mu": np.zeros(self.nt), "V": np.zeros(self.nt),
             "steps": np.zeros(sqp.max_iter), "merits": np.zeros(sqp.max_iter), "info": np.zeros(5, np.intc),
-            "times": np.zeros(7)}
+            "times": np.zeros(8)}
         self._addresses = ([a.ctypes.data for a in self._in.values()], [a.ctypes.data for a in self._out.values()])
         #: the last solve's times [s]: linearization and condensing, DAQP, line search
         self.parts = (0.0, 0.0, 0.0)
         #: the QPs of the last solve answered on a working set of rows, and by DAQP on the whole QP
         self.qp_counts = (0, 0)
+        #: of those on a working set, the ones the Riccati path condensed first: its Gram factor's answer
+        #: failed the KKT check, and the dense path's QR (which does not square the rows' condition) took them
+        self.qp_condensed = 0
         #: the last solve started from the alternative warm start it was given
         self.took_alternative = False
 
@@ -327,6 +332,7 @@ class NativeLevelSQP:
         times = o["times"]
         self.parts = (float(times[1]), float(times[2]), float(times[3]))
         self.qp_counts = (int(times[5]), int(times[6]))
+        self.qp_condensed = int(times[7])
         status = _STATUS[code]
         solver_status = reason = ""
         failures = 0
