@@ -10,7 +10,7 @@ Two checks, each printing the largest and median |du| and the count above 1e-8:
                                            [--spread 0.3] [--factorization riccati|dense]
 
 It also prints how the compiled SQP's QPs on the random states were answered (on a working set of
-rows, or by DAQP on the whole QP).
+rows, of those how many the Riccati path condensed first, or by DAQP on the whole QP).
 
 With ``--joint-limits`` both controllers keep the scenario's joint limits (the Panda's URDF limits,
 as ``lexmpc run panda`` does).
@@ -57,19 +57,21 @@ def main() -> int:
     if native.level_sqp != "c":
         print(f"the compiled SQP is unavailable: {native.level_sqp_reason}")
         return 1
-    qps = np.zeros(2, int)                   # the compiled SQP's QPs: on a working set, whole
+    qps = np.zeros(3, int)                   # the compiled SQP's QPs: on a working set, whole, condensed first
     step = native.step
 
     def counted(*step_args, **step_kwargs):
         result = step(*step_args, **step_kwargs)
-        qps[:] += np.sum([level.native.qp_counts for level in native.levels], axis=0)
+        qps[:2] += np.sum([level.native.qp_counts for level in native.levels], axis=0)
+        qps[2] += sum(level.native.qp_condensed for level in native.levels)
         return result
     native.step = counted                    # type: ignore[method-assign]
     diffs, fell = random_state_differences(python, native, problem, args.states, args.spread, args.seed)
     print(summary(f"{args.problem}, {diffs.size} random states (cold)", diffs))
     print(f"  left out, a fallback (a level's QP failed) in both: {fell['both']}, in the Python SQP only: "
           f"{fell['first']}, in the compiled SQP only: {fell['second']}")
-    print(f"  the compiled SQP's QPs ({args.factorization}): on a working set {qps[0]}, whole (DAQP) {qps[1]}")
+    print(f"  the compiled SQP's QPs ({args.factorization}): on a working set {qps[0]} (of those, "
+          f"condensed first {qps[2]}), whole (DAQP) {qps[1]}")
     both = Interleaved(make("realtime"), make("codegen"))
     problem.simulate(both, progress=False)
     print(summary(f"{args.problem}, the Python SQP's {args.duration:g} s closed loop", np.array(both.differences)))

@@ -39,3 +39,11 @@ def test_the_benchmark_tables_are_the_benchmarks():
     assert modes in (ROOT / "README.md").read_text()
     for table in (modes, sqp_loops, growth, parts, panda.strip(), panda_parts.strip(), *(r.strip() for r in rest)):
         assert table in realtime
+
+
+def test_the_history_of_the_benchmark_runs_is_the_runs():
+    """docs/realtime.md's table of earlier runs is what scripts/bench_history.py prints from the kept
+    result files and docs/bench/bench.json."""
+    out = subprocess.run([sys.executable, "scripts/bench_history.py"], capture_output=True, text=True, cwd=ROOT,
+                         check=True).stdout.strip()
+    assert out.count("\n") >= 2 and out in (ROOT / "docs" / "realtime.md").read_text()

@@ -224,9 +224,10 @@ def test_with_binding_input_bounds_its_working_set_gives_the_python_sqps_inputs(
     give the Python SQP's inputs, both stepped cold on the states of its closed loop (with their own
     memories, a line search that stalls in one and not the other parts them). On these saturated states a
     level QP amplifies rounding: 1e-13 in level 1 is 2e-8 in level 2's step. Almost none is left to DAQP
-    whole: here one of 80 with either factorization, whose working set took a member nearly dependent on
-    the others as bounds only, so that its answer broke that member's bound u >= -6 by 1.4e-8
-    (ws_kkt_holds in level_sqp.c)."""
+    whole: here one of 80 with the dense factorization, whose working set took a member nearly dependent
+    on the others as bounds only, so that its answer broke that member's bound u >= -6 by 1.4e-8
+    (ws_kkt_holds in level_sqp.c); the Riccati path answers all 80 on a working set, one of them
+    condensed first."""
     problem = load_problem("cart-arm", ["u_max=6", "duration=0.4"])
     native, python = controllers(problem, qp_factorization=factorization)
     log = problem.simulate(python, progress=False)
