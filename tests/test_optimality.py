@@ -104,3 +104,22 @@ def test_the_benchmark_runs_the_scenarios(tmp_path):
     assert b["optimality"][0]["closed_loops"][0]["same_states"]["states"] == 5
     assert main(["bench", "--scenarios", "-2", "--no-reference", "--out", str(out)]) == 2
     assert main(["bench", "--scenarios", "1", "--members", "0", "--no-reference", "--out", str(out)]) == 2
+
+
+def test_the_ratios_mean_comes_with_its_95_percent_interval():
+    """Student's t over the scenarios: for 1, 2, 3 the mean is 2, the std 1 and the half-width
+    t_{0.975, 2} / sqrt(3) = 4.3027 / 1.7321; one value has no interval."""
+    from lexmpc.experiments.optimality import ratio_statistics
+    r = ratio_statistics([1.0, 2.0, 3.0])
+    assert r["mean"] == 2.0 and r["std"] == 1.0 and r["min"] == 1.0 and r["max"] == 3.0
+    half = 4.302652729911275 / np.sqrt(3.0)
+    assert np.allclose(r["ci95"], [2.0 - half, 2.0 + half], rtol=1e-12)
+    assert "ci95" not in ratio_statistics([1.5])
+
+
+def test_without_the_same_states_measure_the_closed_loops_remain():
+    r = run("converged", scenarios=2, duration=0.2, echo=lambda _: None, same_states_measure=False)
+    assert r["same_states"] is None and all(e["same_states"] is None for e in r["closed_loops"])
+    assert r["J_ratio"]["mean"] == 1.0 and r["J_ratio"]["ci95"] == [1.0, 1.0] and r["J_ratio_pooled"] == 1.0
+    from lexmpc.experiments.optimality import summary_line
+    assert "95% interval of the mean 1.0000 .. 1.0000" in summary_line(r) and "same states" not in summary_line(r)

@@ -20,6 +20,11 @@ This module measures a mode against ``converged`` in two ways that do not rest o
   there (negative where the mode found a better local optimum). Lower levels' problems depend on the
   plans above, so they are not compared.
 
+Over the scenarios the ratio's mean comes with its 95% confidence interval (Student's t over the
+scenarios, :func:`ratio_statistics`), and the pooled ratio sum J_mode / sum J_converged is kept: the
+closed loops are chaotic, so a target such as "within 1% of converged" is a statement about that
+mean, measured to the width of the interval, not about one loop.
+
 With ``members`` > 1 each scenario is also run from ``members - 1`` copies of its initial
 configuration moved by about :data:`PERTURBATION` (1e-9 rad or m): how far a mode's J moves under such
 a move is the loop's own chaos, the floor below which no comparison of two closed loops means
@@ -35,6 +40,7 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+from scipy import stats
 
 from ..controllers.mpc.controller import LexMPC
 from ..controllers.mpc.horizon import Grid
@@ -162,21 +168,37 @@ def same_states(problem: Problem, log: Log, plans: list[np.ndarray | None], mode
             "within_1pct": float(np.mean(gap <= 0.01)) if gap.size else float("nan")}
 
 
+def ratio_statistics(values: list[float]) -> dict:
+    """Mean, sample std, min and max of per-scenario ratios, and with two or more the 95% confidence
+    interval of their mean, mean -+ t_{0.975, n-1} std / sqrt(n) ("ci95"; absent for one value).
+    """
+    r = np.asarray(values, float)
+    out: dict[str, Any] = {"mean": float(r.mean()), "std": float(r.std(ddof=1)) if r.size > 1 else 0.0,
+                           "min": float(r.min()), "max": float(r.max())}
+    if r.size > 1:
+        half = float(stats.t.ppf(0.975, r.size - 1)) * out["std"] / np.sqrt(r.size)
+        out["ci95"] = [out["mean"] - half, out["mean"] + half]
+    return out
+
+
 def run(mode: str = "realtime", scenarios: int = 8, duration: float = 10.0, rate_weight: float = 0.0,
         seed: int = 0, problem_name: str = "cart-arm", echo: Callable[[str], None] = print,
-        members: int = 1, mode_options: dict | None = None) -> dict:
+        members: int = 1, mode_options: dict | None = None, same_states_measure: bool = True) -> dict:
     """``mode`` against ``converged`` over ``scenarios`` closed loops of ``duration`` s (module docstring),
     each scenario run from ``members`` initial configurations (:func:`member_q0`); ``mode_options`` are
     given to ``mode``'s MPC alone (e.g. ``{"compiled_sqp": True}``: the converged mode's compiled loop
-    against its Python loop).
+    against its Python loop). ``same_states_measure=False`` leaves out the level-1 gaps at the same
+    states (the longest part of a scenario after the closed loops), for studies of many scenarios.
 
     Returns:
         {"closed_loops": one entry per scenario (q0, J and J at 1 s of both modes, their ratios, J's
         input and tracking parts and the inputs' total variation of each: all of the scenario's own q0;
         with ``members`` > 1 also "members": both modes' J from every member, the ratio of their means
         and each mode's relative spread over the members), "J_ratio": mean, std, min, max over the
-        scenarios (and "J_ratio_1s"), "total_variation_ratio": the mode's over converged's,
-        "same_states": the level-1 gaps of every scenario and their totals; with ``members`` > 1 also
+        scenarios with the 95% interval of the mean (:func:`ratio_statistics`; and "J_ratio_1s"),
+        "J_ratio_pooled": sum J_mode / sum J_converged over the scenarios, "total_variation_ratio": the
+        mode's over converged's, "same_states": the level-1 gaps of every scenario and their totals
+        (None without the measure); with ``members`` > 1 also
         "J_ratio_of_means" (mean, std, min, max over the scenarios) and "member_spread" (each mode's
         relative spread over a scenario's members, mean and max over the scenarios)}.
     """
@@ -195,7 +217,7 @@ def run(mode: str = "realtime", scenarios: int = 8, duration: float = 10.0, rate
         log_c, plans, judge = _closed_loop(problem, "converged", options)
         log_m, _, _ = _closed_loop(load_problem(problem_name, overrides), mode, fast)
         (Jc, Jc1), (Jm, Jm1) = _J(problem, log_c), _J(problem, log_m)
-        same = same_states(problem, log_c, plans, mode, fast, judge)
+        same = same_states(problem, log_c, plans, mode, fast, judge) if same_states_measure else None
         entry = {"scenario": i, "q0": q0.tolist(), "J_converged": Jc, "J_mode": Jm, "J_ratio": Jm / Jc,
                  "J_1s_converged": Jc1, "J_1s_mode": Jm1, "J_ratio_1s": Jm1 / Jc1,
                  "parts_converged": _parts(problem, log_c), "parts_mode": _parts(problem, log_m),
@@ -204,36 +226,37 @@ def run(mode: str = "realtime", scenarios: int = 8, duration: float = 10.0, rate
             entry["members"] = _members(problem_name, duration, q0, members, seed, i, mode, options, fast,
                                         Jc, Jm)
         loops.append(entry)
-        gaps.append(same)
+        if same is not None:
+            gaps.append(same)
         pc, pm = entry["parts_converged"], entry["parts_mode"]
         ens = entry.get("members")
         echo(f"scenario {i}: J {mode} / converged = {Jm:.1f} / {Jc:.1f} = {Jm / Jc:.4f} (first second "
              f"{Jm1 / Jc1:.4f}; input part {pm['effort']:.1f} / {pc['effort']:.1f}, tracking part "
              f"{pm['tracking']:.1f} / {pc['tracking']:.1f}, total variation of u {pm['total_variation']:.0f} / "
-             f"{pc['total_variation']:.0f}); level 1 at the same states: total gap {same['total_gap']:+.2%}, "
-             f"median {same['gap_median']:+.2%}, p95 {same['gap_p95']:+.2%}, within 1% at {same['within_1pct']:.0%}"
+             f"{pc['total_variation']:.0f})"
+             + ("" if same is None else
+                f"; level 1 at the same states: total gap {same['total_gap']:+.2%}, median "
+                f"{same['gap_median']:+.2%}, p95 {same['gap_p95']:+.2%}, within 1% at {same['within_1pct']:.0%}")
              + ("" if ens is None else
                 f"; over {members} members moved by {PERTURBATION:g}: ratio of mean J {ens['J_ratio_of_means']:.4f}, "
                 f"J's spread converged {ens['spread_converged']:.2%}, {mode} {ens['spread_mode']:.2%}"))
-
-    def spread(values: list[float]) -> dict:
-        r = np.asarray(values)
-        return {"mean": float(r.mean()), "std": float(r.std(ddof=1)) if r.size > 1 else 0.0,
-                "min": float(r.min()), "max": float(r.max())}
 
     totals = np.asarray([g["total_gap"] for g in gaps])
     tv = np.asarray([e["parts_mode"]["total_variation"] / e["parts_converged"]["total_variation"] for e in loops])
     out = {"mode": mode, "mode_options": dict(mode_options or {}), "problem": problem_name, "duration_s": duration,
            "rate_weight": rate_weight, "seed": seed, "members": members, "closed_loops": loops,
-           "J_ratio": spread([e["J_ratio"] for e in loops]), "J_ratio_1s": spread([e["J_ratio_1s"] for e in loops]),
+           "J_ratio": ratio_statistics([e["J_ratio"] for e in loops]),
+           "J_ratio_1s": ratio_statistics([e["J_ratio_1s"] for e in loops]),
+           "J_ratio_pooled": float(sum(e["J_mode"] for e in loops) / sum(e["J_converged"] for e in loops)),
            "total_variation_ratio": {"mean": float(tv.mean()), "min": float(tv.min()), "max": float(tv.max())},
-           "same_states": {"total_gap_mean": float(totals.mean()), "total_gap_max": float(totals.max()),
-                           "gap_median_of_medians": float(np.median([g["gap_median"] for g in gaps])),
-                           "gap_p95_max": float(np.max([g["gap_p95"] for g in gaps]))}}
+           "same_states": None if not gaps else
+           {"total_gap_mean": float(totals.mean()), "total_gap_max": float(totals.max()),
+            "gap_median_of_medians": float(np.median([g["gap_median"] for g in gaps])),
+            "gap_p95_max": float(np.max([g["gap_p95"] for g in gaps]))}}
     if members > 1:
         ens = [e["members"] for e in loops]
         out["perturbation"] = PERTURBATION
-        out["J_ratio_of_means"] = spread([m["J_ratio_of_means"] for m in ens])
+        out["J_ratio_of_means"] = ratio_statistics([m["J_ratio_of_means"] for m in ens])
         out["member_spread"] = {k: {"mean": float(np.mean([m[f"spread_{k}"] for m in ens])),
                                     "max": float(np.max([m[f"spread_{k}"] for m in ens]))}
                                 for k in ("converged", "mode")}
@@ -263,13 +286,18 @@ def summary_line(r: dict) -> str:
     jr, j1, same = r["J_ratio"], r["J_ratio_1s"], r["same_states"]
     n = len(r["closed_loops"])
     tv = r["total_variation_ratio"]
+    ci = jr.get("ci95")
     return (f"{r['mode']} against converged, rate_weight {r['rate_weight']:g}: J ratio over {n} closed loops of "
-            f"{r['duration_s']:g} s mean {jr['mean']:.4f}, std {jr['std']:.4f}, range {jr['min']:.4f} .. "
+            f"{r['duration_s']:g} s mean {jr['mean']:.4f}"
+            + ("" if ci is None else f" (95% interval of the mean {ci[0]:.4f} .. {ci[1]:.4f})")
+            + (f", pooled {r['J_ratio_pooled']:.4f}" if "J_ratio_pooled" in r else "")
+            + f", std {jr['std']:.4f}, range {jr['min']:.4f} .. "
             f"{jr['max']:.4f}; first second mean {j1['mean']:.4f}, range {j1['min']:.4f} .. {j1['max']:.4f}; "
-            f"total variation of u ratio mean {tv['mean']:.3f} ({tv['min']:.3f} .. {tv['max']:.3f}); "
-            f"level 1 at the same states: total gap mean {same['total_gap_mean']:+.2%}, max "
-            f"{same['total_gap_max']:+.2%}, per-step median {same['gap_median_of_medians']:+.3%}, largest p95 "
-            f"{same['gap_p95_max']:+.2%}"
+            f"total variation of u ratio mean {tv['mean']:.3f} ({tv['min']:.3f} .. {tv['max']:.3f})"
+            + ("" if not same else
+               f"; level 1 at the same states: total gap mean {same['total_gap_mean']:+.2%}, max "
+               f"{same['total_gap_max']:+.2%}, per-step median {same['gap_median_of_medians']:+.3%}, largest p95 "
+               f"{same['gap_p95_max']:+.2%}")
             + ("" if r.get("members", 1) <= 1 else
                f"; over {r['members']} members a scenario: ratio of mean J mean {r['J_ratio_of_means']['mean']:.4f}, "
                f"range {r['J_ratio_of_means']['min']:.4f} .. {r['J_ratio_of_means']['max']:.4f}; J's spread over "
