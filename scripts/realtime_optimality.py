@@ -3,7 +3,8 @@ loops of the case study from different initial configurations, and level 1's cos
 (lexmpc/experiments/optimality.py).
 
     python scripts/realtime_optimality.py [--mode realtime] [--scenarios 8] [--duration 10]
-        [--rate-weights 0,0.01] [--members 1] [--compiled-sqp] [--no-same-states] [--out runs/optimality.json]
+        [--rate-weights 0,0.01] [--members 1] [--compiled-sqp] [--sqp-iterations K] [--no-same-states]
+        [--out runs/optimality.json]
 
 Each formulation's summary line gives the J ratio's mean over the scenarios with its 95% confidence
 interval: with many scenarios (``--scenarios 64 --no-same-states``, about 10 minutes a formulation)
@@ -31,15 +32,20 @@ def main() -> None:
     ap.add_argument("--compiled-sqp", action="store_true",
                     help="run the compared mode on its compiled level SQP (e.g. --mode converged: the converged "
                          "mode's compiled loop against its Python loop)")
+    ap.add_argument("--sqp-iterations", type=int, default=None,
+                    help="the compared mode's SQP iterations per level (its mode's count by default)")
     ap.add_argument("--no-same-states", dest="same_states", action="store_false",
                     help="leave out the level-1 gaps at the same states (the closed loops' J only; faster)")
     ap.add_argument("--out", type=Path, default=Path("runs/optimality.json"))
     args = ap.parse_args()
     results = []
+    options: dict = {"compiled_sqp": True} if args.compiled_sqp else {}
+    if args.sqp_iterations is not None:
+        options["sqp_iterations"] = args.sqp_iterations
     for w in (float(s) for s in args.rate_weights.split(",") if s.strip()):
         print(f"rate_weight {w:g}:")
         r = run(args.mode, args.scenarios, args.duration, w, args.seed, members=args.members,
-                mode_options={"compiled_sqp": True} if args.compiled_sqp else None,
+                mode_options=options or None,
                 same_states_measure=args.same_states)
         print(summary_line(r))
         results.append(r)
