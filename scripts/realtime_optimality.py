@@ -3,7 +3,7 @@ loops of the case study from different initial configurations, and level 1's cos
 (lexmpc/experiments/optimality.py).
 
     python scripts/realtime_optimality.py [--mode realtime] [--scenarios 8] [--duration 10]
-        [--rate-weights 0,0.01] [--members 1] [--compiled-sqp] [--sqp-iterations K] [--no-same-states]
+        [--rate-weights 0,0.01] [--members 1] [--compiled-sqp] [--sqp-iterations K] [--sqp-rescue R] [--no-same-states]
         [--out runs/optimality.json]
 
 Each formulation's summary line gives the J ratio's mean over the scenarios with its 95% confidence
@@ -34,6 +34,9 @@ def main() -> None:
                          "mode's compiled loop against its Python loop)")
     ap.add_argument("--sqp-iterations", type=int, default=None,
                     help="the compared mode's SQP iterations per level (its mode's count by default)")
+    ap.add_argument("--sqp-rescue", type=int, default=None,
+                    help="the compared mode's rescue: SQP iterations a level goes on for where its result would "
+                         "be replaced by its warm start (LexMPC(sqp_rescue=...))")
     ap.add_argument("--no-same-states", dest="same_states", action="store_false",
                     help="leave out the level-1 gaps at the same states (the closed loops' J only; faster)")
     ap.add_argument("--out", type=Path, default=Path("runs/optimality.json"))
@@ -42,6 +45,8 @@ def main() -> None:
     options: dict = {"compiled_sqp": True} if args.compiled_sqp else {}
     if args.sqp_iterations is not None:
         options["sqp_iterations"] = args.sqp_iterations
+    if args.sqp_rescue is not None:
+        options["sqp_rescue"] = args.sqp_rescue
     for w in (float(s) for s in args.rate_weights.split(",") if s.strip()):
         print(f"rate_weight {w:g}:")
         r = run(args.mode, args.scenarios, args.duration, w, args.seed, members=args.members,

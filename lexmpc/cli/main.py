@@ -178,6 +178,9 @@ def _controller_options(ap: argparse.ArgumentParser) -> None:
     g.add_argument("--sqp-iterations", type=int, dest="sqp_iterations", help="SQP iteration cap per level (default 10)")
     g.add_argument("--sqp-backtracks", type=int, dest="sqp_backtracks",
                    help="step lengths the SQP's line search tries: 1, 1/2, ..., 1/2^(k-1) (default 8)")
+    g.add_argument("--sqp-rescue", type=int, dest="sqp_rescue",
+                   help="MPC: SQP iterations a level goes on for where its result would be replaced by its "
+                        "warm start (default 0: none; docs/realtime.md)")
     g.add_argument("--mode", choices=list(MPC_MODES),
                    help="MPC mode (docs/realtime.md; default: default): "
                         + "; ".join(f"{name}: {MODE_SUMMARIES[name]}" for name in MPC_MODES))

@@ -46,7 +46,8 @@ CONTROLLERS: dict[str, ControllerEntry] = {
     "mpc": ControllerEntry("lexmpc.controllers.mpc.controller", "LexMPC",
                            "the lexicographic CLF-MPC of Algorithm 1 (17)-(18)",
                            ("solver", "horizon", "intervals", "sqp_iterations", "sqp_backtracks", "mode", "deadline",
-                            "condensed", "compiled_sqp", "input_weight", "rate_weight", "rate_max")),
+                            "condensed", "compiled_sqp", "input_weight", "rate_weight", "rate_max",
+                            "sqp_rescue")),
 }
 
 

@@ -134,6 +134,11 @@ class LexMPC(Controller):
             (N nu) x (N nu) Hessian, O((N nu)^3); the same QP, equal to rounding.
         sqp_backtracks: step lengths the SQP's line search tries, 1, 1/2, ..., 1/2^(k-1) (default: the
             mode's, 8 in every mode).
+        sqp_rescue: where a level's SQP result would be replaced by its warm start (it breaks a
+            terminal bound all along the segment from the warm start, so the restoration keeps none
+            of it), go on from that result for up to this many more SQP iterations before the
+            restoration, which stays anchored at the warm start (0 or None: none, the default). For
+            the fixed-iteration modes (realtime, codegen): docs/realtime.md, "Over 64 scenarios".
     """
 
     name = "mpc"
@@ -145,7 +150,7 @@ class LexMPC(Controller):
                  deadline: float | None = None, barriers: JointLimits | None = None, rate_weight: Any = 0.0,
                  rate_max: Any = None, compiled: bool | None = None, condensed: bool | None = None,
                  compiled_sqp: bool | None = None, qp_factorization: str = "riccati",
-                 sqp_backtracks: int | None = None):
+                 sqp_backtracks: int | None = None, sqp_rescue: int | None = None):
         check_binding(system, hierarchy, barriers)
         if not isinstance(mode, str) or mode not in MODES:
             raise SpecError("mode", f"unknown {mode!r}{did_you_mean(mode, MODES)}; valid modes: {', '.join(MODES)}")
@@ -170,6 +175,8 @@ class LexMPC(Controller):
         backtracks = base.max_backtracks if sqp_backtracks is None else whole_number("sqp_backtracks", sqp_backtracks)
         self.sqp = SQPSettings(max_iter=max_iter, tol=base.tol if sqp_tol is None else positive("sqp_tol", sqp_tol),
                                max_backtracks=backtracks)
+        #: SQP iterations a level goes on for where its result would be replaced by the warm start (0: none)
+        self.sqp_rescue = 0 if sqp_rescue is None else whole_number("sqp_rescue", sqp_rescue, minimum=0)
         self.deadline = None if deadline is None else positive("deadline", deadline)
         self.shift_warm_start = shift_warm_start
         self.nominal = MinNormLaw(system, hierarchy)
@@ -227,6 +234,8 @@ class LexMPC(Controller):
                                 self.barriers, shift_warm_start, warm_filter=first_filter if p == 1 else None,
                                 rates=self.rates, compiled=self.compiled, condensed=self.condensed)
                        for p in range(1, hierarchy.solved_levels + 1)]
+        for level in self.levels:
+            level.rescue = self.sqp_rescue
         #: where each level's SQP loop runs: "c" (compiled whole with the model numerics and DAQP,
         #: lexmpc/controllers/mpc/native_sqp.py) or "python"; and why not "c" ("" when it is, or when it
         #: was not asked for)
@@ -289,15 +298,20 @@ class LexMPC(Controller):
         if self.barriers is not None and not self.compiled.has_model_terms:
             return f"the joint limits' barrier rows need the compiled law and M^-1 ({self.nominal_reason})"
         try:
-            natives = [NativeLevelSQP(self.compiled, self.sqp, level.cost_tasks, level.tasks, level.n_hard_rows,
+            compiled = self.compiled
+
+            def native(sqp: SQPSettings, level: MPCLevel) -> NativeLevelSQP:
+                return NativeLevelSQP(compiled, sqp, level.cost_tasks, level.tasks, level.n_hard_rows,
                                       level.slack_weights, self.phi, self.h, self.rates,
                                       structured=self.qp_factorization == "riccati", limits=level.limits,
                                       n_barrier=0 if self.barriers is None else self.barriers.count)
-                       for level in self.levels]
+            natives = [native(self.sqp, level) for level in self.levels]
+            rescue = SQPSettings(self.sqp_rescue, self.sqp.tol, self.sqp.max_backtracks)
+            rescues = [native(rescue, level) if self.sqp_rescue else None for level in self.levels]
         except Exception as exc:             # a compiler or linker that fails: the Python SQP stays
             return f"building it failed ({type(exc).__name__}: {str(exc)[:200]})"
-        for level, native in zip(self.levels, natives):
-            level.native = native
+        for level, compiled_sqp, rescue_sqp in zip(self.levels, natives, rescues):
+            level.native, level.rescue_native = compiled_sqp, rescue_sqp
         self.level_sqp = "c"
         return ""
 
@@ -368,7 +382,8 @@ class LexMPC(Controller):
                 "level_sqp": self.level_sqp, "level_sqp_reason": self.level_sqp_reason,
                 "qp_factorization": self.qp_factorization if native else "",
                 "sqp_iterations": int(self.sqp.max_iter), "sqp_tol": float(self.sqp.tol),
-                "sqp_backtracks": int(self.sqp.max_backtracks)}
+                "sqp_backtracks": int(self.sqp.max_backtracks), "sqp_rescue": int(self.sqp_rescue),
+                "rescues": sum(level.rescues for level in self.levels)}
 
     def reset(self) -> None:
         """Forget the shifted warm starts, multipliers and previous input of earlier steps."""

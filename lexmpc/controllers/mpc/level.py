@@ -172,6 +172,13 @@ class MPCLevel:
         self.qp = self.make_qp(condensed)
         self._memory: _Memory | None = None
         self._prepared: _Prepared | None = None
+        #: the rescue: SQP iterations a level goes on for from its iterate where the restoration would
+        #: keep the warm start (``LexMPC(sqp_rescue=...)``; :meth:`_rescued`), 0 for none
+        self.rescue = 0
+        #: the compiled SQP of the rescue (``rescue`` iterations), with :attr:`native`
+        self.rescue_native: NativeLevelSQP | None = None
+        #: the level solves rescued so far
+        self.rescues = 0
 
     def make_qp(self, condensed: bool = False) -> LevelQP | CondensedLevelQP:
         """A new QP of this level: the sparse :class:`LevelQP` or the :class:`CondensedLevelQP`."""
@@ -360,7 +367,49 @@ class MPCLevel:
             sol = solve_sqp(self.qp, solver, nlp, rows, warm.U, lambda u0: self.slack_cost(rows, u0), sqp.max_iter,
                             sqp.tol, X0=warm.X, multipliers0=mu0, max_backtracks=sqp.max_backtracks,
                             deadline=deadline)
+        if self.rescue and sol.status.usable:
+            sol = self._rescued(sol, data, solver, sqp, deadline)
         return self._conclude(sol, data, t)
+
+    def _rescued(self, sol: LevelSolution, data: LevelData, solver: QPSolver, sqp: SQPSettings,
+                 deadline: float | None) -> LevelSolution:
+        """The rescue of a result the restoration would replace by the warm start (alpha = 0: its
+        iterate breaks a terminal bound all along the segment from the warm start): the SQP goes on
+        from that iterate (this step's own, which met the QP's constraints as every iterate does),
+        with its multipliers, for :attr:`rescue` more iterations, the warm start still the
+        restoration's anchor (:meth:`_conclude`). Other results are returned as they are (restored
+        already on the Python loop).
+        """
+        nlp, rows, warm = data.nlp, data.rows, data.warm
+        if sol.restored_alpha is None and not nlp.acceptable(sol.X):     # the Python loop: restore here
+            iterate = sol.U
+            U, X, alpha = restore_feasibility(nlp, warm.U, sol.U, X0=warm.X)
+            if alpha > 0.0:
+                sol.U, sol.X, sol.restored_alpha = U, X, alpha
+                return sol
+        elif sol.restored_alpha == 0.0 and sol.iterate is not None:
+            iterate = sol.iterate
+        else:
+            return sol
+        X_it = self._rollout(nlp.x0, iterate)
+        if self.rescue_native is not None and self._native_for(nlp):
+            more = self.rescue_native.solve(nlp, rows, warm.U, warm.X, sol.multipliers, deadline,
+                                            start=(iterate, X_it))
+        else:
+            more = solve_sqp(self.qp, solver, nlp, rows, iterate, lambda u0: self.slack_cost(rows, u0), self.rescue,
+                             sqp.tol, X0=X_it, multipliers0=sol.multipliers, max_backtracks=sqp.max_backtracks,
+                             deadline=deadline)
+        if not more.status.usable:
+            return sol if sol.restored_alpha is not None else \
+                LevelSolution(U=warm.U, X=warm.X, V_terminal=nlp.terminal_values(warm.X), status=sol.status,
+                              iterations=sol.iterations, qp_time=sol.qp_time, step_norms=sol.step_norms,
+                              merits=sol.merits, multipliers=sol.multipliers, restored_alpha=0.0)
+        more.iterations += sol.iterations
+        more.qp_time += sol.qp_time
+        more.step_norms = [*sol.step_norms, *more.step_norms]
+        more.merits = [*sol.merits, *more.merits]
+        self.rescues += 1
+        return more
 
     def _conclude(self, sol: LevelSolution, data: LevelData, t: float) -> LevelOutcome:
         """The outcome of a solve: the fallback of a failure (the memory dropped), else the solution,

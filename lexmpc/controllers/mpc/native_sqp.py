@@ -154,8 +154,8 @@ def _library() -> ctypes.CDLL:
         lib.lexmpc_sqp_free.argtypes = [ctypes.c_void_p]
         lib.lexmpc_sqp_solve.restype = ctypes.c_int
         # the solve's arrays by address (its buffers are kept, their addresses computed once)
-        lib.lexmpc_sqp_solve.argtypes = [ctypes.c_void_p, *([ctypes.c_void_p] * 12), ctypes.c_double,
-                                         *([ctypes.c_void_p] * 8)]
+        lib.lexmpc_sqp_solve.argtypes = [ctypes.c_void_p, *([ctypes.c_void_p] * 13), ctypes.c_double,
+                                         *([ctypes.c_void_p] * 9)]
         _SQP.append(lib)
     return _SQP[0]
 
@@ -254,17 +254,17 @@ class NativeLevelSQP:
         self._finalizer = weakref.finalize(self, self._lib.lexmpc_sqp_free, ctypes.c_void_p(handle))
         self.max_iter = sqp.max_iter
         N, nx, nu, m_all = self.N, self.nx, self.nu, int(sizes[4])
-        #: the solve's buffers, in lexmpc_sqp_solve's order (x0 .. alt, then U .. times)
+        #: the solve's buffers, in lexmpc_sqp_solve's order (x0 .. start, then U .. U_iter)
         self._in: dict[str, np.ndarray] = {
             "x0": np.zeros(nx), "YD": np.zeros((N + 1, m_all)), "DYD": np.zeros((N + 1, m_all)),
             "Gh": np.zeros((self.n_hard, nu)), "hh": np.zeros(self.n_hard), "Gs": np.zeros((self.n_soft, nu)),
             "hs": np.zeros(self.n_soft), "Vbar": np.zeros(self.nt), "rate_step": np.zeros(3 + 3 * nu),
             "tol": np.zeros(self.nt), "alphas": np.array([len(RESTORE_ALPHAS), *RESTORE_ALPHAS], float),
-            "alt": np.zeros(1 + N * nu + (N + 1) * nx)}
+            "alt": np.zeros(1 + N * nu + (N + 1) * nx), "start": np.zeros(1 + N * nu + (N + 1) * nx)}
         self._out: dict[str, np.ndarray] = {
             "U": np.zeros((N, nu)), "X": np.zeros((N + 1, nx)), "mu": np.zeros(self.nt), "V": np.zeros(self.nt),
-            "steps": np.zeros(sqp.max_iter), "merits": np.zeros(sqp.max_iter), "info": np.zeros(5, np.intc),
-            "times": np.zeros(8)}
+            "steps": np.zeros(sqp.max_iter), "merits": np.zeros(sqp.max_iter), "info": np.zeros(6, np.intc),
+            "times": np.zeros(8), "U_iter": np.zeros((N, nu))}
         self._addresses = ([a.ctypes.data for a in self._in.values()], [a.ctypes.data for a in self._out.values()])
         #: the last solve's times [s]: linearization and condensing, DAQP, line search
         self.parts = (0.0, 0.0, 0.0)
@@ -275,16 +275,21 @@ class NativeLevelSQP:
         self.qp_condensed = 0
         #: the last solve started from the alternative warm start it was given
         self.took_alternative = False
+        #: the last solve's SQP went on from the iterate it was given (``start``)
+        self.took_start = False
 
     def solve(self, nlp: LevelNLP, rows: FirstStepRows, U0: np.ndarray, X0: np.ndarray,
               multipliers0: np.ndarray | None = None, deadline: float | None = None,
-              alternative: tuple[np.ndarray, np.ndarray] | None = None) -> LevelSolution:
+              alternative: tuple[np.ndarray, np.ndarray] | None = None,
+              start: tuple[np.ndarray, np.ndarray] | None = None) -> LevelSolution:
         """The level's SQP from the feasible warm start (U0, X0): :func:`lexmpc.controllers.mpc.sqp.solve_sqp`'s
         loop and result, on the compiled numerics. Never raises on a failed QP (its status says so).
 
         With an ``alternative`` (U, X), the shifted warm start, the loop starts from it instead where it
         meets every constraint and costs less (the rule of ``MPCLevel._pick_warm_start``, applied in C);
-        :attr:`took_alternative` says whether it did.
+        :attr:`took_alternative` says whether it did. With a ``start`` (U, X), an iterate to go on from
+        (``MPCLevel``'s rescue), the SQP starts from it where it meets the QP's constraints, the warm
+        start (U0, X0) still the restoration's anchor (:attr:`took_start`).
 
         Args:
             nlp: the level's problem on this step's horizon (its references, x(t) and terminal bounds).
@@ -294,6 +299,7 @@ class NativeLevelSQP:
             multipliers0: the terminal multipliers the curvature starts from (the previous step's).
             deadline: a ``time.perf_counter()`` instant after which no new iteration starts.
             alternative: the shifted warm start (U (N, nu), X (N+1, nx)), not yet checked, or None.
+            start: an iterate (U (N, nu), X (N+1, nx)) to go on from, not yet checked, or None.
         """
         if nlp.compiled is not self.compiled:
             raise ValueError("NativeLevelSQP.solve: the level's problem is not on this compiled horizon")
@@ -323,12 +329,20 @@ class NativeLevelSQP:
             alt[0] = 1.0
             alt[1:1 + m] = alternative[0].ravel()
             alt[1 + m:] = alternative[1].ravel()
+        first = b["start"]
+        if start is None:
+            first[0] = 0.0
+        else:
+            m = self.N * self.nu
+            first[0] = 1.0
+            first[1:1 + m] = start[0].ravel()
+            first[1 + m:] = start[1].ravel()
         o["mu"][:] = 0.0 if multipliers0 is None else multipliers0
         budget = -1.0 if deadline is None else max(deadline - time.perf_counter(), 0.0)
         ins, outs = self._addresses
         self._lib.lexmpc_sqp_solve(self._handle, *ins, budget, *outs)
-        code, it, exitflag, why, took = o["info"].tolist()
-        self.took_alternative = bool(took)
+        code, it, exitflag, why, took, took_start = o["info"].tolist()
+        self.took_alternative, self.took_start = bool(took), bool(took_start)
         times = o["times"]
         self.parts = (float(times[1]), float(times[2]), float(times[3]))
         self.qp_counts = (int(times[5]), int(times[6]))
@@ -352,4 +366,5 @@ class NativeLevelSQP:
                              iterations=it, qp_time=float(times[0]), step_norms=[float(v) for v in o["steps"][:n_rec]],
                              merits=[float(v) for v in o["merits"][:n_rec]], multipliers=o["mu"].copy(),
                              solver_status=solver_status, solver_reason=reason, qp_failures=failures,
-                             restored_alpha=None if alpha < 0.0 or not status.usable else alpha)
+                             restored_alpha=None if alpha < 0.0 or not status.usable else alpha,
+                             iterate=o["U_iter"].copy() if 0.0 <= alpha < 1.0 and status.usable else None)

@@ -57,6 +57,7 @@ class LevelSolution:
         qp_failures: failed QP solves (the SQP stops at the first: 0 or 1).
         restored_alpha: the alpha of a restoration towards the warm start done already (the compiled
             SQP's, lexmpc/controllers/mpc/native_sqp.py; 0: the warm start), else None.
+        iterate: the SQP's last iterate where that restoration moved it (U before the move), else None.
     """
 
     U: np.ndarray
@@ -73,6 +74,7 @@ class LevelSolution:
     solver_reason: str = ""
     qp_failures: int = 0
     restored_alpha: float | None = None
+    iterate: np.ndarray | None = None
 
 
 def lower_merit(merit: Callable[[np.ndarray, np.ndarray, float], np.ndarray], rho: float, m0: Any,
