@@ -173,6 +173,17 @@ def _entry_points(library: Path) -> np.ndarray:
     return _MODELS[key][1]
 
 
+def _fill_plan(buffer: np.ndarray, plan: tuple[np.ndarray, np.ndarray] | None) -> None:
+    """A plan argument of lexmpc_sqp_solve, [given, U (N, nu), X (N+1, nx)], from (U, X) or None."""
+    if plan is None:
+        buffer[0] = 0.0
+        return
+    m = plan[0].size
+    buffer[0] = 1.0
+    buffer[1:1 + m] = plan[0].ravel()
+    buffer[1 + m:] = plan[1].ravel()
+
+
 def _ptr(a: np.ndarray) -> Any:
     return a.ctypes.data_as(_double)
 
@@ -321,22 +332,8 @@ class NativeLevelSQP:
             lo, hi = rates.first_box_finite()
             rs[2 + self.nu], rs[3 + self.nu:3 + 2 * self.nu], rs[3 + 2 * self.nu:] = 1.0, lo, hi
         o["U"][:], o["X"][:] = U0, X0
-        alt = b["alt"]
-        if alternative is None:
-            alt[0] = 0.0
-        else:
-            m = self.N * self.nu
-            alt[0] = 1.0
-            alt[1:1 + m] = alternative[0].ravel()
-            alt[1 + m:] = alternative[1].ravel()
-        first = b["start"]
-        if start is None:
-            first[0] = 0.0
-        else:
-            m = self.N * self.nu
-            first[0] = 1.0
-            first[1:1 + m] = start[0].ravel()
-            first[1 + m:] = start[1].ravel()
+        _fill_plan(b["alt"], alternative)
+        _fill_plan(b["start"], start)
         o["mu"][:] = 0.0 if multipliers0 is None else multipliers0
         budget = -1.0 if deadline is None else max(deadline - time.perf_counter(), 0.0)
         ins, outs = self._addresses
