@@ -43,11 +43,11 @@ def row(name: str, b: dict) -> str:
     rt = _get(modes, "realtime", "timing")
     realtime = "-" if rt is None else f"{rt['median_ms']:.2f} ({rt['p99_ms']:.2f})"
     probe = b.get("speed_probe_s") or {}
+    ipopt = _get(b, "reference", "ratio_ipopt_over_converged_cold")
     cells = [name, realtime, _ms(_get(modes, "codegen", "timing", "median_ms")),
              _ms(_get(modes, "converged", "timing", "median_ms"), 1),
              _ms(_get(modes, "rti", "latency", "median_ms")),
-             _ms(_get(b, "reference", "ratio_ipopt_over_converged_cold"), 1) + ("x" if _get(
-                 b, "reference", "ratio_ipopt_over_converged_cold") is not None else ""),
+             "-" if ipopt is None else f"{ipopt:.1f}x",
              _ms(_get(b, "growth", "ratio_N100_over_N25"), 1),
              _ms(_get(b, "panda", "timing", "median_ms"), 1),
              _ms(_get(b, "panda", "joint_limits", "timing", "median_ms"), 1),

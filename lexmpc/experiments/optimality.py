@@ -290,7 +290,7 @@ def summary_line(r: dict) -> str:
     return (f"{r['mode']} against converged, rate_weight {r['rate_weight']:g}: J ratio over {n} closed loops of "
             f"{r['duration_s']:g} s mean {jr['mean']:.4f}"
             + ("" if ci is None else f" (95% interval of the mean {ci[0]:.4f} .. {ci[1]:.4f})")
-            + (f", pooled {r['J_ratio_pooled']:.4f}" if "J_ratio_pooled" in r else "")
+            + f", pooled {r['J_ratio_pooled']:.4f}"
             + f", std {jr['std']:.4f}, range {jr['min']:.4f} .. "
             f"{jr['max']:.4f}; first second mean {j1['mean']:.4f}, range {j1['min']:.4f} .. {j1['max']:.4f}; "
             f"total variation of u ratio mean {tv['mean']:.3f} ({tv['min']:.3f} .. {tv['max']:.3f})"

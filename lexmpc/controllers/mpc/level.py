@@ -382,16 +382,16 @@ class MPCLevel:
         """
         nlp, rows, warm = data.nlp, data.rows, data.warm
         if sol.restored_alpha is None and not nlp.acceptable(sol.X):     # the Python loop: restore here
-            iterate = sol.U
+            iterate, X_it = sol.U, sol.X
             U, X, alpha = restore_feasibility(nlp, warm.U, sol.U, X0=warm.X)
             if alpha > 0.0:
                 sol.U, sol.X, sol.restored_alpha = U, X, alpha
                 return sol
-        elif sol.restored_alpha == 0.0 and sol.iterate is not None:
+        elif sol.restored_alpha == 0.0 and sol.iterate is not None:          # restored to the warm start in C
             iterate = sol.iterate
+            X_it = self._rollout(nlp.x0, iterate)
         else:
             return sol
-        X_it = self._rollout(nlp.x0, iterate)
         if self.rescue_native is not None and self._native_for(nlp):
             more = self.rescue_native.solve(nlp, rows, warm.U, warm.X, sol.multipliers, deadline,
                                             start=(iterate, X_it))

@@ -1521,7 +1521,7 @@ static int finite_data(const Level* L) {
  * fit), mu (nt: the curvature's start).
  * In and out: U (N, nu), X (N+1, nx). Out: mu (the last QP's terminal multipliers), V (nt) at x_N,
  * steps and merits (max_iter each), info = [status, iterations, DAQP exit flag, why a QP failed, the
- * shifted warm start taken, the start taken],
+ * shifted warm start taken],
  * times = [QP time, of which the linearization and condensing, of which DAQP; the line search [s]; the
  * restoration's alpha (-1: none needed); the QPs solved on a working set of rows, and on the whole; of
  * the first, those the structured path condensed for qp_on_rows].
@@ -1529,7 +1529,7 @@ static int finite_data(const Level* L) {
  * alpha_1 > alpha_2 > ...] of the restoration; alt: [has_alt, U_alt (N, nu), X_alt (N+1, nx)], the
  * shifted warm start, taken instead of (U, X) where it meets every constraint and costs less (info[4] = 1);
  * start_in: [has_start, U_s (N, nu), X_s (N+1, nx)], an iterate to go on from (a rescue, level.py),
- * the SQP's first iterate instead of the warm start (info[5] = 1).
+ * the SQP's first iterate instead of the warm start.
  * A usable result that breaks a terminal bound is moved back towards the warm start (restore); U_iter
  * (N, nu) is the iterate before that move. Returns 0 (the outcome is in info). */
 int lexmpc_sqp_solve(void* handle, const double* x0, const double* YD, const double* DYD, const double* Gh,
@@ -1567,7 +1567,6 @@ int lexmpc_sqp_solve(void* handle, const double* x0, const double* YD, const dou
     /* an iterate to go on from (start_in[0] = 1; level.py's rescue: this step's own SQP iterate, which
        met the QP's constraints as every iterate does), the warm start staying the restoration's
        anchor (U0, X0) */
-    info[5] = 0;
     if (start_in[0] != 0.0 && have) {
         const double *Us = start_in + 1, *Xs = start_in + 1 + m;
         double c_s = 0.0, v_s = 0.0;
@@ -1576,7 +1575,6 @@ int lexmpc_sqp_solve(void* handle, const double* x0, const double* YD, const dou
             memcpy(X, Xs, sizeof(double) * (size_t)(N + 1) * nx);
             cost = c_s;
             viol = v_s;
-            info[5] = 1;
         }
     }
     for (it = 1; it <= d->max_iter; it++) {

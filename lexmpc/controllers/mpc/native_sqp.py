@@ -274,7 +274,7 @@ class NativeLevelSQP:
             "alt": np.zeros(1 + N * nu + (N + 1) * nx), "start": np.zeros(1 + N * nu + (N + 1) * nx)}
         self._out: dict[str, np.ndarray] = {
             "U": np.zeros((N, nu)), "X": np.zeros((N + 1, nx)), "mu": np.zeros(self.nt), "V": np.zeros(self.nt),
-            "steps": np.zeros(sqp.max_iter), "merits": np.zeros(sqp.max_iter), "info": np.zeros(6, np.intc),
+            "steps": np.zeros(sqp.max_iter), "merits": np.zeros(sqp.max_iter), "info": np.zeros(5, np.intc),
             "times": np.zeros(8), "U_iter": np.zeros((N, nu))}
         self._addresses = ([a.ctypes.data for a in self._in.values()], [a.ctypes.data for a in self._out.values()])
         #: the last solve's times [s]: linearization and condensing, DAQP, line search
@@ -286,8 +286,6 @@ class NativeLevelSQP:
         self.qp_condensed = 0
         #: the last solve started from the alternative warm start it was given
         self.took_alternative = False
-        #: the last solve's SQP went on from the iterate it was given (``start``)
-        self.took_start = False
 
     def solve(self, nlp: LevelNLP, rows: FirstStepRows, U0: np.ndarray, X0: np.ndarray,
               multipliers0: np.ndarray | None = None, deadline: float | None = None,
@@ -298,9 +296,9 @@ class NativeLevelSQP:
 
         With an ``alternative`` (U, X), the shifted warm start, the loop starts from it instead where it
         meets every constraint and costs less (the rule of ``MPCLevel._pick_warm_start``, applied in C);
-        :attr:`took_alternative` says whether it did. With a ``start`` (U, X), an iterate to go on from
-        (``MPCLevel``'s rescue), the SQP starts from it where it meets the QP's constraints, the warm
-        start (U0, X0) still the restoration's anchor (:attr:`took_start`).
+        :attr:`took_alternative` says whether it did. With a ``start`` (U, X), this step's own iterate to go
+        on from (``MPCLevel``'s rescue), the SQP starts from it, the warm start (U0, X0) still the
+        restoration's anchor.
 
         Args:
             nlp: the level's problem on this step's horizon (its references, x(t) and terminal bounds).
@@ -310,7 +308,7 @@ class NativeLevelSQP:
             multipliers0: the terminal multipliers the curvature starts from (the previous step's).
             deadline: a ``time.perf_counter()`` instant after which no new iteration starts.
             alternative: the shifted warm start (U (N, nu), X (N+1, nx)), not yet checked, or None.
-            start: an iterate (U (N, nu), X (N+1, nx)) to go on from, not yet checked, or None.
+            start: an iterate (U (N, nu), X (N+1, nx)) to go on from, or None.
         """
         if nlp.compiled is not self.compiled:
             raise ValueError("NativeLevelSQP.solve: the level's problem is not on this compiled horizon")
@@ -338,8 +336,8 @@ class NativeLevelSQP:
         budget = -1.0 if deadline is None else max(deadline - time.perf_counter(), 0.0)
         ins, outs = self._addresses
         self._lib.lexmpc_sqp_solve(self._handle, *ins, budget, *outs)
-        code, it, exitflag, why, took, took_start = o["info"].tolist()
-        self.took_alternative, self.took_start = bool(took), bool(took_start)
+        code, it, exitflag, why, took = o["info"].tolist()
+        self.took_alternative = bool(took)
         times = o["times"]
         self.parts = (float(times[1]), float(times[2]), float(times[3]))
         self.qp_counts = (int(times[5]), int(times[6]))
